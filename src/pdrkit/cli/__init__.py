@@ -1,0 +1,69 @@
+"""Command-line interface: parses arguments and calls the library; nothing else.
+
+Each subcommand lives in its own module exposing ``register(subparsers)`` and ``main(args)``.
+Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 unexpected internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from .._version import __version__
+
+#: Subcommand name -> module, in the order ``--help`` lists them.
+COMMANDS = {
+    "info": "info",
+    "run": "run",
+    "calibrate": "calibrate",
+    "noise": "noise",
+    "evaluate": "evaluate",
+    "simulate": "simulate",
+    "demo": "demo",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pdrkit",
+        description="Pedestrian dead reckoning from smartphone sensor recordings: "
+        "steps, distance, heading and the walked path.",
+    )
+    parser.add_argument("--version", action="version", version=f"pdrkit {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, modname in COMMANDS.items():
+        try:
+            mod = importlib.import_module(f".{modname}", __name__)
+        except ImportError:  # a subcommand not built yet
+            continue
+        mod.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    from ..errors import PdrkitError
+
+    try:
+        return int(args.func(args) or 0)
+    except PdrkitError as e:
+        print(f"pdrkit {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pdrkit: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - the one place that turns bugs into exit status 1
+        if os.environ.get("PDRKIT_DEBUG"):
+            raise
+        print(
+            f"pdrkit {args.command}: internal error: {type(e).__name__}: {e} "
+            "(set PDRKIT_DEBUG=1 for a traceback)",
+            file=sys.stderr,
+        )
+        return 1

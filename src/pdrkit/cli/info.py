@@ -1,0 +1,36 @@
+"""``pdrkit info RECORDING [--json]``: what is in a recording."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("info", help="list a recording's streams, sample counts, rates and span")
+    p.add_argument("recording", help="file, folder or zip")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    import json
+
+    from ..io import read
+
+    rec = read(args.recording)
+    info = rec.summary()
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"{info['source']}  ({info['format']}, {info['duration_s']:.1f} s)")
+    if info["start_time"]:
+        print(f"  starts {info['start_time']}")
+    print(f"  {'stream':<22}{'samples':>9}{'rate Hz':>10}{'t0 s':>9}{'t1 s':>9}  unit")
+    for s in info["streams"]:
+        rate = "-" if s["rate_hz"] is None else f"{s['rate_hz']:.2f}"
+        print(f"  {s['name']:<22}{s['samples']:>9}{rate:>10}{s['t0_s']:>9.2f}{s['t1_s']:>9.2f}  {s['unit']}")
+    if "gps" in info:
+        g = info["gps"]
+        acc = "" if g["median_accuracy_m"] is None else f", median accuracy {g['median_accuracy_m']} m"
+        print(f"  gps: {g['fixes']} fixes{acc}")
+    for k, v in info.get("reference", {}).items():
+        print(f"  reference {k}: {v}")
+    return 0

@@ -1,0 +1,109 @@
+"""Readers: one module per format, each translating names, units, time base and axes only.
+
+:func:`read` sniffs a file, folder or zip and dispatches to the first reader that claims it.
+Each reader module exposes ``NAME`` (format name), ``sniff(path) -> bool`` and
+``read(path) -> Recording``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+from ..errors import RecordingError, UnknownFormatError
+from ..recording import Recording
+
+__all__ = ["read", "FORMATS"]
+
+#: Reader modules in the order they are tried (most specific first).
+_READERS = [
+    "matlab_mobile",
+]
+
+#: Human-readable list used in the unknown-format message.
+FORMATS = {
+    "matlab_mobile": "MATLAB Mobile .mat (timetables) and its CSV exports",
+}
+
+
+def _reader(name: str):
+    return importlib.import_module(f"{__name__}.{name}")
+
+
+def read(path) -> Recording:
+    """Read a phone recording, detecting its format.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A file, an export folder, or a zip of either.
+
+    Returns
+    -------
+    Recording
+
+    Raises
+    ------
+    RecordingError
+        The path does not exist, is empty, or is damaged; the message names the file.
+    UnknownFormatError
+        No reader recognises it; the message lists the formats pdrkit reads.
+    """
+    p = Path(os.fspath(path))
+    if not p.exists():
+        raise RecordingError(p, "no such file or folder")
+    if p.is_file() and p.stat().st_size == 0:
+        raise RecordingError(p, "the file is empty")
+    if p.is_file() and zipfile.is_zipfile(p) and p.suffix.lower() != ".xlsx":
+        return _read_zip(p)
+    for name in _READERS:
+        mod = _reader(name)
+        try:
+            claimed = mod.sniff(p)
+        except RecordingError:
+            raise
+        except Exception:  # a sniffer that trips on foreign input just declines
+            claimed = False
+        if claimed:
+            rec = mod.read(p)
+            if not rec.streams or not any(len(s) for s in rec.streams.values()):
+                raise RecordingError(p, f"no sensor samples found ({mod.NAME})")
+            return rec
+    raise UnknownFormatError(
+        p,
+        "unrecognised recording format ("
+        + _why_unknown(p)
+        + "); pdrkit reads: "
+        + "; ".join(FORMATS.values()),
+    )
+
+
+def _why_unknown(p: Path) -> str:
+    if p.is_dir():
+        names = sorted(x.name for x in p.iterdir())[:6]
+        return "folder holding " + (", ".join(names) if names else "nothing")
+    with open(p, "rb") as fh:
+        head = fh.read(64)
+    if b"\0" in head:
+        return f"binary file starting {head[:16]!r}"
+    first = head.decode("utf-8", "replace").splitlines()[0] if head else ""
+    return f"first line {first[:40]!r}"
+
+
+def _read_zip(p: Path) -> Recording:
+    with tempfile.TemporaryDirectory(prefix="pdrkit-zip-") as tmp:
+        try:
+            with zipfile.ZipFile(p) as zf:
+                zf.extractall(tmp)
+        except (zipfile.BadZipFile, OSError) as e:
+            raise RecordingError(p, f"damaged zip archive ({e})") from e
+        root = Path(tmp)
+        entries = [x for x in root.iterdir() if not x.name.startswith("__MACOSX")]
+        if len(entries) == 1:
+            root = entries[0]
+        rec = read(root)
+        rec.source = str(p)
+        return rec

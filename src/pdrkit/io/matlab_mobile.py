@@ -1,0 +1,159 @@
+"""MATLAB Mobile sensor logs: ``.mat`` files of timetables, and CSV exports of those timetables.
+
+The ``.mat`` holds any subset of the timetables ``Acceleration`` (m/s^2, with gravity),
+``AngularVelocity`` (rad/s), ``MagneticField`` (uT), ``Orientation`` (degrees: X azimuth clockwise
+from magnetic north, Y pitch, Z roll) and ``Position`` (latitude, longitude, altitude, speed, course,
+hacc).  Timestamps are local wall-clock date-times; rates are whatever the user picked, with jitter.
+The CSV export has a header such as ``Acceleration_Timestamp,X,Y,Z`` and date-times like
+``21-Mar-2023 11:32:12.032``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+from ..recording import Recording, build_recording
+
+NAME = "matlab-mobile"
+
+_STREAMS = {
+    "Acceleration": "accelerometer",
+    "AngularVelocity": "gyroscope",
+    "MagneticField": "magnetometer",
+    "Orientation": "orientation",
+}
+_MAT_MAGIC = b"MATLAB 5.0 MAT-file"
+
+
+def sniff(path: Path) -> bool:
+    if not path.is_file():
+        return False
+    if path.suffix.lower() == ".mat":
+        return True
+    if path.suffix.lower() in (".csv", ".txt"):
+        with open(path, "r", encoding="utf-8", errors="replace") as fh:
+            header = fh.readline().strip().lstrip("\ufeff")
+        cols = [c.strip().strip('"') for c in header.split(",")]
+        return bool(cols) and cols[0].endswith("Timestamp") and {"X", "Y", "Z"} <= set(cols[1:])
+    return False
+
+
+def read(path: Path) -> Recording:
+    if path.suffix.lower() == ".mat":
+        tables = _load_mat(path)
+    else:
+        tables = {_csv_variable(path): _load_csv(path)}
+    raw, gps, times = {}, None, []
+    origin = None
+    for var, df in tables.items():
+        t_abs = df.index.values.astype("datetime64[ns]")
+        if origin is None or (len(t_abs) and t_abs.min() < origin):
+            origin = t_abs.min() if len(t_abs) else origin
+    if origin is None:
+        raise RecordingError(path, "no timetables with samples found")
+    for var, df in tables.items():
+        t = (df.index.values.astype("datetime64[ns]") - origin).astype(np.int64) / 1e9
+        if var in _STREAMS:
+            vals = _xyz(df, path, var)
+            if var == "Orientation":
+                vals = np.deg2rad(vals)
+            raw[_STREAMS[var]] = (t, vals)
+        elif var == "Position":
+            cols = {c.lower(): c for c in df.columns}
+            if "latitude" not in cols or "longitude" not in cols:
+                raise RecordingError(path, "Position timetable has no latitude/longitude columns")
+
+            def col(name):
+                return df[cols[name]].to_numpy(float) if name in cols else None
+
+            gps = {
+                "t": t,
+                "lat_deg": col("latitude"),
+                "lon_deg": col("longitude"),
+                "alt_m": col("altitude"),
+                "speed_mps": col("speed"),
+                "course_deg": col("course"),
+                "accuracy_m": col("hacc"),
+            }
+            gps = {k: v for k, v in gps.items() if v is not None}
+            times.append(t)
+    if not raw:
+        found = ", ".join(tables) or "nothing"
+        raise RecordingError(
+            path,
+            "no sensor timetables (Acceleration, AngularVelocity, MagneticField, Orientation) "
+            f"in the file; found {found}",
+        )
+    import pandas as pd
+
+    return build_recording(
+        raw,
+        gps=gps,
+        source=str(path),
+        format=NAME,
+        clock_origin=pd.Timestamp(origin).to_pydatetime(),
+        metadata={"orientation_reference": "magnetic", "time_zone": "local (as logged)"},
+    )
+
+
+def _load_mat(path: Path) -> dict:
+    with open(path, "rb") as fh:
+        head = fh.read(128)
+    if not head.startswith(_MAT_MAGIC):
+        raise RecordingError(path, "not a MATLAB v5 .mat file (header does not start with 'MATLAB 5.0 MAT-file')")
+    import matio
+    import pandas as pd
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = matio.load_from_mat(str(path))
+    except Exception as e:
+        raise RecordingError(path, f"cannot decode the .mat file, it may be truncated or damaged ({type(e).__name__}: {e})") from e
+    tables = {}
+    for k, v in data.items():
+        if k.startswith("__"):
+            continue
+        if isinstance(v, pd.DataFrame) and isinstance(v.index, pd.DatetimeIndex):
+            tables[k] = v
+    if not tables:
+        names = ", ".join(k for k in data if not k.startswith("__")) or "no variables"
+        raise RecordingError(path, f"no MATLAB Mobile timetables in the file (found {names})")
+    return tables
+
+
+def _csv_variable(path: Path) -> str:
+    with open(path, "r", encoding="utf-8", errors="replace") as fh:
+        first = fh.readline().strip().lstrip("\ufeff").split(",")[0].strip('"')
+    var = first[: -len("Timestamp")].rstrip("_")
+    return var or "Acceleration"
+
+
+def _load_csv(path: Path):
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(path)
+    except Exception as e:
+        raise RecordingError(path, f"cannot parse CSV ({e})") from e
+    tcol = df.columns[0]
+    raw = df[tcol].astype(str)
+    ts = pd.to_datetime(raw, format="%d-%b-%Y %H:%M:%S.%f", errors="coerce")
+    if ts.isna().mean() > 0.5:
+        ts = pd.to_datetime(raw, errors="coerce", format="mixed")
+    if ts.isna().all():
+        raise RecordingError(path, f"column {tcol!r} holds no date-times")
+    df = df.loc[~ts.isna().to_numpy()].copy()
+    df.index = pd.DatetimeIndex(ts.dropna())
+    return df.drop(columns=[tcol])
+
+
+def _xyz(df, path, var) -> np.ndarray:
+    missing = [c for c in ("X", "Y", "Z") if c not in df.columns]
+    if missing:
+        raise RecordingError(path, f"{var} has no column(s) {', '.join(missing)}")
+    return df[["X", "Y", "Z"]].to_numpy(float)

@@ -1,0 +1,308 @@
+"""The one data type every reader returns and every algorithm consumes.
+
+Conventions (the whole package follows them):
+
+* ``t_s`` is seconds since the recording's first sample of *any* sensor.
+* Device axes are Android's: x to the right of the screen, y up the screen, z out of the screen.
+* ``accelerometer`` is specific force **including** gravity, m/s^2 (+9.81 on z when the phone lies
+  face up).  ``gyroscope`` is rad/s, right-handed about the device axes.  ``magnetometer`` is uT.
+* ``orientation`` holds the phone's own attitude estimate as (azimuth, pitch, roll) in radians, with
+  azimuth clockwise from north; ``Recording.metadata["orientation_reference"]`` says which north
+  (``"magnetic"`` or ``"true"``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+__all__ = ["Stream", "GpsFixes", "Recording", "STREAM_UNITS"]
+
+#: Canonical stream names and their units.
+STREAM_UNITS: dict[str, str] = {
+    "accelerometer": "m/s^2",
+    "gyroscope": "rad/s",
+    "magnetometer": "uT",
+    "orientation": "rad",
+    "gravity": "m/s^2",
+    "linear_acceleration": "m/s^2",
+    "pressure": "Pa",
+    "step_counter": "steps",
+}
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One sensor's samples.
+
+    Parameters
+    ----------
+    name : str
+        Canonical name (see :data:`STREAM_UNITS`).
+    t_s : ndarray, shape (n,)
+        Sample times, seconds since the recording's first sample; non-decreasing.
+    values : ndarray, shape (n, k)
+        Samples; k = 3 for vector sensors.
+    unit : str
+        Unit of ``values``.
+    """
+
+    name: str
+    t_s: np.ndarray
+    values: np.ndarray
+    unit: str
+
+    def __post_init__(self) -> None:
+        t = np.ascontiguousarray(self.t_s, dtype=float)
+        v = np.asarray(self.values, dtype=float)
+        if v.ndim == 1:
+            v = v[:, None]
+        if t.ndim != 1 or v.ndim != 2 or v.shape[0] != t.shape[0]:
+            raise ValueError(
+                f"stream {self.name!r}: 't_s' must be (n,) and 'values' (n, k); got {t.shape} and {v.shape}"
+            )
+        object.__setattr__(self, "t_s", t)
+        object.__setattr__(self, "values", np.ascontiguousarray(v))
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @property
+    def rate_hz(self) -> float:
+        """Median sampling rate in Hz (nan with fewer than two distinct times)."""
+        if len(self) < 2:
+            return float("nan")
+        dt = np.diff(self.t_s)
+        dt = dt[dt > 0]
+        return float(1.0 / np.median(dt)) if dt.size else float("nan")
+
+    @property
+    def span_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0]) if len(self) else 0.0
+
+    def shifted(self, offset_s: float) -> "Stream":
+        return dataclasses.replace(self, t_s=self.t_s - offset_s)
+
+    def sliced(self, t0_s: float, t1_s: float) -> "Stream":
+        m = (self.t_s >= t0_s) & (self.t_s <= t1_s)
+        return dataclasses.replace(self, t_s=self.t_s[m], values=self.values[m])
+
+
+@dataclass(frozen=True)
+class GpsFixes:
+    """GNSS fixes.
+
+    All arrays have shape (n,); missing values are nan.  ``course_deg`` is degrees clockwise from
+    true north; ``accuracy_m`` is the reported horizontal accuracy (1-sigma-ish, as the phone says).
+    """
+
+    t_s: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_m: np.ndarray
+    speed_mps: np.ndarray
+    course_deg: np.ndarray
+    accuracy_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.t_s).shape[0]
+        for f in dataclasses.fields(self):
+            a = np.asarray(getattr(self, f.name), dtype=float).reshape(-1)
+            if a.shape[0] != n:
+                raise ValueError(f"GPS field {f.name!r} has {a.shape[0]} values, expected {n}")
+            object.__setattr__(self, f.name, a)
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @classmethod
+    def from_columns(cls, t_s, lat_deg, lon_deg, **optional) -> "GpsFixes":
+        n = len(np.asarray(t_s))
+        nan = np.full(n, np.nan)
+        kw = {k: optional.get(k, nan) for k in ("alt_m", "speed_mps", "course_deg", "accuracy_m")}
+        kw = {k: (nan if v is None else v) for k, v in kw.items()}
+        return cls(t_s=t_s, lat_deg=lat_deg, lon_deg=lon_deg, **kw)
+
+    def shifted(self, offset_s: float) -> "GpsFixes":
+        return dataclasses.replace(self, t_s=self.t_s - offset_s)
+
+
+@dataclass
+class Recording:
+    """A phone recording: named sensor streams on one clock, GPS, reference data and metadata.
+
+    Parameters
+    ----------
+    streams : dict of str to Stream
+        Keyed by canonical name (``accelerometer``, ``gyroscope``, ``magnetometer``, ``orientation``...).
+    gps : GpsFixes or None
+        The phone's GNSS fixes, if any.
+    source : str
+        Path the recording was read from.
+    format : str
+        Reader that produced it (``matlab-mobile``, ``sensorlogger``...).
+    start_time : datetime or None
+        Wall-clock time of ``t_s == 0`` when the file says it (UTC when known, see metadata).
+    reference : dict
+        Reference data found inside the file (e.g. ``"landmarks"``: a pandas DataFrame of GetSensorData
+        POSI lines, ``"waypoints"``).  Never used by the estimators.
+    metadata : dict
+        Anything else worth keeping (device, app version, time zone, ``orientation_reference``...).
+    """
+
+    streams: dict[str, Stream]
+    gps: GpsFixes | None = None
+    source: str = ""
+    format: str = ""
+    start_time: _dt.datetime | None = None
+    reference: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.streams and len(self.streams[name]) > 0
+
+    def __getitem__(self, name: str) -> Stream:
+        return self.streams[name]
+
+    def get(self, name: str) -> Stream | None:
+        s = self.streams.get(name)
+        return s if s is not None and len(s) else None
+
+    @property
+    def accelerometer(self) -> Stream | None:
+        return self.get("accelerometer")
+
+    @property
+    def gyroscope(self) -> Stream | None:
+        return self.get("gyroscope")
+
+    @property
+    def magnetometer(self) -> Stream | None:
+        return self.get("magnetometer")
+
+    @property
+    def orientation(self) -> Stream | None:
+        return self.get("orientation")
+
+    @property
+    def duration_s(self) -> float:
+        ends = [s.t_s[-1] for s in self.streams.values() if len(s)]
+        return float(max(ends)) if ends else 0.0
+
+    def summary(self) -> dict:
+        """Plain-dict description: streams with samples, rate and span; GPS; duration."""
+        out = {
+            "source": self.source,
+            "format": self.format,
+            "duration_s": round(self.duration_s, 3),
+            "start_time": self.start_time.isoformat() if self.start_time else None,
+            "streams": [
+                {
+                    "name": s.name,
+                    "samples": len(s),
+                    "rate_hz": None if not np.isfinite(s.rate_hz) else round(s.rate_hz, 2),
+                    "unit": s.unit,
+                    "t0_s": round(float(s.t_s[0]), 3) if len(s) else None,
+                    "t1_s": round(float(s.t_s[-1]), 3) if len(s) else None,
+                }
+                for s in self.streams.values()
+            ],
+        }
+        if self.gps is not None and len(self.gps):
+            out["gps"] = {
+                "fixes": len(self.gps),
+                "median_accuracy_m": None
+                if np.all(np.isnan(self.gps.accuracy_m))
+                else round(float(np.nanmedian(self.gps.accuracy_m)), 2),
+            }
+        if self.reference:
+            out["reference"] = {k: _describe(v) for k, v in self.reference.items()}
+        return out
+
+
+def _describe(value) -> str:
+    n = getattr(value, "__len__", None)
+    return f"{len(value)} rows" if n is not None else type(value).__name__
+
+
+def build_recording(
+    raw_streams: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    *,
+    gps: Mapping[str, np.ndarray] | None = None,
+    source: str = "",
+    format: str = "",
+    clock_origin: _dt.datetime | None = None,
+    reference: dict | None = None,
+    metadata: dict | None = None,
+    extra_times: list[np.ndarray] | None = None,
+) -> Recording:
+    """Assemble a :class:`Recording` from streams on any common absolute clock (seconds).
+
+    Readers use this so every format gets the same time base: ``t_s = 0`` at the earliest sample of
+    any stream (GPS excluded, since phones often timestamp fixes with the satellite clock), samples
+    sorted by time, exact duplicate rows dropped.
+
+    Parameters
+    ----------
+    raw_streams : mapping of name to (t, values)
+        ``t`` in seconds on the file's clock, shape (n,); ``values`` shape (n, k) in package units.
+    gps : mapping or None
+        Keys ``t`` (same clock), ``lat_deg``, ``lon_deg`` and optionally ``alt_m``, ``speed_mps``,
+        ``course_deg``, ``accuracy_m``.
+    clock_origin : datetime or None
+        Wall-clock time of file-clock zero (``t = 0``), used to set ``start_time``.
+    extra_times : list of ndarray
+        Other times on the same clock to include when finding the origin.
+    """
+    firsts = [np.nanmin(t) for t, v in raw_streams.values() if len(t)]
+    firsts += [np.nanmin(t) for t in (extra_times or []) if len(t)]
+    if not firsts:
+        from .errors import RecordingError
+
+        raise RecordingError(source, "no sensor samples found")
+    t0 = float(min(firsts))
+    streams = {}
+    for name, (t, v) in raw_streams.items():
+        t = np.asarray(t, dtype=float)
+        v = np.asarray(v, dtype=float)
+        if v.ndim == 1:
+            v = v[:, None]
+        ok = np.isfinite(t) & np.all(np.isfinite(v), axis=1)
+        t, v = t[ok], v[ok]
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
+        if len(t) > 1:
+            keep = np.ones(len(t), bool)
+            keep[1:] = (np.diff(t) > 0) | np.any(np.diff(v, axis=0) != 0, axis=1)
+            # Same time, different values: keep the first only, so t_s is strictly increasing.
+            keep[1:] &= np.diff(t) > 0
+            t, v = t[keep], v[keep]
+        streams[name] = Stream(name, t - t0, v, STREAM_UNITS.get(name, ""))
+    fixes = None
+    if gps is not None and len(gps.get("t", [])):
+        g = {k: np.asarray(val, dtype=float) for k, val in gps.items()}
+        order = np.argsort(g["t"], kind="stable")
+        g = {k: val[order] for k, val in g.items()}
+        ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"])
+        ok &= ~((g["lat_deg"] == 0) & (g["lon_deg"] == 0))
+        g = {k: val[ok] for k, val in g.items()}
+        if len(g["t"]):
+            fixes = GpsFixes.from_columns(g.pop("t") - t0, g.pop("lat_deg"), g.pop("lon_deg"), **g)
+    start = None
+    if clock_origin is not None:
+        start = clock_origin + _dt.timedelta(seconds=t0)
+    meta = dict(metadata or {})
+    meta.setdefault("clock_offset_s", t0)
+    return Recording(
+        streams=streams,
+        gps=fixes,
+        source=str(source),
+        format=format,
+        start_time=start,
+        reference=dict(reference or {}),
+        metadata=meta,
+    )
