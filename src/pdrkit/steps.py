@@ -1,0 +1,365 @@
+"""Pedometer: steps from the accelerometer magnitude.
+
+The seed's method, done at the recording's real rate: the magnitude of the specific force is resampled
+onto a uniform grid (by time, never by assumed rate), band-passed around the dominant walking
+frequency, and each step is a peak of the filtered signal (the toe strike, push-off) preceded by a
+trough (the heel strike).  Peaks must be prominent relative to the walking amplitude, spaced by a
+plausible step period, and part of a sequence of rhythmic steps, so a still phone or a single jolt
+gives no steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import PdrkitError
+
+__all__ = ["StepSettings", "StepDetection", "detect_steps", "dominant_step_frequency"]
+
+GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class StepSettings:
+    """Tuning of the pedometer, in physical units.
+
+    Parameters
+    ----------
+    min_step_hz, max_step_hz : float
+        Range of step frequencies considered, Hz (0.6 Hz: very slow walk; 3.6 Hz: sprint).
+    band_low_factor, band_high_factor : float
+        The band-pass keeps ``[f0 * low, f0 * high]`` around the dominant step frequency ``f0``.
+    min_period_factor : float
+        Two steps are at least ``min_period_factor / f0`` seconds apart.
+    min_prominence_mps2 : float
+        A step's peak must rise at least this much above its neighbouring troughs, m/s^2.  A phone at
+        rest shows ~0.02 m/s^2 of noise; the gentlest walk in hand ~0.5 m/s^2.
+    relative_prominence : float
+        ... and at least this fraction of the typical (median) prominence of the recording's peaks.
+    activity_threshold_mps2 : float
+        Standard deviation of the raw magnitude over ``activity_window_s`` below which the phone is
+        taken as not walking.
+    activity_window_s : float
+        Window of that standard deviation, s.
+    max_gap_factor : float
+        Peaks further apart than ``max_gap_factor`` times the typical step period break a sequence.
+    min_sequence : int
+        Fewest consecutive steps that count as walking.
+    max_interval_cv : float
+        A bout's step intervals must have a coefficient of variation at most this (walking is
+        rhythmic; handling a phone is not).
+    reference_neighbours : int
+        A candidate's prominence is compared with the 80th percentile over this many candidates on
+        each side (so a gentle stretch of a walk is judged against itself).
+    edge_prominence : float
+        A bout's first/last step may be this weak relative to its neighbours (see ``_extend_bouts``).
+    weak_bout_fraction : float
+        A bout whose median prominence is under this fraction of the strongest bout's is dropped.
+    edge_gap_range : tuple of float
+        ... and must lie this many step periods from the bout.
+    max_rate_hz : float
+        The magnitude is resampled to at most this rate (higher rates carry no gait information).
+    """
+
+    min_step_hz: float = 0.6
+    max_step_hz: float = 3.6
+    band_low_factor: float = 0.5
+    band_high_factor: float = 2.0
+    min_period_factor: float = 0.55
+    min_prominence_mps2: float = 0.25
+    relative_prominence: float = 0.25
+    activity_threshold_mps2: float = 0.15
+    activity_window_s: float = 1.0
+    max_gap_factor: float = 2.5
+    min_sequence: int = 4
+    max_interval_cv: float = 0.35
+    reference_neighbours: int = 8
+    edge_prominence: float = 0.2
+    weak_bout_fraction: float = 0.2
+    edge_gap_range: tuple = (0.6, 1.6)
+    max_rate_hz: float = 100.0
+
+
+@dataclass(frozen=True)
+class StepDetection:
+    """Result of :func:`detect_steps`.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n_steps,)
+        Time of each step (its toe strike, the peak), s.
+    toe_t_s, heel_t_s : ndarray, shape (n_steps,)
+        Toe strike (peak) and heel strike (the trough before it) times, s.
+    duration_s : ndarray, shape (n_steps,)
+        Each step's duration: time since the previous step's toe strike (the first step gets the
+        median duration of its sequence), s.
+    peak_mps2 : ndarray, shape (n_steps,)
+        Filtered magnitude at the toe strike, m/s^2.
+    amplitude_mps2 : ndarray, shape (n_steps,)
+        Peak minus the heel-strike trough, m/s^2.
+    step_frequency_hz : float
+        Dominant step frequency used for the band-pass, Hz (nan when no walking was found).
+    signal_t_s, signal_mps2 : ndarray, shape (m,)
+        The band-passed magnitude on its uniform grid (for figures).
+    raw_mps2 : ndarray, shape (m,)
+        The resampled magnitude minus gravity, same grid.
+    toe_idx, heel_idx : ndarray of int, shape (n_steps,)
+        Indices of the strikes into ``signal_t_s``.
+    rate_hz : float
+        Rate of the uniform grid, Hz.
+    """
+
+    t_s: np.ndarray
+    toe_t_s: np.ndarray
+    heel_t_s: np.ndarray
+    duration_s: np.ndarray
+    peak_mps2: np.ndarray
+    amplitude_mps2: np.ndarray
+    step_frequency_hz: float
+    signal_t_s: np.ndarray
+    signal_mps2: np.ndarray
+    raw_mps2: np.ndarray
+    toe_idx: np.ndarray
+    heel_idx: np.ndarray
+    rate_hz: float
+
+    @property
+    def count(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def __len__(self) -> int:
+        return self.count
+
+
+def _validate(t_s, acc_mps2):
+    t = np.asarray(t_s, dtype=float)
+    a = np.asarray(acc_mps2, dtype=float)
+    if t.ndim != 1:
+        raise PdrkitError(f"'t_s' must be a 1-D array of times in seconds; got shape {t.shape}")
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] != t.shape[0]:
+        raise PdrkitError(f"'acc_mps2' must have shape (n, 3) with n = len(t_s) = {t.shape[0]}; got {a.shape}")
+    ok = np.isfinite(t) & np.all(np.isfinite(a), axis=1)
+    t, a = t[ok], a[ok]
+    if t.shape[0] < 4 or not np.all(np.diff(t) >= 0):
+        raise PdrkitError("'t_s' must hold at least 4 finite, non-decreasing times")
+    return t, a
+
+
+def resample_magnitude(t_s, acc_mps2, *, max_rate_hz: float = 100.0):
+    """Magnitude of the specific force on a uniform time grid.
+
+    Returns
+    -------
+    grid_t_s : ndarray, shape (m,)
+    magnitude_mps2 : ndarray, shape (m,)
+    rate_hz : float
+    """
+    t, a = _validate(t_s, acc_mps2)
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    if dt.size == 0:
+        raise PdrkitError("'t_s' spans no time")
+    rate = min(1.0 / float(np.median(dt)), max_rate_hz)
+    n = int(np.floor((t[-1] - t[0]) * rate)) + 1
+    grid = t[0] + np.arange(n) / rate
+    mag = np.sqrt(np.einsum("ij,ij->i", a, a))
+    return grid, np.interp(grid, t, mag), rate
+
+
+def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepSettings()) -> float:
+    """Dominant step frequency of a gait signal, Hz, or nan when none stands out.
+
+    Uses Welch's spectrum of the signal over its active part.  When the strongest peak sits at half
+    of another strong peak (the stride frequency seen with a swinging phone), the step frequency is
+    the higher one.
+    """
+    from scipy import signal
+
+    x = np.asarray(x, float)
+    if x.size < int(2 * rate_hz):
+        return float("nan")
+    nper = int(min(x.size, max(8 * rate_hz, 64)))
+    f, p = signal.welch(x - x.mean(), fs=rate_hz, nperseg=nper, detrend="linear")
+    band = (f >= settings.min_step_hz) & (f <= min(settings.max_step_hz, 0.45 * rate_hz))
+    if not np.any(band):
+        return float("nan")
+    fb, pb = f[band], p[band]
+    i = int(np.argmax(pb))
+    f0 = float(fb[i])
+    # Parabolic refinement of the peak position.
+    k = int(np.argmin(np.abs(f - f0)))
+    if 0 < k < len(p) - 1:
+        y0, y1, y2 = np.log(p[k - 1 : k + 2] + 1e-300)
+        den = y0 - 2 * y1 + y2
+        if den < 0:
+            f0 = float(f[k] + 0.5 * (y0 - y2) / den * (f[1] - f[0]))
+    return f0
+
+
+def _moving_std(x, w: int):
+    w = max(int(w), 3)
+    k = np.ones(w) / w
+    m = np.convolve(x, k, mode="same")
+    m2 = np.convolve(x * x, k, mode="same")
+    return np.sqrt(np.maximum(m2 - m * m, 0.0))
+
+
+def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> StepDetection:
+    """Detect steps in a gravity-inclusive accelerometer recording.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Sample times, s (any rate, jitter allowed).
+    acc_mps2 : array_like, shape (n, 3)
+        Specific force including gravity, m/s^2, device axes.
+    settings : StepSettings, optional
+        Tuning; defaults suit hand, pocket and bag at 10-200 Hz.
+
+    Returns
+    -------
+    StepDetection
+
+    Examples
+    --------
+    >>> import pdrkit
+    >>> rec = pdrkit.read("capstonewalk_12steps_8.2m.mat")  # doctest: +SKIP
+    >>> pdrkit.detect_steps(rec.accelerometer.t_s, rec.accelerometer.values).count  # doctest: +SKIP
+    12
+    """
+    from scipy import signal
+
+    s = settings or StepSettings()
+    grid, mag, rate = resample_magnitude(t_s, acc_mps2, max_rate_hz=s.max_rate_hz)
+    raw = mag - np.median(mag)
+    active = _moving_std(raw, s.activity_window_s * rate) > s.activity_threshold_mps2
+    empty = np.array([], dtype=float)
+    none_idx = np.array([], dtype=int)
+
+    def nothing(f0=float("nan"), filt=None):
+        return StepDetection(empty, empty, empty, empty, empty, empty, f0, grid,
+                             raw * 0 if filt is None else filt, raw, none_idx, none_idx, rate)
+
+    if active.sum() < 2 * rate:
+        return nothing()
+    f0 = dominant_step_frequency(raw[active], rate, settings=s)
+    if not np.isfinite(f0):
+        return nothing()
+    nyq = 0.5 * rate
+    lo = max(f0 * s.band_low_factor, 0.3)
+    hi = min(f0 * s.band_high_factor, 0.9 * nyq)
+    if hi <= lo * 1.05:
+        return nothing(f0)
+    sos = signal.butter(2, [lo / nyq, hi / nyq], btype="bandpass", output="sos")
+    pad = min(3 * int(rate / lo), len(raw) - 1)
+    filt = signal.sosfiltfilt(sos, raw, padlen=pad)
+
+    min_dist = max(int(s.min_period_factor * rate / f0), 1)
+    cand, props = signal.find_peaks(filt, distance=min_dist, prominence=s.min_prominence_mps2)
+    prom = props["prominences"]
+    keep = active[cand]
+    cand, prom = cand[keep], prom[keep]
+    if cand.size == 0:
+        return nothing(f0, filt)
+    strong = prom >= s.relative_prominence * _local_reference(prom, s.reference_neighbours)
+    period = rate / f0
+    peaks = _rhythmic(cand[strong], period * s.max_gap_factor, s.min_sequence, s.max_interval_cv)
+    peaks = _drop_weak_bouts(peaks, cand, prom, period * s.max_gap_factor, s.weak_bout_fraction)
+    if peaks.size == 0:
+        return nothing(f0, filt)
+    peaks = _extend_bouts(peaks, cand, prom, period, s)
+
+    # Heel strike: the lowest point between the previous toe strike (or half a period back) and this one.
+    starts = np.empty_like(peaks)
+    starts[1:] = peaks[:-1]
+    starts[0] = max(peaks[0] - int(rate / f0), 0)
+    gap = peaks - starts > rate / f0 * s.max_gap_factor
+    starts[gap] = np.maximum(peaks[gap] - int(rate / f0), 0)
+    heel = np.array([a + int(np.argmin(filt[a : b + 1])) for a, b in zip(starts, peaks)], dtype=int)
+
+    toe_t = grid[peaks]
+    dur = np.empty_like(toe_t)
+    dur[1:] = np.diff(toe_t)
+    dur[0] = np.nan
+    dur[np.r_[True, gap[1:]]] = np.nan
+    typical_dur = np.nanmedian(dur) if np.any(np.isfinite(dur)) else 1.0 / f0
+    dur = np.where(np.isfinite(dur), dur, typical_dur)
+    return StepDetection(
+        t_s=toe_t,
+        toe_t_s=toe_t,
+        heel_t_s=grid[heel],
+        duration_s=dur,
+        peak_mps2=filt[peaks],
+        amplitude_mps2=filt[peaks] - filt[heel],
+        step_frequency_hz=f0,
+        signal_t_s=grid,
+        signal_mps2=filt,
+        raw_mps2=raw,
+        toe_idx=peaks,
+        heel_idx=heel,
+        rate_hz=rate,
+    )
+
+
+def _local_reference(prom: np.ndarray, k: int) -> np.ndarray:
+    """80th percentile of the prominences of each candidate's ``k`` neighbours on each side."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    if prom.size <= 2 * k + 1:
+        return np.full(prom.shape, np.percentile(prom, 80))
+    padded = np.pad(prom, k, mode="reflect")
+    return np.percentile(sliding_window_view(padded, 2 * k + 1), 80, axis=1)
+
+
+def _bouts(peaks: np.ndarray, max_gap: float) -> list[np.ndarray]:
+    return np.split(peaks, np.flatnonzero(np.diff(peaks) > max_gap) + 1)
+
+
+def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: float) -> np.ndarray:
+    """Keep peaks in bouts of at least ``min_sequence`` steps, gaps under ``max_gap`` samples, and
+    step intervals regular enough (coefficient of variation at most ``max_cv``)."""
+    if peaks.size == 0:
+        return peaks
+    kept = []
+    for r in _bouts(peaks, max_gap):
+        if r.size < min_sequence:
+            continue
+        d = np.diff(r)
+        if d.size >= 2 and np.std(d) > max_cv * np.mean(d):
+            continue
+        kept.append(r)
+    return np.concatenate(kept) if kept else peaks[:0]
+
+
+def _drop_weak_bouts(peaks, cand, prom, max_gap, fraction):
+    """Drop bouts whose typical prominence is under ``fraction`` of the strongest bout's (fidgeting
+    with the phone before or after a walk)."""
+    if peaks.size == 0:
+        return peaks
+    bouts = _bouts(peaks, max_gap)
+    level = [np.median(prom[np.searchsorted(cand, b)]) for b in bouts]
+    top = max(level)
+    kept = [b for b, lv in zip(bouts, level) if lv >= fraction * top]
+    return np.concatenate(kept) if kept else peaks[:0]
+
+
+def _extend_bouts(peaks, cand, prom, period, s: "StepSettings") -> np.ndarray:
+    """Add the gentler first and last step of each walking bout.
+
+    Starting from rest and coming to a stop, the first and last steps are weaker than the steady
+    gait; a candidate peak just outside a bout, one plausible step period away and at least
+    ``edge_prominence`` of the bout's edge steps, is counted (one per end).
+    """
+    index = {int(c): i for i, c in enumerate(cand)}
+    out = [peaks]
+    for r in _bouts(peaks, period * s.max_gap_factor):
+        i0, i1 = index[int(r[0])], index[int(r[-1])]
+        ref_first, ref_last = prom[i0], prom[i1]
+        for j, edge, ref in ((i0 - 1, r[0], ref_first), (i1 + 1, r[-1], ref_last)):
+            if 0 <= j < cand.size:
+                gap = abs(int(cand[j]) - int(edge)) / period
+                if s.edge_gap_range[0] <= gap <= s.edge_gap_range[1] and prom[j] >= s.edge_prominence * ref:
+                    out.append(cand[j : j + 1])
+    return np.unique(np.concatenate(out))
