@@ -1,0 +1,309 @@
+"""Step length and distance: the seed's three estimators and the classic models, and their calibration.
+
+Estimators (``method`` names used in profiles, ``steps.csv`` and ``summary.json``):
+
+``fixed``
+    Every step has the profile's ``fixed_length_m`` (the seed's algorithm 1).
+``adaptive``
+    The seed's algorithm 2: each step's peak acceleration relative to a reference peak (weight
+    ``alpha``) and its duration relative to a reference duration (weight ``beta``) scale the mean step
+    length, plus the shoe length::
+
+        L_i = (alpha * a_i / a_ref + beta * d_i / d_ref) / 2 * mean_step_m + shoe_m
+
+    The seed took ``a_ref`` and ``d_ref`` as the means of the walk itself, which makes every walk's
+    average step the same; a calibrated profile stores the references of its calibration walks, so a
+    brisker walk (harder steps) gets longer steps.  Without references the walk's own means are used,
+    as the seed did.  (The report's Equations 1-2 attach alpha to duration; the project brief attaches
+    alpha to acceleration.  We follow the brief; the seed's constants alpha 1.3, beta 0.8 are kept.)
+``weinberg``
+    ``L_i = K * (a_max - a_min) ** (1/4)`` (Weinberg 2002), the band-passed peak-to-trough amplitude.
+``kim``
+    ``L_i = K * mean(|a|) ** (1/3)`` over the step (Kim et al. 2004), the mean absolute band-passed
+    magnitude.
+``cadence``
+    ``L_i = c0 + c1 * f_i`` with ``f_i = 1 / d_i`` the step frequency, Hz.
+``integrated``
+    The seed's algorithm 3: acceleration minus a low-passed gravity, integrated twice by cumulative
+    trapezoid; the path length of the resulting position.  It drifts without bound and is reported
+    to show that.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PdrkitError
+from .steps import StepDetection
+
+__all__ = [
+    "METHODS",
+    "StepLengthProfile",
+    "step_features",
+    "step_lengths",
+    "integrated_distance",
+    "fit_profile",
+    "load_profile",
+]
+
+#: Per-step methods; ``integrated`` is computed separately from the raw acceleration.
+METHODS = ("fixed", "adaptive", "weinberg", "kim", "cadence")
+
+
+@dataclass(frozen=True)
+class StepLengthProfile:
+    """Step-length parameters of a person (and phone placement).
+
+    Parameters
+    ----------
+    fixed_length_m : float
+        Length of every step for the ``fixed`` method, m.
+    mean_step_m, shoe_m : float
+        ``adaptive``: mean step length scaled by the relative terms, and the shoe length added, m.
+    alpha, beta : float
+        ``adaptive``: weights of relative peak acceleration and relative step duration.
+    accel_ref_mps2, duration_ref_s : float or None
+        ``adaptive``: reference peak-to-trough acceleration (m/s^2) and step duration (s); None means
+        "the walk's own means" (the seed's behaviour).
+    weinberg_k : float
+        ``weinberg`` gain, m / (m/s^2)^(1/4).
+    kim_k : float
+        ``kim`` gain, m / (m/s^2)^(1/3).
+    cadence_c0_m, cadence_c1_m_per_hz : float
+        ``cadence`` intercept (m) and slope (m per Hz).
+    default_method : str
+        The estimator ``distance_m`` and ``length_m`` report.
+    fitted_on : tuple of str
+        Recordings a calibration used.
+    """
+
+    fixed_length_m: float = 0.70
+    mean_step_m: float = 0.46
+    shoe_m: float = 0.30
+    alpha: float = 1.3
+    beta: float = 0.8
+    accel_ref_mps2: float | None = None
+    duration_ref_s: float | None = None
+    weinberg_k: float = 0.43
+    kim_k: float = 0.55
+    cadence_c0_m: float = 0.25
+    cadence_c1_m_per_hz: float = 0.23
+    default_method: str = "weinberg"
+    fitted_on: tuple = field(default_factory=tuple)
+    notes: tuple = field(default_factory=tuple)
+
+    def __post_init__(self):
+        if self.default_method not in METHODS:
+            raise PdrkitError(f"'default_method' must be one of {', '.join(METHODS)}; got {self.default_method!r}")
+        for name in ("fixed_length_m", "mean_step_m"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and 0 < v < 3):
+                raise PdrkitError(f"'{name}' must be a step length in metres (0, 3); got {v!r}")
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["fitted_on"] = list(self.fitted_on)
+        d["notes"] = list(self.notes)
+        return {"schema": "pdrkit-profile/1", **d}
+
+    def save(self, path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
+
+
+def load_profile(path) -> StepLengthProfile:
+    """Read a profile written by ``pdrkit calibrate`` (unknown keys are an error)."""
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError as e:
+        raise PdrkitError(f"{p}: profile file not found") from e
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise PdrkitError(f"{p}: not a JSON profile ({e})") from e
+    if not isinstance(d, dict) or d.get("schema") != "pdrkit-profile/1":
+        raise PdrkitError(f"{p}: not a pdrkit profile (expected \"schema\": \"pdrkit-profile/1\")")
+    d.pop("schema")
+    known = {f.name for f in dataclasses.fields(StepLengthProfile)}
+    unknown = set(d) - known
+    if unknown:
+        raise PdrkitError(f"{p}: unknown profile keys {sorted(unknown)}")
+    d["fitted_on"] = tuple(d.get("fitted_on", ()))
+    d["notes"] = tuple(d.get("notes", ()))
+    return StepLengthProfile(**d)
+
+
+@dataclass(frozen=True)
+class StepFeatures:
+    """Per-step features the models use; all arrays shape (n_steps,)."""
+
+    duration_s: np.ndarray
+    amplitude_mps2: np.ndarray
+    mean_abs_mps2: np.ndarray
+
+
+def step_features(steps: StepDetection) -> StepFeatures:
+    """Duration, peak-to-trough amplitude and mean absolute band-passed magnitude of each step."""
+    n = steps.count
+    if n == 0:
+        z = np.zeros(0)
+        return StepFeatures(z, z, z)
+    x = np.abs(steps.signal_mps2)
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    half = np.maximum((steps.duration_s * steps.rate_hz / 2).astype(int), 1)
+    lo = np.clip(steps.toe_idx - half, 0, len(x))
+    hi = np.clip(steps.toe_idx + half, 0, len(x))
+    mean_abs = (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
+    return StepFeatures(steps.duration_s.copy(), np.maximum(steps.amplitude_mps2, 1e-6), mean_abs)
+
+
+def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None, *, method: str | None = None) -> np.ndarray:
+    """Length of each step, m, shape (n_steps,), by one of :data:`METHODS`.
+
+    Parameters
+    ----------
+    steps : StepDetection
+    profile : StepLengthProfile, optional
+        Defaults to ``StepLengthProfile()``.
+    method : str, optional
+        Defaults to ``profile.default_method``.
+    """
+    p = profile or StepLengthProfile()
+    m = method or p.default_method
+    if m not in METHODS:
+        raise PdrkitError(f"'method' must be one of {', '.join(METHODS)}; got {m!r}")
+    f = step_features(steps)
+    n = steps.count
+    if n == 0:
+        return np.zeros(0)
+    if m == "fixed":
+        return np.full(n, p.fixed_length_m)
+    if m == "adaptive":
+        a_ref = p.accel_ref_mps2 or float(np.mean(f.amplitude_mps2))
+        d_ref = p.duration_ref_s or float(np.mean(f.duration_s))
+        return (p.alpha * f.amplitude_mps2 / a_ref + p.beta * f.duration_s / d_ref) / 2 * p.mean_step_m + p.shoe_m
+    if m == "weinberg":
+        return p.weinberg_k * f.amplitude_mps2 ** 0.25
+    if m == "kim":
+        return p.kim_k * f.mean_abs_mps2 ** (1 / 3)
+    return p.cadence_c0_m + p.cadence_c1_m_per_hz / f.duration_s
+
+
+def integrated_distance(t_s, acc_mps2, *, gravity_cutoff_hz: float = 0.3):
+    """Distance by double integration of acceleration (the seed's algorithm 3); drifts.
+
+    Gravity is removed per axis by a zero-phase low-pass at ``gravity_cutoff_hz``; the remainder is
+    integrated twice (cumulative trapezoid, real time stamps) and the path length accumulated.
+
+    Returns
+    -------
+    t_s : ndarray, shape (n,)
+    cumulative_m : ndarray, shape (n,)
+        Path length of the doubly integrated position since the first sample, m.
+    """
+    from scipy import integrate, signal
+
+    t = np.asarray(t_s, float)
+    a = np.asarray(acc_mps2, float)
+    if t.size < 8:
+        return t, np.zeros_like(t)
+    dt = np.diff(t)
+    rate = 1.0 / np.median(dt[dt > 0])
+    wn = min(gravity_cutoff_hz / (0.5 * rate), 0.99)
+    sos = signal.butter(2, wn, output="sos")
+    pad = min(3 * int(rate / gravity_cutoff_hz), len(t) - 1)
+    lin = a - signal.sosfiltfilt(sos, a, axis=0, padlen=pad)
+    v = integrate.cumulative_trapezoid(lin, t, axis=0, initial=0)
+    x = integrate.cumulative_trapezoid(v, t, axis=0, initial=0)
+    seg = np.linalg.norm(np.diff(x, axis=0), axis=1)
+    return t, np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def fit_profile(
+    walks: list[tuple[StepDetection, float]],
+    *,
+    base: StepLengthProfile | None = None,
+    names: tuple = (),
+    default_method: str | None = None,
+) -> StepLengthProfile:
+    """Fit step-length parameters to walks of known distance.
+
+    Parameters
+    ----------
+    walks : list of (StepDetection, distance_m)
+        Detected steps of each calibration walk and its true distance, m.
+    base : StepLengthProfile, optional
+        Starting values; parameters that the data cannot identify keep these.
+    names : tuple of str
+        Recording names, stored in ``fitted_on``.
+
+    Notes
+    -----
+    Every model is linear in its parameters, so each is fitted by least squares on the walks'
+    total distances:
+
+    * ``fixed``: ``L = sum(n_w D_w) / sum(n_w^2)``.
+    * ``weinberg``, ``kim``: one gain each, the same way.
+    * ``cadence``: intercept and slope when the walks' cadences differ by at least 5 %, otherwise
+      the slope is kept and the intercept fitted.
+    * ``adaptive``: the references ``a_ref`` and ``d_ref`` become the calibration walks' mean
+      amplitude and duration; with shoe and the alpha:beta ratio kept, the scale of ``alpha`` and
+      ``beta`` is fitted (the mean step length stays as the base's, since only the products
+      ``alpha * mean_step_m`` and ``beta * mean_step_m`` are identifiable).
+    """
+    if not walks:
+        raise PdrkitError("'walks' is empty: calibration needs at least one walk with a known distance")
+    p = base or StepLengthProfile()
+    notes = []
+    n = np.array([w.count for w, _ in walks], float)
+    dist = np.array([d for _, d in walks], float)
+    if np.any(n < 2):
+        bad = [names[i] if i < len(names) else str(i) for i in np.flatnonzero(n < 2)]
+        raise PdrkitError(f"calibration walk(s) {', '.join(bad)} have fewer than 2 detected steps")
+    if np.any(~np.isfinite(dist) | (dist <= 0)):
+        raise PdrkitError("'distance_m' of every calibration walk must be a positive number of metres")
+    feats = [step_features(w) for w, _ in walks]
+
+    def gain(per_walk_sums):
+        s = np.asarray(per_walk_sums, float)
+        return float(np.dot(s, dist) / np.dot(s, s))
+
+    fixed = gain(n)
+    weinberg = gain([np.sum(f.amplitude_mps2 ** 0.25) for f in feats])
+    kim = gain([np.sum(f.mean_abs_mps2 ** (1 / 3)) for f in feats])
+    cad_f = [1.0 / f.duration_s for f in feats]
+    mean_f = np.array([np.mean(x) for x in cad_f])
+    if len(walks) >= 2 and mean_f.max() / mean_f.min() >= 1.05:
+        A = np.column_stack([n, [np.sum(x) for x in cad_f]])
+        c0, c1 = np.linalg.lstsq(A, dist, rcond=None)[0]
+    else:
+        c1 = p.cadence_c1_m_per_hz
+        c0 = float(np.sum(dist - c1 * np.array([np.sum(x) for x in cad_f])) / np.sum(n))
+        notes.append("cadence: walks of one cadence, slope kept, intercept fitted")
+    a_ref = float(np.mean(np.concatenate([f.amplitude_mps2 for f in feats])))
+    d_ref = float(np.mean(np.concatenate([f.duration_s for f in feats])))
+    rel = np.array(
+        [np.sum((p.alpha * f.amplitude_mps2 / a_ref + p.beta * f.duration_s / d_ref) / 2 * p.mean_step_m) for f in feats]
+    )
+    k = float(np.dot(rel, dist - n * p.shoe_m) / np.dot(rel, rel))
+    if k <= 0:
+        notes.append("adaptive: walks shorter than their shoe lengths; alpha and beta kept")
+        k = 1.0
+    return dataclasses.replace(
+        p,
+        fixed_length_m=fixed,
+        weinberg_k=weinberg,
+        kim_k=kim,
+        cadence_c0_m=float(c0),
+        cadence_c1_m_per_hz=float(c1),
+        alpha=p.alpha * k,
+        beta=p.beta * k,
+        accel_ref_mps2=a_ref,
+        duration_ref_s=d_ref,
+        default_method=default_method or p.default_method,
+        fitted_on=tuple(names),
+        notes=tuple(notes),
+    )
