@@ -24,7 +24,7 @@ Estimators (``method`` names used in profiles, ``steps.csv`` and ``summary.json`
 ``cadence``
     ``L_i = c0 + c1 * f_i`` with ``f_i = 1 / d_i`` the step frequency, Hz.
 ``integrated``
-    The seed's algorithm 3: acceleration minus a low-passed gravity, integrated twice by cumulative
+    The seed's algorithm 3: acceleration minus its median (gravity), integrated twice by cumulative
     trapezoid; the path length of the resulting position.  It drifts without bound and is reported
     to show that.
 """
@@ -89,7 +89,7 @@ class StepLengthProfile:
     beta: float = 0.8
     accel_ref_mps2: float | None = None
     duration_ref_s: float | None = None
-    weinberg_k: float = 0.43
+    weinberg_k: float = 0.45
     kim_k: float = 0.55
     cadence_c0_m: float = 0.25
     cadence_c1_m_per_hz: float = 0.23
@@ -192,11 +192,18 @@ def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None,
     return p.cadence_c0_m + p.cadence_c1_m_per_hz / f.duration_s
 
 
-def integrated_distance(t_s, acc_mps2, *, gravity_cutoff_hz: float = 0.3):
-    """Distance by double integration of acceleration (the seed's algorithm 3); drifts.
+def integrated_distance(t_s, acc_mps2):
+    """Distance by double integration of acceleration (the seed's algorithm 3); it drifts.
 
-    Gravity is removed per axis by a zero-phase low-pass at ``gravity_cutoff_hz``; the remainder is
-    integrated twice (cumulative trapezoid, real time stamps) and the path length accumulated.
+    The recording's median specific force is taken as gravity and subtracted (a constant, as a naive
+    integrator does); the remainder is integrated twice by cumulative trapezoid on the real time
+    stamps, and the path length of the resulting position accumulated.  Any tilt change or sensor
+    bias leaks into the integral, which is why this estimator is reported only to show its drift.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+    acc_mps2 : array_like, shape (n, 3)
 
     Returns
     -------
@@ -204,18 +211,13 @@ def integrated_distance(t_s, acc_mps2, *, gravity_cutoff_hz: float = 0.3):
     cumulative_m : ndarray, shape (n,)
         Path length of the doubly integrated position since the first sample, m.
     """
-    from scipy import integrate, signal
+    from scipy import integrate
 
     t = np.asarray(t_s, float)
     a = np.asarray(acc_mps2, float)
-    if t.size < 8:
+    if t.size < 2:
         return t, np.zeros_like(t)
-    dt = np.diff(t)
-    rate = 1.0 / np.median(dt[dt > 0])
-    wn = min(gravity_cutoff_hz / (0.5 * rate), 0.99)
-    sos = signal.butter(2, wn, output="sos")
-    pad = min(3 * int(rate / gravity_cutoff_hz), len(t) - 1)
-    lin = a - signal.sosfiltfilt(sos, a, axis=0, padlen=pad)
+    lin = a - np.median(a, axis=0)
     v = integrate.cumulative_trapezoid(lin, t, axis=0, initial=0)
     x = integrate.cumulative_trapezoid(v, t, axis=0, initial=0)
     seg = np.linalg.norm(np.diff(x, axis=0), axis=1)

@@ -21,11 +21,13 @@ __all__ = ["read", "FORMATS"]
 #: Reader modules in the order they are tried (most specific first).
 _READERS = [
     "matlab_mobile",
+    "generic_csv",
 ]
 
 #: Human-readable list used in the unknown-format message.
 FORMATS = {
     "matlab_mobile": "MATLAB Mobile .mat (timetables) and its CSV exports",
+    "generic_csv": "generic CSV (a time column such as t_s and axis columns such as acc_x_mps2)",
 }
 
 

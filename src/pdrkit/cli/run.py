@@ -1,0 +1,65 @@
+"""``pdrkit run RECORDING --out DIR [--profile PROFILE.json] [--no-figures] [heading options]``."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="steps, distance, heading and track of one recording, written to a folder")
+    p.add_argument("recording", help="file, folder or zip (format detected)")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--profile", help="step-length profile from 'pdrkit calibrate'")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--method", choices=None, help="distance estimator reported as distance_m "
+                   "(fixed, adaptive, weinberg, kim, cadence); default: the profile's")
+    try:
+        from ._heading_args import add_heading_arguments
+    except ImportError:
+        pass
+    else:
+        add_heading_arguments(p)
+    p.set_defaults(func=main)
+
+
+def load_profile_arg(args):
+    import dataclasses
+
+    from ..step_length import METHODS, StepLengthProfile, load_profile
+    from ..errors import PdrkitError
+
+    profile = load_profile(args.profile) if getattr(args, "profile", None) else StepLengthProfile()
+    method = getattr(args, "method", None)
+    if method:
+        if method not in METHODS:
+            raise PdrkitError(f"--method must be one of {', '.join(METHODS)}; got {method!r}")
+        profile = dataclasses.replace(profile, default_method=method)
+    return profile
+
+
+def heading_options_from(args) -> dict:
+    try:
+        from ._heading_args import heading_options
+    except ImportError:
+        return {}
+    return heading_options(args)
+
+
+def main(args) -> int:
+    from ..io import read
+    from ..pipeline import run, write_outputs
+
+    profile = load_profile_arg(args)
+    rec = read(args.recording)
+    res = run(rec, profile=profile, heading_options=heading_options_from(args))
+    written = write_outputs(res, args.out, figures=not args.no_figures)
+    s = res.summary()
+    dist = s["distance_m"]
+    line = f"{rec.source}: {s['steps']} steps"
+    if dist is not None:
+        line += f", {dist:.2f} m ({s['distance_method']})"
+    if s["heading_reference"]:
+        line += f", heading {s['heading_reference']}"
+    print(line)
+    for item in s["skipped"]:
+        print(f"  skipped {item}")
+    print(f"  wrote {len(written)} files to {args.out}")
+    return 0

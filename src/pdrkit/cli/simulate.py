@@ -1,0 +1,22 @@
+"""``pdrkit simulate --duration S --rate HZ --out DIR [--seed N]``."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("simulate", help="write a simulated walking recording with exact truth")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
+    p.add_argument("--rate", type=float, default=100.0, help="sensor rate, Hz (default 100)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from ..simulate import simulate_walk, write_simulation
+
+    walk = simulate_walk(duration_s=args.duration, rate_hz=args.rate, seed=args.seed)
+    path = write_simulation(walk, args.out)
+    print(f"wrote {path} ({walk.t_s.size} samples at {args.rate:g} Hz, {walk.step_t_s.size} steps, "
+          f"{walk.distance_m:.1f} m) and {path.name}.truth.json")
+    return 0

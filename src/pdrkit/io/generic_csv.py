@@ -1,0 +1,220 @@
+"""Generic CSV: one file, a time column and named axis columns with units in the header.
+
+This is the format ``pdrkit simulate`` writes, and the way to bring any other logger's data in.
+
+Header rules (case-insensitive; ``_``, ``.``, ``-`` and spaces separate words)
+------------------------------------------------------------------------------
+* Time: ``t_s``, ``time_s``, ``time (s)``, ``timestamp_ms``, ``time_ms``, ``t_us``, ``t_ns``,
+  or a bare ``time``/``timestamp`` whose unit is inferred from its magnitude (epoch s, ms, us or
+  ns) or which holds ISO date-times.
+* Sensors: ``<sensor>_<axis>[_<unit>]`` or ``<sensor> <axis> (<unit>)``, sensor one of
+  ``acc``/``accel``/``accelerometer``/``acceleration`` (gravity-inclusive), ``gravity``,
+  ``linacc``/``linear_acceleration``/``user_acceleration`` (gravity removed), ``gyro``/``gyroscope``/
+  ``angular_velocity``, ``mag``/``magnetometer``/``magnetic_field``; axis x, y, z.  Units:
+  ``mps2``, ``m/s^2``, ``m/s2``, ``g`` (standard gravity); ``radps``, ``rad/s``, ``dps``, ``deg/s``;
+  ``uT``, ``nT``, ``mG``, ``G``.  Without a unit: m/s^2, rad/s, uT.
+* Orientation: ``azimuth``/``yaw``, ``pitch``, ``roll`` with ``_deg``/``_rad`` (default degrees);
+  azimuth clockwise from magnetic north.
+* GPS: ``lat``/``latitude``, ``lon``/``lng``/``longitude`` (degrees), ``alt``/``altitude`` (m),
+  ``speed`` (m/s), ``course``/``bearing`` (degrees clockwise from true north), ``accuracy``/``hacc``
+  (m).
+* Rows may leave a sensor's cells empty: each sensor keeps the rows where all its axes have values.
+  Axes are Android's; gravity-inclusive acceleration is +9.81 m/s^2 on z when the phone lies face up.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+from ..recording import Recording, build_recording
+
+NAME = "generic-csv"
+
+_SENSORS = {
+    "accelerometer": ("acc", "accel", "accelerometer", "acceleration", "totalacceleration", "total_acceleration"),
+    "gravity": ("gravity", "grav"),
+    "linear_acceleration": ("linacc", "linear_acceleration", "linearacceleration", "user_acceleration", "useracceleration", "lin_acc"),
+    "gyroscope": ("gyro", "gyroscope", "angular_velocity", "angularvelocity", "gyr"),
+    "magnetometer": ("mag", "magnetometer", "magnetic_field", "magneticfield"),
+}
+_SCALE = {
+    "accel": {"": 1.0, "mps2": 1.0, "m/s^2": 1.0, "m/s2": 1.0, "ms2": 1.0, "ms^-2": 1.0, "g": 9.80665},
+    "gyro": {"": 1.0, "radps": 1.0, "rad/s": 1.0, "dps": np.pi / 180, "deg/s": np.pi / 180, "degps": np.pi / 180, "°/s": np.pi / 180},
+    "mag": {"": 1.0, "ut": 1.0, "µt": 1.0, "nt": 1e-3, "mg": 0.1, "g": 100.0},
+}
+_KIND = {"accelerometer": "accel", "gravity": "accel", "linear_acceleration": "accel", "gyroscope": "gyro", "magnetometer": "mag"}
+_TIME_UNITS = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+
+
+def _norm(col: str) -> tuple[str, str]:
+    """Split a header cell into (words joined by '_', unit)."""
+    c = col.strip().strip('"').strip()
+    unit = ""
+    m = re.search(r"[\(\[]([^\)\]]*)[\)\]]\s*$", c)
+    if m:
+        unit = m.group(1).strip()
+        c = c[: m.start()]
+    words = [w for w in re.split(r"[\s_.\-]+", c.lower()) if w]
+    return "_".join(words), unit.lower()
+
+
+def _parse_header(columns) -> dict:
+    """Map header cells to roles: ('time', unit) / (stream, axis, unit) / ('gps', key)."""
+    roles = {}
+    for col in columns:
+        key, unit = _norm(col)
+        if not key:
+            continue
+        words = key.split("_")
+        if words[0] in ("t", "time", "timestamp", "ts") and len(words) <= 2:
+            u = unit or (words[1] if len(words) == 2 else "")
+            if u in _TIME_UNITS or u == "":
+                roles[col] = ("time", u)
+                continue
+        matched = False
+        for stream, names in _SENSORS.items():
+            for nm in sorted(names, key=len, reverse=True):
+                nw = nm.split("_")
+                if words[: len(nw)] == nw and len(words) > len(nw) and words[len(nw)] in ("x", "y", "z"):
+                    rest = words[len(nw) + 1 :]
+                    u = unit or "_".join(rest)
+                    roles[col] = (stream, words[len(nw)], u)
+                    matched = True
+                    break
+                joined = "".join(words)
+                if joined[:-1] == nm.replace("_", "") and joined[-1] in "xyz" and len(words) == 1:
+                    roles[col] = (stream, joined[-1], unit)
+                    matched = True
+                    break
+            if matched:
+                break
+        if matched:
+            continue
+        head = words[0]
+        u = unit or ("_".join(words[1:]) if len(words) > 1 else "")
+        if head in ("azimuth", "yaw", "pitch", "roll"):
+            roles[col] = ("orientation", {"yaw": "azimuth"}.get(head, head), u or "deg")
+        elif head in ("lat", "latitude"):
+            roles[col] = ("gps", "lat_deg")
+        elif head in ("lon", "lng", "long", "longitude"):
+            roles[col] = ("gps", "lon_deg")
+        elif head in ("alt", "altitude", "height"):
+            roles[col] = ("gps", "alt_m")
+        elif head == "speed":
+            roles[col] = ("gps", "speed_mps")
+        elif head in ("course", "bearing"):
+            roles[col] = ("gps", "course_deg")
+        elif head in ("accuracy", "hacc", "horizontal_accuracy", "horizontalaccuracy"):
+            roles[col] = ("gps", "accuracy_m")
+    return roles
+
+
+def _first_line(path: Path) -> str:
+    with open(path, "r", encoding="utf-8", errors="replace") as fh:
+        return fh.readline().lstrip("\ufeff")
+
+
+def sniff(path: Path) -> bool:
+    if not path.is_file() or path.suffix.lower() not in (".csv", ".txt", ".tsv"):
+        return False
+    line = _first_line(path)
+    sep = _separator(line)
+    roles = _parse_header(line.rstrip("\r\n").split(sep))
+    kinds = {r[0] for r in roles.values()}
+    return "time" in kinds and bool(kinds & set(_SENSORS))
+
+
+def _separator(line: str) -> str:
+    counts = {s: line.count(s) for s in (",", ";", "\t")}
+    return max(counts, key=counts.get)
+
+
+def read(path: Path) -> Recording:
+    import pandas as pd
+
+    sep = _separator(_first_line(path))
+    try:
+        df = pd.read_csv(path, sep=sep, engine="c", low_memory=False)
+    except Exception as e:
+        raise RecordingError(path, f"cannot parse CSV ({e})") from e
+    roles = _parse_header(df.columns)
+    tcols = [c for c, r in roles.items() if r[0] == "time"]
+    if not tcols:
+        raise RecordingError(path, "no time column (expected t_s, time_s, timestamp_ms, ...)")
+    tcol = tcols[0]
+    t, origin = _times(df[tcol], roles[tcol][1], path)
+    raw = {}
+    groups: dict[str, dict[str, tuple[str, str]]] = {}
+    for col, r in roles.items():
+        if r[0] in _SENSORS or r[0] == "orientation":
+            groups.setdefault(r[0], {})[r[1]] = (col, r[2])
+    for stream, axes in groups.items():
+        order = ("azimuth", "pitch", "roll") if stream == "orientation" else ("x", "y", "z")
+        missing = [a for a in order if a not in axes]
+        if missing:
+            raise RecordingError(path, f"{stream} lacks column(s) for {', '.join(missing)}")
+        vals = np.column_stack([pd.to_numeric(df[axes[a][0]], errors="coerce").to_numpy(float) for a in order])
+        units = {axes[a][1] for a in order}
+        if len(units) != 1:
+            raise RecordingError(path, f"{stream} columns have different units {sorted(units)}")
+        unit = units.pop()
+        if stream == "orientation":
+            if unit not in ("deg", "rad", "°"):
+                raise RecordingError(path, f"orientation unit {unit!r} not understood (use _deg or _rad)")
+            if unit != "rad":
+                vals = np.deg2rad(vals)
+        else:
+            table = _SCALE[_KIND[stream]]
+            if unit not in table:
+                raise RecordingError(path, f"{stream} unit {unit!r} not understood (expected one of {', '.join(k for k in table if k)})")
+            vals = vals * table[unit]
+        ok = np.all(np.isfinite(vals), axis=1) & np.isfinite(t)
+        raw[stream] = (t[ok], vals[ok])
+    if "accelerometer" not in raw and "linear_acceleration" in raw and "gravity" in raw:
+        _rebuild_total(raw)
+    gps = None
+    gcols = {r[1]: c for c, r in roles.items() if r[0] == "gps"}
+    if "lat_deg" in gcols and "lon_deg" in gcols:
+        g = {k: pd.to_numeric(df[c], errors="coerce").to_numpy(float) for k, c in gcols.items()}
+        ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]) & np.isfinite(t)
+        gps = {"t": t[ok], **{k: v[ok] for k, v in g.items()}}
+    if not raw:
+        raise RecordingError(path, "no sensor columns recognised (see pdrkit.io.generic_csv for the header rules)")
+    return build_recording(raw, gps=gps, source=str(path), format=NAME, clock_origin=origin,
+                           metadata={"orientation_reference": "magnetic"})
+
+
+def _rebuild_total(raw: dict) -> None:
+    tl, vl = raw["linear_acceleration"]
+    tg, vg = raw["gravity"]
+    g = np.column_stack([np.interp(tl, tg, vg[:, i]) for i in range(3)])
+    raw["accelerometer"] = (tl, vl + g)
+
+
+def _times(col, unit: str, path: Path):
+    import datetime as dt
+
+    import pandas as pd
+
+    x = pd.to_numeric(col, errors="coerce").to_numpy(float)
+    if np.isfinite(x).mean() < 0.5:
+        ts = pd.to_datetime(col, errors="coerce", utc=True, format="mixed")
+        if ts.isna().all():
+            raise RecordingError(path, f"time column {col.name!r} holds neither numbers nor date-times")
+        ns = ts.to_numpy(dtype="datetime64[ns]").astype("int64").astype(float)
+        ns[ts.isna().to_numpy()] = np.nan
+        return ns * 1e-9, dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
+    if unit:
+        scale = _TIME_UNITS[unit]
+    else:
+        big = np.nanmax(np.abs(x)) if np.isfinite(x).any() else 0.0
+        scale = 1e-9 if big > 1e17 else 1e-6 if big > 1e14 else 1e-3 if big > 1e11 else 1.0
+    t = x * scale
+    origin = None
+    if np.nanmin(t) > 1e8:  # epoch time
+        origin = dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
+    return t, origin

@@ -1,0 +1,236 @@
+"""The whole job on one recording: steps, step lengths, distance, heading, track, GPS comparison.
+
+:func:`run` computes (no files); :func:`write_outputs` writes the files of the CLI contract.
+Each stage does what the recording allows and records in ``skipped`` what it could not do and why.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PdrkitError
+from .recording import Recording
+from .step_length import METHODS, StepLengthProfile, integrated_distance, step_lengths
+from .steps import StepDetection, StepSettings, detect_steps
+
+__all__ = ["RunResult", "run", "write_outputs"]
+
+
+@dataclass
+class RunResult:
+    """Everything :func:`run` computed.  Arrays in SI units; headings in radians."""
+
+    recording: Recording
+    profile: StepLengthProfile
+    steps: StepDetection | None = None
+    lengths_m: dict = field(default_factory=dict)
+    integrated_t_s: np.ndarray | None = None
+    integrated_m: np.ndarray | None = None
+    heading: object | None = None
+    tracks: dict = field(default_factory=dict)
+    origin: dict | None = None
+    gps_comparison: dict | None = None
+    skipped: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def default_method(self) -> str:
+        return self.profile.default_method
+
+    @property
+    def step_count(self) -> int:
+        return 0 if self.steps is None else self.steps.count
+
+    def distance_by_method(self) -> dict:
+        out = {m: float(np.sum(v)) for m, v in self.lengths_m.items()}
+        out["integrated"] = float(self.integrated_m[-1]) if self.integrated_m is not None and self.integrated_m.size else None
+        return out
+
+    def summary(self) -> dict:
+        rec = self.recording
+        by = self.distance_by_method()
+        h = self.heading
+        out = {
+            "recording": rec.source,
+            "format": rec.format,
+            "steps": self.step_count,
+            "distance_m": by.get(self.default_method, 0.0) if self.steps is not None else None,
+            "distance_method": self.default_method,
+            "distance_by_method_m": by,
+            "duration_s": round(rec.duration_s, 3),
+            "step_frequency_hz": None if self.steps is None or not np.isfinite(self.steps.step_frequency_hz)
+            else round(float(self.steps.step_frequency_hz), 3),
+            "streams": [{"name": s["name"], "samples": s["samples"], "rate_hz": s["rate_hz"]} for s in rec.summary()["streams"]],
+            "gps_fixes": 0 if rec.gps is None else len(rec.gps),
+            "heading_reference": getattr(h, "reference", None),
+            "declination_deg": getattr(h, "declination_deg", None),
+            "profile": {"fitted_on": list(self.profile.fitted_on)} if self.profile.fitted_on else "defaults",
+            "skipped": list(self.skipped),
+            "notes": list(self.notes) + list(getattr(h, "notes", []) or []),
+        }
+        if self.origin:
+            out["origin"] = self.origin
+        if self.gps_comparison is not None:
+            out["gps_comparison"] = self.gps_comparison
+        out["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
+        return out
+
+
+def run(
+    rec: Recording,
+    *,
+    profile: StepLengthProfile | None = None,
+    heading_options: dict | None = None,
+    step_settings: StepSettings | None = None,
+) -> RunResult:
+    """Run the pipeline on a recording.
+
+    Parameters
+    ----------
+    rec : Recording
+    profile : StepLengthProfile, optional
+        Step-length parameters (``pdrkit calibrate``); documented defaults otherwise.
+    heading_options : dict, optional
+        Keyword arguments of :func:`pdrkit.heading.estimate_heading` (magnetometer calibration,
+        declination, location, noise).
+    step_settings : StepSettings, optional
+        Pedometer tuning.
+    """
+    res = RunResult(recording=rec, profile=profile or StepLengthProfile())
+    tick = time.perf_counter()
+    acc = rec.accelerometer
+    if acc is None:
+        res.skipped.append("steps: the recording has no gravity-inclusive accelerometer stream")
+        res.skipped.append("distance: needs steps")
+    elif len(acc) < 16:
+        res.skipped.append(f"steps: only {len(acc)} accelerometer samples")
+    else:
+        res.steps = detect_steps(acc.t_s, acc.values, settings=step_settings)
+        res.timings_s["steps"] = time.perf_counter() - tick
+        tick = time.perf_counter()
+        res.lengths_m = {m: step_lengths(res.steps, res.profile, method=m) for m in METHODS}
+        res.integrated_t_s, res.integrated_m = integrated_distance(acc.t_s, acc.values)
+        res.timings_s["distance"] = time.perf_counter() - tick
+    tick = time.perf_counter()
+    _heading_stage(res, heading_options or {})
+    res.timings_s["heading"] = time.perf_counter() - tick
+    tick = time.perf_counter()
+    _path_stage(res)
+    res.timings_s["path"] = time.perf_counter() - tick
+    return res
+
+
+def _heading_stage(res: RunResult, options: dict) -> None:
+    rec = res.recording
+    if rec.gyroscope is None and rec.magnetometer is None:
+        res.skipped.append("heading: the recording has neither gyroscope nor magnetometer")
+        return
+    try:
+        from .heading import estimate_heading
+    except ImportError:
+        res.skipped.append("heading: estimator not available in this build")
+        return
+    res.heading = estimate_heading(rec, **options)
+    res.skipped.extend(getattr(res.heading, "skipped", []) or [])
+
+
+def _path_stage(res: RunResult) -> None:
+    if res.steps is None or res.steps.count == 0:
+        res.skipped.append("track: no steps")
+        return
+    if res.heading is None:
+        res.skipped.append("track: no heading")
+        return
+    try:
+        from .path import build_tracks
+    except ImportError:
+        res.skipped.append("track: path module not available in this build")
+        return
+    build_tracks(res)
+
+
+def write_outputs(res: RunResult, out_dir, *, figures: bool = True) -> list[Path]:
+    """Write ``summary.json``, ``steps.csv``, ``heading.csv``, ``track.csv`` (and figures, exports).
+
+    Returns the paths written.
+    """
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PdrkitError(f"{out}: cannot create output folder ({e.strerror})") from e
+    written = []
+    written.append(_write_steps_csv(res, out / "steps.csv"))
+    if res.heading is not None:
+        p = out / "heading.csv"
+        res.heading.to_frame().to_csv(p, index=False, float_format="%.4f")
+        written.append(p)
+    try:
+        from .path import write_path_outputs
+    except ImportError:
+        write_path_outputs = None
+    if write_path_outputs is not None and res.tracks:
+        written.extend(write_path_outputs(res, out))
+    if figures:
+        written.extend(_figures(res, out))
+    p = out / "summary.json"
+    p.write_text(json.dumps(_jsonable(res.summary()), indent=2) + "\n")
+    written.append(p)
+    return written
+
+
+def _write_steps_csv(res: RunResult, path: Path) -> Path:
+    import pandas as pd
+
+    cols = {"t_s": [], "length_m": []}
+    if res.steps is not None and res.steps.count:
+        s = res.steps
+        cols = {
+            "t_s": s.t_s,
+            "length_m": res.lengths_m[res.default_method],
+            "heel_t_s": s.heel_t_s,
+            "toe_t_s": s.toe_t_s,
+            "duration_s": s.duration_s,
+            "amplitude_mps2": s.amplitude_mps2,
+        }
+        for m in METHODS:
+            cols[f"length_{m}_m"] = res.lengths_m[m]
+        if res.integrated_m is not None:
+            cum = np.interp(s.t_s, res.integrated_t_s, res.integrated_m)
+            cols["length_integrated_m"] = np.diff(np.concatenate([[0.0], cum]))
+        if res.heading is not None:
+            h = res.heading.at(s.t_s)
+            cols["heading_deg"] = np.mod(np.rad2deg(h), 360.0)
+    pd.DataFrame(cols).to_csv(path, index=False, float_format="%.4f")
+    return path
+
+
+def _figures(res: RunResult, out: Path) -> list[Path]:
+    written = []
+    try:
+        from .plots import figures_for
+    except ImportError:
+        return written
+    written.extend(figures_for(res, out))
+    return written
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return None if not np.isfinite(v) else round(v, 6)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
