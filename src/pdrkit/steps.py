@@ -73,7 +73,7 @@ class StepSettings:
     activity_threshold_mps2: float = 0.15
     activity_window_s: float = 1.0
     max_gap_factor: float = 2.5
-    min_sequence: int = 4
+    min_sequence: int = 5
     max_interval_cv: float = 0.35
     reference_neighbours: int = 8
     edge_prominence: float = 0.2

@@ -105,12 +105,14 @@ def _load_mat(path: Path) -> dict:
         head = fh.read(128)
     if not head.startswith(_MAT_MAGIC):
         raise RecordingError(path, "not a MATLAB v5 .mat file (header does not start with 'MATLAB 5.0 MAT-file')")
-    import matio
     import pandas as pd
 
     try:
         with warnings.catch_warnings():
+            # mat-io warns about pandas options and MATLAB date formats it ignores; not the user's concern.
             warnings.simplefilter("ignore")
+            import matio
+
             data = matio.load_from_mat(str(path))
     except Exception as e:
         raise RecordingError(path, f"cannot decode the .mat file, it may be truncated or damaged ({type(e).__name__}: {e})") from e

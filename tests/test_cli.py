@@ -1,0 +1,111 @@
+"""The command-line contract: exit codes, one-line errors, the files `run` writes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from conftest import corpus_path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def pdrkit(*args, cwd=None):
+    env = dict(os.environ)
+    src = str(REPO / "src")
+    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return subprocess.run([sys.executable, "-m", "pdrkit", *map(str, args)], capture_output=True, text=True,
+                          env=env, cwd=cwd, timeout=300)
+
+
+def test_version_is_fast_and_light():
+    t = time.perf_counter()
+    r = pdrkit("--version")
+    elapsed = time.perf_counter() - t
+    assert r.returncode == 0 and r.stdout.startswith("pdrkit ")
+    # Not a timing assertion on the product (see benchmarks/); a guard that --version imports nothing heavy:
+    code = ("import sys, pdrkit.cli as c; p = c.build_parser(); "
+            "print(any(m in sys.modules for m in ('scipy', 'pandas', 'matplotlib')))")
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == "False", out.stderr
+    assert elapsed < 5
+
+
+@pytest.mark.parametrize("content,name", [(b"", "empty.mat"), (b"garbage\n", "x.mat"), (b"a,b\n1,2\n", "x.csv")])
+def test_bad_input_one_line_exit_2(tmp_path, content, name):
+    p = tmp_path / name
+    p.write_bytes(content)
+    r = pdrkit("run", p, "--out", tmp_path / "out")
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and name in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_missing_file_exit_2(tmp_path):
+    r = pdrkit("info", tmp_path / "nope.mat")
+    assert r.returncode == 2 and "no such file" in r.stderr
+
+
+def test_run_without_accelerometer_says_what_it_skipped(tmp_path):
+    r = pdrkit("run", corpus_path("seed/rotate.mat"), "--out", tmp_path, "--no-figures")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["steps"] == 0 and any(x.startswith("steps:") for x in s["skipped"])
+
+
+def test_run_writes_contract_files(tmp_path):
+    r = pdrkit("run", corpus_path("seed/capstonewalk2_22steps.mat"), "--out", tmp_path, "--no-figures")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("steps", "distance_m", "distance_by_method_m", "duration_s", "streams", "heading_reference", "skipped"):
+        assert key in s
+    assert s["steps"] == 22
+    assert set(s["distance_by_method_m"]) >= {"fixed", "adaptive", "integrated"}
+    steps = pd.read_csv(tmp_path / "steps.csv")
+    assert list(steps.columns[:2]) == ["t_s", "length_m"] and len(steps) == 22
+    assert steps["length_m"].sum() == pytest.approx(s["distance_m"], rel=1e-4)
+
+
+def test_calibrate_then_run_with_profile(tmp_path):
+    a = corpus_path("seed/capstonewalk_12steps_8.2m.mat")
+    b = corpus_path("seed/capstonewalk2_22steps.mat")
+    r = pdrkit("calibrate", a, b, "--out", tmp_path / "p.json")
+    assert r.returncode == 0, r.stderr
+    prof = json.loads((tmp_path / "p.json").read_text())
+    assert prof["schema"] == "pdrkit-profile/1" and len(prof["fitted_on"]) == 2
+    r = pdrkit("run", corpus_path("seed/uni47steps_run2.mat"), "--out", tmp_path / "o", "--profile", tmp_path / "p.json",
+               "--no-figures")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert abs(s["distance_m"] - 37.48) / 37.48 <= 0.05  # the issue's leave-one-out bound
+
+
+def test_calibrate_with_distance_flag_count_mismatch(tmp_path):
+    a = corpus_path("seed/capstonewalk_12steps_8.2m.mat")
+    r = pdrkit("calibrate", a, "--distance", "1", "2", "--out", tmp_path / "p.json")
+    assert r.returncode == 2 and "one value per recording" in r.stderr
+
+
+def test_simulate_and_info(tmp_path):
+    r = pdrkit("simulate", "--duration", "30", "--rate", "50", "--out", tmp_path, "--seed", "3")
+    assert r.returncode == 0, r.stderr
+    truth = json.loads((tmp_path / "walk.csv.truth.json").read_text())
+    assert truth["steps"] > 20
+    r = pdrkit("info", tmp_path / "walk.csv", "--json")
+    info = json.loads(r.stdout)
+    rates = {s["name"]: s["rate_hz"] for s in info["streams"]}
+    assert rates["accelerometer"] == pytest.approx(50.0)
+
+
+def test_demo(tmp_path):
+    r = pdrkit("demo", "--out", tmp_path / "d", "--no-figures")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "d" / "report" / "summary.json").exists()
+    assert "Results" in r.stdout

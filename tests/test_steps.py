@@ -1,0 +1,92 @@
+"""Pedometer: exact counts on recordings with known truth, properties on synthetic walks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import corpus_path, truth
+
+import pdrkit
+from pdrkit.errors import PdrkitError
+from pdrkit.simulate import simulate_walk
+from pdrkit.steps import detect_steps
+
+SEED_WALKS = ["seed/capstonewalk_12steps_8.2m.mat", "seed/capstonewalk2_22steps.mat", "seed/uni47steps_run2.mat"]
+TCLACK_MAT_WALKS = [
+    "matlab-mobile/tclack88-pedometer/100_hand_sensorlog_20230316_135619.mat",
+    "matlab-mobile/tclack88-pedometer/100step_sensorlog_20230302_100113.mat",
+    "matlab-mobile/tclack88-pedometer/100steps_pausesensorlog_20230316_120210.mat",
+    "matlab-mobile/tclack88-pedometer/80_hand_sensorlog_20230316_135835.mat",
+    "matlab-mobile/tclack88-pedometer/80_pocket_sensorlog_20230316_135205.mat",
+]
+
+
+def count(rel):
+    acc = pdrkit.read(corpus_path(rel)).accelerometer
+    return detect_steps(acc.t_s, acc.values).count
+
+
+@pytest.mark.parametrize("rel", SEED_WALKS)
+def test_seed_walks_exact(rel):
+    assert count(rel) == truth(rel)["steps"]
+
+
+@pytest.mark.parametrize("rel", TCLACK_MAT_WALKS)
+def test_tclack_walks_within_3_percent(rel):
+    # 3 %: the issue's bound; the truth is the walker's own count from the file name.
+    n_true = truth(rel)["steps"]
+    assert abs(count(rel) - n_true) <= 0.03 * n_true
+
+
+def test_still_phone_at_most_two_steps():
+    assert count("matlab-mobile/tclack88-pedometer/Background_sensorlog_20230307_110521.mat") <= 2
+
+
+@pytest.mark.parametrize("rel", ["matlab-mobile/tclack88-pedometer/50_hand_slow.csv",
+                                 "matlab-mobile/tclack88-pedometer/60_pocket_slow.csv"])
+def test_slow_walks_csv_within_5_percent(rel):
+    n_true = truth(rel)["steps"]
+    assert abs(count(rel) - n_true) <= 0.05 * n_true
+
+
+def test_zero_steps_on_synthetic_still_phone():
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 60, 0.01)
+    acc = np.array([0.1, 0.2, 9.8]) + 0.03 * rng.standard_normal((t.size, 3))
+    assert detect_steps(t, acc).count == 0
+
+
+@pytest.mark.parametrize("rate", [13.0, 50.0, 143.0])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_synthetic_walk_counts(rate, seed):
+    # At most one step off over ~150 steps, at 13 to 143 Hz, with a pause mid-walk.
+    w = simulate_walk(duration_s=90, rate_hz=rate, seed=seed, cadence_hz=1.6 + 0.2 * seed)
+    d = detect_steps(w.t_s, w.acc_mps2)
+    assert abs(d.count - w.step_t_s.size) <= 1
+    # Detected toe strikes lie within a tenth of a step period of the true ones.
+    near = np.min(np.abs(d.t_s[:, None] - w.step_t_s[None, :]), axis=1)
+    assert np.median(near) < 0.1 / w.settings.cadence_hz
+
+
+def test_rate_invariance_on_jittered_timestamps():
+    # The same walk resampled with timing jitter gives the same count: rates come from time stamps.
+    w = simulate_walk(duration_s=60, rate_hz=100, seed=4)
+    rng = np.random.default_rng(0)
+    keep = np.sort(rng.choice(w.t_s.size, size=w.t_s.size // 2, replace=False))
+    d_full = detect_steps(w.t_s, w.acc_mps2)
+    d_half = detect_steps(w.t_s[keep], w.acc_mps2[keep])
+    assert abs(d_full.count - d_half.count) <= 1
+
+
+def test_heel_strike_precedes_toe_strike():
+    w = simulate_walk(duration_s=40, rate_hz=50, seed=5)
+    d = detect_steps(w.t_s, w.acc_mps2)
+    assert np.all(d.heel_t_s < d.toe_t_s)
+    assert np.all(d.duration_s > 0)
+
+
+def test_bad_shapes_name_the_parameter():
+    with pytest.raises(PdrkitError, match="acc_mps2"):
+        detect_steps(np.arange(10.0), np.zeros((10, 2)))
+    with pytest.raises(PdrkitError, match="t_s"):
+        detect_steps(np.zeros((10, 2)), np.zeros((10, 3)))
