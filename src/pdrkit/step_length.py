@@ -23,6 +23,11 @@ Estimators (``method`` names used in profiles, ``steps.csv`` and ``summary.json`
     magnitude.
 ``cadence``
     ``L_i = c0 + c1 * f_i`` with ``f_i = 1 / d_i`` the step frequency, Hz.
+``pendulum``
+    The inverted-pendulum model (Zhao et al. 2017, the seed's reference 6):
+    ``L_i = K * 2 * sqrt(2 l h_i - h_i^2)`` with ``l`` the leg length and ``h_i`` the vertical
+    excursion of the body during the step, from double integration of the vertical acceleration
+    over the step (see :func:`pendulum_heights`).
 ``integrated``
     The seed's algorithm 3: acceleration minus its median (gravity), integrated twice by cumulative
     trapezoid; the path length of the resulting position.  It drifts without bound and is reported
@@ -46,13 +51,14 @@ __all__ = [
     "StepLengthProfile",
     "step_features",
     "step_lengths",
+    "pendulum_heights",
     "integrated_distance",
     "fit_profile",
     "load_profile",
 ]
 
 #: Per-step methods; ``integrated`` is computed separately from the raw acceleration.
-METHODS = ("fixed", "adaptive", "weinberg", "kim", "cadence")
+METHODS = ("fixed", "adaptive", "weinberg", "kim", "cadence", "pendulum")
 
 
 @dataclass(frozen=True)
@@ -76,6 +82,11 @@ class StepLengthProfile:
         ``kim`` gain, m / (m/s^2)^(1/3).
     cadence_c0_m, cadence_c1_m_per_hz : float
         ``cadence`` intercept (m) and slope (m per Hz).
+    pendulum_k : float
+        ``pendulum`` gain (dimensionless; 1 is the bare geometric model).
+    leg_length_m : float
+        ``pendulum`` leg length ``l``, m.  Only ``K * sqrt(l)`` is identifiable from distances (the
+        vertical excursion is small against the leg), so a calibration fits ``K`` and keeps ``l``.
     default_method : str
         The estimator ``distance_m`` and ``length_m`` report.
     fitted_on : tuple of str
@@ -93,6 +104,8 @@ class StepLengthProfile:
     kim_k: float = 0.55
     cadence_c0_m: float = 0.25
     cadence_c1_m_per_hz: float = 0.23
+    pendulum_k: float = 1.0
+    leg_length_m: float = 0.90
     default_method: str = "weinberg"
     fitted_on: tuple = field(default_factory=tuple)
     notes: tuple = field(default_factory=tuple)
@@ -100,7 +113,7 @@ class StepLengthProfile:
     def __post_init__(self):
         if self.default_method not in METHODS:
             raise PdrkitError(f"'default_method' must be one of {', '.join(METHODS)}; got {self.default_method!r}")
-        for name in ("fixed_length_m", "mean_step_m"):
+        for name in ("fixed_length_m", "mean_step_m", "leg_length_m"):
             v = getattr(self, name)
             if not (np.isfinite(v) and 0 < v < 3):
                 raise PdrkitError(f"'{name}' must be a step length in metres (0, 3); got {v!r}")
@@ -189,7 +202,45 @@ def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None,
         return p.weinberg_k * f.amplitude_mps2 ** 0.25
     if m == "kim":
         return p.kim_k * f.mean_abs_mps2 ** (1 / 3)
+    if m == "pendulum":
+        return p.pendulum_k * _pendulum_chord(pendulum_heights(steps), p.leg_length_m)
     return p.cadence_c0_m + p.cadence_c1_m_per_hz / f.duration_s
+
+
+def pendulum_heights(steps: StepDetection) -> np.ndarray:
+    """Vertical excursion of the body during each step, m, shape (n_steps,).
+
+    The band-passed acceleration magnitude (``steps.signal_mps2``; for a phone carried on the body
+    the magnitude minus gravity is the vertical acceleration to first order) is integrated twice
+    over each step, from the previous toe strike to this one (at most ``duration_s``), with the mean
+    acceleration and the mean velocity of the step removed (a step starts and ends at the same
+    height and speed); ``h`` is the range of the resulting displacement.
+    """
+    n = steps.count
+    if n == 0:
+        return np.zeros(0)
+    x = np.asarray(steps.signal_mps2, float)
+    dt = 1.0 / steps.rate_hz
+    width = np.maximum(np.round(steps.duration_s * steps.rate_hz).astype(int), 2)
+    end = np.asarray(steps.toe_idx, int)
+    start = np.maximum(end - width, 0)
+    length = end - start + 1
+    k = np.arange(int(length.max()))
+    mask = k[None, :] < length[:, None]
+    idx = np.minimum(start[:, None] + k[None, :], x.size - 1)
+    a = np.where(mask, x[idx], 0.0)
+    cnt = length[:, None].astype(float)
+    a = np.where(mask, a - a.sum(axis=1, keepdims=True) / cnt, 0.0)
+    v = np.cumsum(a, axis=1) * dt
+    v = np.where(mask, v - np.where(mask, v, 0.0).sum(axis=1, keepdims=True) / cnt, 0.0)
+    z = np.cumsum(v, axis=1) * dt
+    return np.where(mask, z, -np.inf).max(axis=1) - np.where(mask, z, np.inf).min(axis=1)
+
+
+def _pendulum_chord(h_m: np.ndarray, leg_m: float) -> np.ndarray:
+    """``2 sqrt(2 l h - h^2)``: the chord an inverted pendulum of length ``l`` sweeps rising ``h``."""
+    h = np.clip(h_m, 0.0, leg_m)
+    return 2.0 * np.sqrt(2.0 * leg_m * h - h * h)
 
 
 def integrated_distance(t_s, acc_mps2):
@@ -248,7 +299,8 @@ def fit_profile(
     total distances:
 
     * ``fixed``: ``L = sum(n_w D_w) / sum(n_w^2)``.
-    * ``weinberg``, ``kim``: one gain each, the same way.
+    * ``weinberg``, ``kim``, ``pendulum``: one gain each, the same way (``pendulum`` keeps the
+      leg length).
     * ``cadence``: intercept and slope when the walks' cadences differ by at least 5 %, otherwise
       the slope is kept and the intercept fitted.
     * ``adaptive``: the references ``a_ref`` and ``d_ref`` become the calibration walks' mean
@@ -276,6 +328,7 @@ def fit_profile(
     fixed = gain(n)
     weinberg = gain([np.sum(f.amplitude_mps2 ** 0.25) for f in feats])
     kim = gain([np.sum(f.mean_abs_mps2 ** (1 / 3)) for f in feats])
+    pendulum = gain([np.sum(_pendulum_chord(pendulum_heights(w), p.leg_length_m)) for w, _ in walks])
     cad_f = [1.0 / f.duration_s for f in feats]
     mean_f = np.array([np.mean(x) for x in cad_f])
     if len(walks) >= 2 and mean_f.max() / mean_f.min() >= 1.05:
@@ -299,6 +352,7 @@ def fit_profile(
         fixed_length_m=fixed,
         weinberg_k=weinberg,
         kim_k=kim,
+        pendulum_k=pendulum,
         cadence_c0_m=float(c0),
         cadence_c1_m_per_hz=float(c1),
         alpha=p.alpha * k,

@@ -1,0 +1,59 @@
+"""``pdrkit evaluate CORPUS_DIR --out DIR [--jobs N]`` and ``pdrkit evaluate --seed-tables``."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="run and score every recording with a .truth.json below a folder",
+        description="Run the pipeline on every recording below CORPUS_DIR that has a <name>.truth.json "
+        "sidecar and write DIR/results.csv (one row per recording), DIR/summary.md (medians and worst "
+        "cases by source and placement) and DIR/step_length_cv.{csv,md} (leave-one-source-out "
+        "cross-validation of the step-length models). With --seed-tables, regenerate the seed report's "
+        "Tables 1-3 in docs/accuracy.md instead.",
+    )
+    p.add_argument("corpus", nargs="?", metavar="CORPUS_DIR", help="folder searched for *.truth.json")
+    p.add_argument("--out", help="output folder (created)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default 2)")
+    p.add_argument("--profile", help="step-length profile from 'pdrkit calibrate' (default: built-in defaults)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--seed-tables", action="store_true",
+                   help="regenerate the seed tables (CORPUS_DIR defaults to ../shared/data) into --docs")
+    p.add_argument("--docs", help="with --seed-tables: markdown file to update (default docs/accuracy.md)")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    import shlex
+    import sys
+    import time
+
+    from ..errors import PdrkitError
+
+    if args.seed_tables:
+        from .. import seedtables
+
+        tables = seedtables.compute(args.corpus or seedtables.default_corpus())
+        path = seedtables.update_docs(args.docs or seedtables.default_docs(), tables)
+        print(f"wrote the seed tables into {path}")
+        return 0
+    if not args.corpus or not args.out:
+        raise PdrkitError("give CORPUS_DIR and --out DIR (or --seed-tables)")
+    from .. import evaluation
+    from ..step_length import StepLengthProfile, load_profile
+
+    jobs = evaluation.default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        raise PdrkitError(f"--jobs must be at least 1; got {jobs}")
+    profile = load_profile(args.profile) if args.profile else StepLengthProfile()
+    tick = time.perf_counter()
+    evals = evaluation.evaluate_corpus(args.corpus, jobs=jobs, profile=profile, progress=not args.no_progress)
+    command = "pdrkit evaluate " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else ""
+    csv, md = evaluation.write_results(evals, args.out, command=command)
+    walks = [e.walk for e in evals if e.walk is not None]
+    cv_paths = evaluation.write_cv(evaluation.cross_validate_step_length(walks), args.out)
+    n_ok = sum(e.row["status"] == "ok" for e in evals)
+    print(f"{n_ok} of {len(evals)} recordings evaluated in {time.perf_counter() - tick:.0f} s; "
+          f"wrote {csv}, {md}, {cv_paths[1]}")
+    return 0

@@ -1,0 +1,915 @@
+"""Evaluation: run the pipeline over every recording of a corpus that has a truth sidecar, and score it.
+
+A corpus is a folder tree in which a recording ``<name>`` (a file or a folder) has a
+``<name>.truth.json`` beside it (schema ``pdr-truth/1``, see the corpus README).  For each one,
+:func:`evaluate_recording` reads it, runs :func:`pdrkit.pipeline.run` and computes every metric its
+truth allows; :func:`evaluate_corpus` does that for the whole tree in worker processes, and
+:func:`write_results` writes ``results.csv`` (one row per recording) and ``summary.md``.
+
+Metrics (definitions in ``docs/accuracy.md``; position metrics come from :mod:`pdrkit.metrics`):
+
+* steps: detected minus true count, and as a percentage of the true count; likewise for the phone's
+  own step counters when the recording carries them (``Recording.reference``);
+* distance per estimator: estimate minus truth, percent.  The true distance is the sidecar's
+  ``distance_m`` (whole recording) or, for waypoint walks, the sum of the straight segments between
+  consecutive waypoints on one floor, against the steps taken within those segments;
+* turns: turns found in the fused heading matched in order to ``turns_deg`` (positive clockwise);
+* GPS (where the truth's reference is the phone's GPS): per-leg heading error against GPS course,
+  and the track's position error at the fixes;
+* waypoints/landmarks: position error (mean, RMSE, 75th percentile, max) as is and after the best
+  rigid 2-D alignment, drift (final error / path length), RoNIN ATE.  The track starts at the first
+  waypoint's time and position.  Waypoints in a local map frame that is not north-aligned
+  (``x_m``/``y_m``) have no as-is error: only the aligned metrics are defined.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PdrkitError
+
+__all__ = [
+    "TRUTH_SUFFIX",
+    "CorpusEntry",
+    "Waypoints",
+    "DistanceWalk",
+    "Evaluation",
+    "find_recordings",
+    "truth_waypoints",
+    "utm_to_geodetic",
+    "evaluate_recording",
+    "evaluate_corpus",
+    "results_frame",
+    "summary_markdown",
+    "write_results",
+    "cross_validate_step_length",
+    "cv_markdown",
+]
+
+TRUTH_SUFFIX = ".truth.json"
+NAN = float("nan")
+
+#: Placement names of the corpus mapped to the groups the summary uses.
+PLACEMENT_GROUPS = {"inhand": "hand", "frontpocket": "pocket", "backpocket": "pocket", "": "-"}
+
+#: Columns every ``results.csv`` has, in this order (more columns follow: one per phone step counter).
+BASE_COLUMNS = [
+    "path", "source", "format", "placement", "activity", "reference", "status", "error",
+    "duration_s", "elapsed_s", "heading_reference", "skipped",
+    "steps_true", "steps_est", "steps_error", "steps_error_pct",
+    "distance_true_m", "distance_ref", "distance_steps",
+]
+
+
+def _method_names() -> tuple:
+    from .step_length import METHODS
+
+    return tuple(METHODS) + ("integrated",)
+
+
+def _distance_columns() -> list:
+    cols = []
+    for m in _method_names():
+        cols += [f"dist_{m}_m", f"dist_{m}_error_pct"]
+    return cols
+
+
+TURN_COLUMNS = [
+    "turns_true", "turns_est", "turns_matched", "turns_missed", "turns_extra",
+    "turn_mean_abs_error_deg", "turn_max_abs_error_deg", "turn_errors_deg",
+]
+GPS_COLUMNS = [
+    "gps_fixes", "gps_median_accuracy_m", "gps_legs", "gps_leg_mean_abs_error_deg", "gps_leg_max_abs_error_deg",
+    "gps_leg_bias_deg", "gps_leg_debiased_mean_abs_error_deg", "gps_leg_debiased_max_abs_error_deg",
+    "gps_distance_m", "gps_distance_error_pct", "gps_pos_rmse_m", "gps_pos_p75_m",
+    "gps_aligned_rmse_m", "gps_aligned_p75_m",
+]
+POSITION_COLUMNS = [
+    "wp_frame", "wp_n", "wp_n_outside", "wp_floors",
+    "pos_mean_m", "pos_rmse_m", "pos_p75_m", "pos_max_m",
+    "aligned_mean_m", "aligned_rmse_m", "aligned_p75_m", "aligned_max_m", "alignment_rotation_deg",
+    "final_error_m", "drift_pct", "aligned_final_error_m", "aligned_drift_pct", "path_length_m", "ate_m",
+]
+TAIL_COLUMNS = ["notes"]
+
+
+def columns() -> list:
+    """The fixed columns of ``results.csv``, in order."""
+    return BASE_COLUMNS + _distance_columns() + TURN_COLUMNS + GPS_COLUMNS + POSITION_COLUMNS + TAIL_COLUMNS
+
+
+# --------------------------------------------------------------------------------------------------
+# Finding recordings and reading truth
+
+
+@dataclass(frozen=True)
+class CorpusEntry:
+    """A recording with a truth sidecar.
+
+    ``rel`` is the recording's path relative to the corpus folder (``/``-separated) and ``source``
+    its top folder (``seed``, ``oxford-step``...).
+    """
+
+    recording: Path
+    truth_path: Path
+    rel: str
+    source: str
+
+
+def find_recordings(corpus_dir) -> list[CorpusEntry]:
+    """Every ``<name>.truth.json`` below ``corpus_dir`` and the recording ``<name>`` beside it.
+
+    Entries are sorted by relative path.  A sidecar whose recording is missing is still listed (its
+    evaluation reports the missing file).
+    """
+    root = Path(corpus_dir)
+    if not root.is_dir():
+        raise PdrkitError(f"{root}: corpus folder not found")
+    out = []
+    for tp in sorted(root.rglob("*" + TRUTH_SUFFIX)):
+        rec = tp.with_name(tp.name[: -len(TRUTH_SUFFIX)])
+        rel = rec.relative_to(root).as_posix()
+        out.append(CorpusEntry(rec, tp, rel, rel.split("/")[0] if "/" in rel else "."))
+    return out
+
+
+def load_truth(path) -> dict:
+    """Read a truth sidecar (any schema errors become :class:`PdrkitError` naming the file)."""
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError as e:
+        raise PdrkitError(f"{p}: truth sidecar not found") from e
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise PdrkitError(f"{p}: truth sidecar is not valid JSON ({e})") from e
+    if not isinstance(d, dict):
+        raise PdrkitError(f"{p}: truth sidecar must be a JSON object")
+    return d
+
+
+@dataclass(frozen=True)
+class Waypoints:
+    """Reference positions of a walk in local metres.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n,)
+        Times, seconds since the recording's first sample.
+    en_m : ndarray, shape (n, 2)
+        Positions relative to the first waypoint, metres: (east, north) when ``north_aligned``,
+        otherwise the axes of the truth's own map frame.
+    floor : ndarray, shape (n,)
+        Floor numbers (nan when not given).
+    frame : str
+        ``"geodetic"`` (lat/lon), ``"utm"`` or ``"map"`` (x_m/y_m, not north-aligned).
+    """
+
+    t_s: np.ndarray
+    en_m: np.ndarray
+    floor: np.ndarray
+    frame: str
+
+    @property
+    def north_aligned(self) -> bool:
+        return self.frame != "map"
+
+    def __len__(self) -> int:
+        return int(self.t_s.size)
+
+
+def utm_to_geodetic(east_m, north_m, zone: str):
+    """UTM grid coordinates to WGS-84 latitude/longitude, degrees.
+
+    Krüger's series to third order in the third flattening (sub-millimetre within a zone).
+
+    Parameters
+    ----------
+    east_m, north_m : array_like, shape (n,)
+        UTM easting and northing, metres (false easting 500 km; false northing 10,000 km south).
+    zone : str
+        Zone number and hemisphere letter, e.g. ``"32N"`` (``N``/``S``, or a latitude band letter:
+        ``N`` and later are north).
+    """
+    z = str(zone).strip().upper()
+    num = "".join(ch for ch in z if ch.isdigit())
+    letter = z[len(num):] or "N"
+    if not num or not (1 <= int(num) <= 60):
+        raise PdrkitError(f"'utm_zone' must look like '32N'; got {zone!r}")
+    south = letter == "S" if letter in ("N", "S") else letter < "N"
+    a, f, k0 = 6378137.0, 1 / 298.257223563, 0.9996
+    n = f / (2 - f)
+    A = a / (1 + n) * (1 + n**2 / 4 + n**4 / 64)
+    beta = (n / 2 - 2 * n**2 / 3 + 37 * n**3 / 96, n**2 / 48 + n**3 / 15, 17 * n**3 / 480)
+    delta = (2 * n - 2 * n**2 / 3 - 2 * n**3, 7 * n**2 / 3 - 8 * n**3 / 5, 56 * n**3 / 15)
+    xi = (np.asarray(north_m, float) - (10_000_000.0 if south else 0.0)) / (k0 * A)
+    eta = (np.asarray(east_m, float) - 500_000.0) / (k0 * A)
+    xp, ep = xi.copy(), eta.copy()
+    for j, b in enumerate(beta, start=1):
+        xp -= b * np.sin(2 * j * xi) * np.cosh(2 * j * eta)
+        ep -= b * np.cos(2 * j * xi) * np.sinh(2 * j * eta)
+    chi = np.arcsin(np.sin(xp) / np.cosh(ep))
+    lat = chi.copy()
+    for j, d in enumerate(delta, start=1):
+        lat += d * np.sin(2 * j * chi)
+    lon0 = np.radians(int(num) * 6 - 183)
+    lon = lon0 + np.arctan2(np.sinh(ep), np.cos(xp))
+    return np.degrees(lat), np.degrees(lon)
+
+
+def truth_waypoints(truth: dict) -> Waypoints | None:
+    """The truth's ``waypoints`` in local metres about the first one, or None when it has none.
+
+    Every waypoint must carry the same kind of position; lat/lon is preferred when present (an
+    IPIN 2019 truth has both lat/lon and its author's x/y).  Waypoints without ``t_s`` are dropped.
+    """
+    from . import geo
+
+    wps = [w for w in truth.get("waypoints") or [] if isinstance(w, dict) and w.get("t_s") is not None]
+    if not wps:
+        return None
+    t = np.array([float(w["t_s"]) for w in wps])
+    floor = np.array([float(w["floor"]) if w.get("floor") is not None else np.nan for w in wps])
+
+    def have(*keys):
+        return all(all(w.get(k) is not None for k in keys) for w in wps)
+
+    if have("lat", "lon"):
+        lat = np.array([float(w["lat"]) for w in wps])
+        lon = np.array([float(w["lon"]) for w in wps])
+        e, n, _ = geo.geodetic2local(lat, lon, None, lat[0], lon[0], 0.0)
+        frame = "geodetic"
+    elif have("utm_east_m", "utm_north_m", "utm_zone"):
+        zones = {str(w["utm_zone"]) for w in wps}
+        if len(zones) != 1:
+            raise PdrkitError(f"waypoints span several UTM zones {sorted(zones)}")
+        lat, lon = utm_to_geodetic([w["utm_east_m"] for w in wps], [w["utm_north_m"] for w in wps], zones.pop())
+        e, n, _ = geo.geodetic2local(lat, lon, None, lat[0], lon[0], 0.0)
+        frame = "utm"
+    elif have("x_m", "y_m"):
+        x = np.array([float(w["x_m"]) for w in wps])
+        y = np.array([float(w["y_m"]) for w in wps])
+        e, n = x - x[0], y - y[0]
+        frame = "map"
+    else:
+        raise PdrkitError("waypoints mix position kinds (lat/lon, utm_*, x_m/y_m) or lack positions")
+    order = np.argsort(t, kind="stable")
+    return Waypoints(t[order], np.column_stack([e, n])[order], floor[order], frame)
+
+
+# --------------------------------------------------------------------------------------------------
+# One recording
+
+
+@dataclass(frozen=True)
+class DistanceWalk:
+    """A walk of known distance for step-length cross-validation.
+
+    ``steps`` holds only the steps the distance covers (all of them for a sidecar ``distance_m``;
+    those inside same-floor waypoint segments otherwise).
+    """
+
+    name: str
+    source: str
+    placement: str
+    steps: object
+    distance_m: float
+    reference: str
+
+
+@dataclass
+class Evaluation:
+    """What :func:`evaluate_recording` returns: the ``results.csv`` row and, when the truth gives a
+    distance, the walk for step-length cross-validation."""
+
+    row: dict
+    walk: DistanceWalk | None = None
+
+
+def _pct(est, true):
+    if est is None or true is None or not np.isfinite(est) or not np.isfinite(true) or true == 0:
+        return NAN
+    return 100.0 * (float(est) - float(true)) / float(true)
+
+
+def _select_steps(steps, mask):
+    """A StepDetection holding only the steps where ``mask`` is True (signals kept)."""
+    m = np.asarray(mask, bool)
+    per_step = ("t_s", "toe_t_s", "heel_t_s", "duration_s", "peak_mps2", "amplitude_mps2", "toe_idx", "heel_idx")
+    return dataclasses.replace(steps, **{k: getattr(steps, k)[m] for k in per_step})
+
+
+def _heading_series(res):
+    """(t_s, heading_rad, reference) of the pipeline's fused heading, or None."""
+    h = res.heading
+    if h is None:
+        return None
+    t = getattr(h, "t_s", None)
+    rad = None
+    for name in ("fused_rad", "heading_rad"):
+        if getattr(h, name, None) is not None:
+            rad = getattr(h, name)
+            break
+    if t is None or rad is None:
+        frame = h.to_frame()
+        t, rad = frame["t_s"].to_numpy(float), np.radians(frame["fused_deg"].to_numpy(float))
+    t, rad = np.asarray(t, float), np.asarray(rad, float)
+    ok = np.isfinite(t) & np.isfinite(rad)
+    if np.count_nonzero(ok) < 2:
+        return None
+    return t[ok], rad[ok], getattr(h, "reference", None)
+
+
+def _step_counters(rec) -> dict:
+    """The phone's own step counts in ``rec.reference``: name -> steps counted over the recording."""
+    out = {}
+    for key, val in (rec.reference or {}).items():
+        cols = getattr(val, "columns", None)
+        if cols is None or "steps" not in cols or len(val) == 0:
+            continue
+        s = np.asarray(val["steps"], float)
+        s = s[np.isfinite(s)]
+        if s.size:
+            out[str(key)] = float(s[-1] - s[0]) if s.size > 1 and np.all(np.diff(s) >= 0) and s[0] > 0 else float(s[-1])
+    return out
+
+
+def _segments(wp: Waypoints):
+    """Waypoint segments usable for distance: consecutive pairs on one floor (or unknown floors)."""
+    if len(wp) < 2:
+        return np.zeros((0, 2), int)
+    i = np.arange(len(wp) - 1)
+    f0, f1 = wp.floor[:-1], wp.floor[1:]
+    same = ~(np.isfinite(f0) & np.isfinite(f1) & (f0 != f1))
+    forward = np.diff(wp.t_s) > 0
+    keep = same & forward
+    return np.column_stack([i[keep], i[keep] + 1])
+
+
+def _distance_block(row, res, truth, wp, notes):
+    """Distance truth and per-method estimates; returns (steps used, true distance, reference)."""
+    steps = res.steps
+    if steps is None:
+        return None
+    methods = _method_names()
+    if truth.get("distance_m") is not None:
+        d_true = float(truth["distance_m"])
+        used = steps
+        est = {m: float(np.sum(res.lengths_m[m])) for m in methods if m in res.lengths_m}
+        if res.integrated_m is not None and res.integrated_m.size:
+            est["integrated"] = float(res.integrated_m[-1])
+        ref = "truth"
+    elif wp is not None and len(wp) >= 2:
+        seg = _segments(wp)
+        if seg.size == 0:
+            notes.append("distance: no same-floor waypoint segment")
+            return None
+        t0, t1 = wp.t_s[seg[:, 0]], wp.t_s[seg[:, 1]]
+        d_true = float(np.sum(np.hypot(*(wp.en_m[seg[:, 1]] - wp.en_m[seg[:, 0]]).T)))
+        inside = np.zeros(steps.count, bool)
+        for a, b in zip(t0, t1):  # a handful of segments
+            inside |= (steps.t_s > a) & (steps.t_s <= b)
+        used = _select_steps(steps, inside)
+        est = {m: float(np.sum(res.lengths_m[m][inside])) for m in methods if m in res.lengths_m}
+        if res.integrated_m is not None and res.integrated_m.size:
+            cum = np.interp(np.r_[t0, t1], res.integrated_t_s, res.integrated_m)
+            est["integrated"] = float(np.sum(cum[len(t0):] - cum[: len(t0)]))
+        ref = "waypoints"
+        if len(seg) < len(wp) - 1:
+            notes.append(f"distance: {len(wp) - 1 - len(seg)} waypoint segment(s) change floor, left out")
+    else:
+        return None
+    if d_true <= 0:
+        notes.append("distance: true distance is 0")
+        return None
+    row["distance_true_m"] = d_true
+    row["distance_ref"] = ref
+    row["distance_steps"] = used.count
+    for m, v in est.items():
+        row[f"dist_{m}_m"] = v
+        row[f"dist_{m}_error_pct"] = _pct(v, d_true)
+    return used, d_true, ref
+
+
+def _build_track(res, heading, *, t0_s, origin_en_m):
+    """Dead-reckon the default estimator's steps after ``t0_s`` from ``origin_en_m``."""
+    from .path import track_from_heading
+
+    ht, h, _ = heading
+    steps = res.steps
+    keep = steps.t_s > t0_s
+    lengths = res.lengths_m[res.default_method][keep]
+    return track_from_heading(steps.t_s[keep], lengths, ht, h, t0_s=t0_s, origin_en_m=origin_en_m,
+                              sampling="interval_mean")
+
+
+def _turn_block(row, heading, truth):
+    from . import metrics
+
+    ht, h, _ = heading
+    turns = metrics.turns_from_heading(ht, h)
+    te = metrics.turn_errors(turns.angle_deg, [float(x) for x in truth["turns_deg"]])
+    row.update(
+        turns_true=te["n_truth"], turns_est=te["n_est"], turns_matched=te["n_matched"],
+        turns_missed=te["n_missed"], turns_extra=te["n_extra"],
+        turn_mean_abs_error_deg=te["mean_abs_deg"], turn_max_abs_error_deg=te["max_abs_deg"],
+        turn_errors_deg=";".join(f"{x:+.1f}" for x in te["errors_deg"]),
+    )
+
+
+def _gps_block(row, res, heading, notes):
+    from . import geo, metrics
+
+    rec = res.recording
+    gps = rec.gps
+    row["gps_fixes"] = len(gps)
+    if heading is not None:
+        ht, h, ref = heading
+        legs = metrics.leg_heading_errors(ht, h, gps)
+        row.update(gps_legs=legs["n_legs"], gps_leg_bias_deg=legs["bias_deg"],
+                   gps_leg_debiased_mean_abs_error_deg=legs["debiased_mean_abs_deg"],
+                   gps_leg_debiased_max_abs_error_deg=legs["debiased_max_abs_deg"])
+        if ref == "true":
+            row.update(gps_leg_mean_abs_error_deg=legs["mean_abs_deg"], gps_leg_max_abs_error_deg=legs["max_abs_deg"])
+        else:
+            notes.append(f"gps legs: heading is {ref}, not true: only the debiased leg errors are meaningful")
+    if res.steps is None or res.steps.count == 0 or heading is None:
+        return
+    t0 = float(res.steps.t_s[0] - res.steps.duration_s[0])
+    g_t, g_e, g_n, _ = geo.gps_local(gps)
+    origin = (float(np.interp(t0, g_t, g_e)), float(np.interp(t0, g_t, g_n)))
+    track = _build_track(res, heading, t0_s=t0, origin_en_m=origin)
+    cmp = metrics.compare_with_gps(track, gps)
+    row.update(gps_median_accuracy_m=cmp["gps_median_accuracy_m"], gps_distance_m=cmp["gps_distance_m"],
+               gps_distance_error_pct=cmp["distance_error_pct"], gps_aligned_rmse_m=cmp["aligned_rmse_m"],
+               gps_aligned_p75_m=cmp["aligned_p75_m"])
+    if heading[2] == "true":
+        row.update(gps_pos_rmse_m=cmp["rmse_m"], gps_pos_p75_m=cmp["p75_m"])
+
+
+def _position_block(row, res, heading, wp: Waypoints, notes):
+    from . import metrics
+
+    row["wp_frame"] = wp.frame
+    row["wp_n"] = len(wp)
+    floors = wp.floor[np.isfinite(wp.floor)]
+    row["wp_floors"] = int(np.unique(floors).size) if floors.size else NAN
+    if res.steps is None or res.steps.count == 0 or heading is None:
+        notes.append("position: needs steps and a heading")
+        return
+    track = _build_track(res, heading, t0_s=float(wp.t_s[0]), origin_en_m=wp.en_m[0])
+    if len(track) < 2:
+        notes.append("position: no steps after the first waypoint")
+        return
+    cmp = metrics.compare_with_track(track, wp.t_s, wp.en_m, outside="hold")
+    absolute = wp.north_aligned and heading[2] in ("true", "magnetic")
+    row.update(
+        wp_n_outside=cmp["n_outside"],
+        aligned_mean_m=cmp["aligned_mean_m"], aligned_rmse_m=cmp["aligned_rmse_m"],
+        aligned_p75_m=cmp["aligned_p75_m"], aligned_max_m=cmp["aligned_max_m"],
+        alignment_rotation_deg=cmp["alignment_rotation_deg"], path_length_m=cmp["path_length_m"],
+        ate_m=cmp["ate_m"],
+    )
+    est = track.position_at(wp.t_s)
+    _, _, aligned = metrics.rigid_align_2d(est, wp.en_m)
+    final_aligned = float(np.hypot(*(aligned[-1] - wp.en_m[-1])))
+    row["aligned_final_error_m"] = final_aligned
+    row["aligned_drift_pct"] = 100.0 * final_aligned / cmp["path_length_m"] if cmp["path_length_m"] > 0 else NAN
+    if absolute:
+        row.update(pos_mean_m=cmp["mean_m"], pos_rmse_m=cmp["rmse_m"], pos_p75_m=cmp["p75_m"], pos_max_m=cmp["max_m"],
+                   final_error_m=cmp["final_error_m"], drift_pct=cmp["drift_pct"])
+        if heading[2] == "magnetic":
+            notes.append("position: heading is magnetic (no declination), as-is errors include it")
+    elif not wp.north_aligned:
+        notes.append("position: map frame not north-aligned, as-is error undefined (aligned only)")
+    else:
+        notes.append(f"position: heading is {heading[2]}, as-is error undefined (aligned only)")
+
+
+def evaluate_recording(path, truth: dict | None = None, *, source: str = "", rel: str | None = None,
+                       profile=None, heading_options: dict | None = None) -> Evaluation:
+    """Run the pipeline on one recording and score it against its truth.
+
+    Never raises for a bad recording: a read or pipeline failure gives a row with ``status``
+    ``"error"`` and the message in ``error``; a metric that cannot be computed leaves its columns
+    empty and says why in ``notes``.
+
+    Parameters
+    ----------
+    path : path-like
+        The recording (file or folder).
+    truth : dict, optional
+        The parsed sidecar; default ``<path>.truth.json``.
+    source, rel : str
+        Group name and relative path reported in the row.
+    profile : StepLengthProfile, optional
+    heading_options : dict, optional
+        Passed to :func:`pdrkit.pipeline.run`.
+    """
+    from .io import read
+    from .pipeline import run
+
+    tick = time.perf_counter()
+    p = Path(path)
+    row: dict = {c: NAN for c in columns()}
+    row.update(path=rel or str(p), source=source, status="ok", error="", notes="")
+    notes: list[str] = []
+    walk = None
+    try:
+        if truth is None:
+            truth = load_truth(p.with_name(p.name + TRUTH_SUFFIX))
+        row.update(format=truth.get("format", ""), placement=truth.get("placement") or "",
+                   activity=truth.get("activity") or "", reference=truth.get("reference") or "")
+        rec = read(p)
+        row["format"] = rec.format or row["format"]
+        row["duration_s"] = rec.duration_s
+        res = run(rec, profile=profile, heading_options=heading_options)
+    except Exception as e:  # noqa: BLE001 - a failed recording is a row, never the end of the run
+        row["status"] = "error"
+        row["error"] = _error_text(e)
+        row["elapsed_s"] = time.perf_counter() - tick
+        return Evaluation(row)
+    row["skipped"] = "; ".join(res.skipped)
+    heading = None
+    try:
+        heading = _heading_series(res)
+    except Exception as e:  # noqa: BLE001
+        notes.append(f"heading: {_error_text(e)}")
+    if heading is not None:
+        row["heading_reference"] = heading[2] or ""
+
+    def block(name, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as e:  # noqa: BLE001 - one metric failing leaves the others
+            notes.append(f"{name}: {_error_text(e)}")
+            return None
+
+    if truth.get("steps") is not None:
+        n_true = int(truth["steps"])
+        row.update(steps_true=n_true, steps_est=res.step_count, steps_error=res.step_count - n_true,
+                   steps_error_pct=_pct(res.step_count, n_true) if n_true > 0 else NAN)
+        for key, n in _step_counters(rec).items():
+            row[f"steps_{key}"] = n
+            row[f"steps_{key}_error_pct"] = _pct(n, n_true) if n_true > 0 else NAN
+    wp = block("waypoints", truth_waypoints, truth)
+    dist = block("distance", _distance_block, row, res, truth, wp, notes)
+    if dist is not None:
+        walk = DistanceWalk(row["path"], source, row["placement"], dist[0], dist[1], dist[2])
+    if truth.get("turns_deg") and heading is not None:
+        block("turns", _turn_block, row, heading, truth)
+    if "gps" in str(truth.get("reference", "")) and rec.gps is not None and len(rec.gps) >= 2:
+        block("gps", _gps_block, row, res, heading, notes)
+    if wp is not None and len(wp) >= 2:
+        block("position", _position_block, row, res, heading, wp, notes)
+    row["notes"] = "; ".join(notes)
+    row["elapsed_s"] = time.perf_counter() - tick
+    return Evaluation(row, walk)
+
+
+def _error_text(e: BaseException) -> str:
+    from .errors import PdrkitError as _P
+
+    text = str(e).replace("\n", " ").strip()
+    return text if isinstance(e, _P) else f"{type(e).__name__}: {text}"
+
+
+# --------------------------------------------------------------------------------------------------
+# The corpus
+
+
+def _evaluate_entry(args):
+    entry, profile, heading_options = args
+    try:
+        truth = load_truth(entry.truth_path)
+    except Exception as e:  # noqa: BLE001
+        row = {c: NAN for c in columns()}
+        row.update(path=entry.rel, source=entry.source, status="error", error=_error_text(e), notes="")
+        return Evaluation(row)
+    return evaluate_recording(entry.recording, truth, source=entry.source, rel=entry.rel, profile=profile,
+                              heading_options=heading_options)
+
+
+def _size(p: Path) -> int:
+    if p.is_file():
+        return p.stat().st_size
+    if p.is_dir():
+        return sum(x.stat().st_size for x in p.rglob("*") if x.is_file())
+    return 0
+
+
+def evaluate_corpus(corpus_dir, *, jobs: int = 2, profile=None, heading_options: dict | None = None,
+                    progress: bool = True) -> list[Evaluation]:
+    """Evaluate every recording with a truth sidecar below ``corpus_dir``.
+
+    Parameters
+    ----------
+    corpus_dir : path-like
+    jobs : int
+        Worker processes (1: in this process).
+    profile : StepLengthProfile, optional
+    heading_options : dict, optional
+    progress : bool
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    list of Evaluation
+        In the order of :func:`find_recordings`.
+    """
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise PdrkitError(f"'jobs' must be a positive integer; got {jobs!r}")
+    entries = find_recordings(corpus_dir)
+    if not entries:
+        raise PdrkitError(f"{corpus_dir}: no recording with a {TRUTH_SUFFIX} sidecar below this folder")
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(entries), file=sys.stderr, disable=not progress, unit="rec", desc="evaluate",
+               dynamic_ncols=True)
+    results: dict[int, Evaluation] = {}
+    # Largest first, so the long recordings do not end up last on one worker.
+    order = sorted(range(len(entries)), key=lambda i: -_size(entries[i].recording))
+    try:
+        if jobs == 1:
+            for i in order:
+                bar.set_postfix_str(entries[i].rel[-40:], refresh=False)
+                results[i] = _evaluate_entry((entries[i], profile, heading_options))
+                bar.update()
+        else:
+            _run_pool(entries, order, jobs, profile, heading_options, results, bar)
+    finally:
+        bar.close()
+    return [results[i] for i in range(len(entries))]
+
+
+def _run_pool(entries, order, jobs, profile, heading_options, results, bar):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        futures = {pool.submit(_evaluate_entry, (entries[i], profile, heading_options)): i for i in order}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            try:
+                results[i] = fut.result()
+            except BrokenProcessPool as e:
+                results[i] = _crash_row(entries[i], f"worker process died ({e})")
+            except Exception as e:  # noqa: BLE001
+                results[i] = _crash_row(entries[i], _error_text(e))
+            bar.set_postfix_str(entries[i].rel[-40:], refresh=False)
+            bar.update()
+
+
+def _crash_row(entry, message):
+    row = {c: NAN for c in columns()}
+    row.update(path=entry.rel, source=entry.source, status="error", error=message, notes="")
+    return Evaluation(row)
+
+
+def results_frame(evaluations):
+    """The rows as a pandas DataFrame with the :func:`columns` first, then any extra columns."""
+    import pandas as pd
+
+    rows = [e.row if isinstance(e, Evaluation) else e for e in evaluations]
+    base = columns()
+    extra = sorted({k for r in rows for k in r} - set(base))
+    # Phone step counters go right after the pedometer's columns.
+    cols = base[: base.index("distance_true_m")] + extra + base[base.index("distance_true_m"):]
+    return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def write_results(evaluations, out_dir, *, command: str = "") -> tuple[Path, Path]:
+    """Write ``results.csv`` and ``summary.md`` into ``out_dir``; returns their paths."""
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PdrkitError(f"{out}: cannot create output folder ({e.strerror})") from e
+    df = results_frame(evaluations)
+    csv = out / "results.csv"
+    df.to_csv(csv, index=False, float_format="%.4f")
+    md = out / "summary.md"
+    md.write_text(summary_markdown(df, command=command))
+    return csv, md
+
+
+# --------------------------------------------------------------------------------------------------
+# Summary
+
+
+def _fmt(x, spec=".1f"):
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def _med_worst(series, *, absolute=True):
+    import pandas as pd
+
+    s = pd.to_numeric(series, errors="coerce").dropna()
+    if absolute:
+        s = s.abs()
+    if s.empty:
+        return "-"
+    return f"{_fmt(float(s.median()))} / {_fmt(float(s.max()))} ({s.size})"
+
+
+def summary_markdown(df, *, command: str = "") -> str:
+    """Markdown summary of a results table: medians and worst cases by source and placement."""
+    import pandas as pd
+
+    from .step_length import StepLengthProfile
+
+    df = df.copy()
+    default = StepLengthProfile().default_method
+    df["group_placement"] = df["placement"].fillna("").astype(str).map(lambda p: PLACEMENT_GROUPS.get(p, p))
+    ok = df[df["status"] == "ok"]
+    lines = ["# pdrkit evaluation summary", ""]
+    if command:
+        lines += [f"Command: `{command}`", ""]
+    lines += [
+        f"{len(df)} recordings with truth, {len(ok)} evaluated, {len(df) - len(ok)} failed. "
+        f"Cells are **median / worst (n)** of absolute errors; distance is the default estimator "
+        f"(`{default}`). Positions are metres; landmark columns are the 75th percentile of the "
+        "horizontal error at the waypoints, as is and after the best rigid 2-D alignment.",
+        "",
+        "| source | placement | n | steps err % | distance err % | turn err deg | GPS leg heading err deg "
+        "| landmark p75 m | aligned p75 m | drift % |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def line(name, place, g):
+        leg = g["gps_leg_mean_abs_error_deg"].where(g["gps_leg_mean_abs_error_deg"].notna(),
+                                                     g["gps_leg_debiased_mean_abs_error_deg"])
+        return (f"| {name} | {place} | {len(g)} | {_med_worst(g['steps_error_pct'])} | "
+                f"{_med_worst(g[f'dist_{default}_error_pct'])} | {_med_worst(g['turn_mean_abs_error_deg'])} | "
+                f"{_med_worst(leg)} | {_med_worst(g['pos_p75_m'])} | {_med_worst(g['aligned_p75_m'])} | "
+                f"{_med_worst(g['drift_pct'].where(g['drift_pct'].notna(), g['aligned_drift_pct']))} |")
+
+    for (src, place), g in ok.groupby(["source", "group_placement"], sort=True):
+        lines.append(line(src, place, g))
+    lines.append(line("**all**", "", ok))
+    lines.append("")
+    # Distance by estimator.
+    dist = ok[ok["distance_true_m"].notna()]
+    if len(dist):
+        methods = _method_names()
+        lines += ["## Distance error by estimator (default profile)", "",
+                  "Median / worst absolute error, percent (n recordings). `truth`: the sidecar's distance; "
+                  "`waypoints`: straight segments between consecutive waypoints on one floor.", "",
+                  "| source | reference | " + " | ".join(methods) + " |",
+                  "|---|---|" + "---|" * len(methods)]
+        for (src, ref), g in dist.groupby(["source", "distance_ref"], sort=True):
+            lines.append(f"| {src} | {ref} | " + " | ".join(_med_worst(g[f'dist_{m}_error_pct']) for m in methods) + " |")
+        lines.append("| **all** | | " + " | ".join(_med_worst(dist[f'dist_{m}_error_pct']) for m in methods) + " |")
+        lines.append("")
+    counters = [c[len("steps_"):-len("_error_pct")] for c in df.columns
+                if c.startswith("steps_") and c.endswith("_error_pct") and c != "steps_error_pct"]
+    if counters:
+        lines += ["## Step counts: pdrkit against the phone's own counters", "",
+                  "Signed error, percent of the true count.", "",
+                  "| recording | true | pdrkit | " + " | ".join(counters) + " |",
+                  "|---|---|---|" + "---|" * len(counters)]
+        have = ok[ok[[f"steps_{c}_error_pct" for c in counters]].notna().any(axis=1)]
+        for _, r in have.iterrows():
+            cells = [f"{_fmt(r[f'steps_{c}'], '.0f')} ({_fmt(r[f'steps_{c}_error_pct'], '+.1f')})" for c in counters]
+            lines.append(f"| {r['path']} | {_fmt(r['steps_true'], '.0f')} | {_fmt(r['steps_est'], '.0f')} "
+                         f"({_fmt(r['steps_error_pct'], '+.1f')}) | " + " | ".join(cells) + " |")
+        lines.append("")
+    worst = ok[ok["steps_error_pct"].notna()].copy()
+    if len(worst):
+        worst["abs"] = worst["steps_error_pct"].abs()
+        lines += ["## Worst step counts", "", "| recording | true | detected | error % |", "|---|---|---|---|"]
+        for _, r in worst.sort_values("abs", ascending=False).head(8).iterrows():
+            lines.append(f"| {r['path']} | {_fmt(r['steps_true'], '.0f')} | {_fmt(r['steps_est'], '.0f')} | "
+                         f"{_fmt(r['steps_error_pct'], '+.1f')} |")
+        lines.append("")
+    failed = df[df["status"] != "ok"]
+    if len(failed):
+        lines += ["## Failed recordings", "", "| recording | error |", "|---|---|"]
+        for _, r in failed.iterrows():
+            lines.append(f"| {r['path']} | {str(r['error']).replace('|', '/')} |")
+        lines.append("")
+    elapsed = pd.to_numeric(df["elapsed_s"], errors="coerce")
+    lines.append(f"Time per recording: median {_fmt(float(elapsed.median()), '.2f')} s, "
+                 f"max {_fmt(float(elapsed.max()), '.2f')} s.")
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------------
+# Step-length cross-validation
+
+
+def cross_validate_step_length(walks, *, methods=None) -> list[dict]:
+    """Leave-one-source-out and leave-one-walk-out cross-validation of the step-length models.
+
+    For every walk and method, the distance is predicted (a) by the default profile, (b) by a
+    profile fitted (:func:`pdrkit.step_length.fit_profile`) on all walks of **other** sources, and
+    (c) by a profile fitted on all **other walks** (same source included).
+
+    Parameters
+    ----------
+    walks : list of DistanceWalk
+    methods : sequence of str, optional
+        Default :data:`pdrkit.step_length.METHODS`.
+
+    Returns
+    -------
+    list of dict
+        One per (walk, method, scheme): ``walk``, ``source``, ``reference``, ``method``, ``scheme``
+        (``default``, ``loso``, ``loo``), ``n_train``, ``steps``, ``true_m``, ``est_m``, ``error_pct``.
+    """
+    from .step_length import METHODS, StepLengthProfile, fit_profile, step_lengths
+
+    methods = tuple(methods or METHODS)
+    walks = [w for w in walks if w.steps is not None and w.steps.count >= 2]
+    out = []
+    default = StepLengthProfile()
+    profiles: dict = {}
+
+    def fitted(train_idx):
+        key = tuple(train_idx)
+        if key not in profiles:
+            train = [walks[j] for j in train_idx]
+            profiles[key] = fit_profile([(w.steps, w.distance_m) for w in train], names=tuple(w.name for w in train))
+        return profiles[key]
+
+    for i, w in enumerate(walks):
+        schemes = [("default", default, 0)]
+        loso = [j for j, v in enumerate(walks) if v.source != w.source]
+        if loso:
+            schemes.append(("loso", fitted(loso), len(loso)))
+        loo = [j for j in range(len(walks)) if j != i]
+        if loo:
+            schemes.append(("loo", fitted(loo), len(loo)))
+        for scheme, prof, n_train in schemes:
+            for m in methods:
+                est = float(np.sum(step_lengths(w.steps, prof, method=m)))
+                out.append(dict(walk=w.name, source=w.source, reference=w.reference, method=m, scheme=scheme,
+                                n_train=n_train, steps=w.steps.count, true_m=w.distance_m, est_m=est,
+                                error_pct=_pct(est, w.distance_m)))
+    return out
+
+
+def cv_markdown(cv_rows) -> str:
+    """Markdown tables of :func:`cross_validate_step_length` results."""
+    import pandas as pd
+
+    if not cv_rows:
+        return "No walk with a known distance: no step-length cross-validation.\n"
+    df = pd.DataFrame(cv_rows)
+    df["abs"] = df["error_pct"].abs()
+    methods = list(dict.fromkeys(df["method"]))
+    n_walks = df["walk"].nunique()
+    lines = [
+        "## Step length: cross-validation",
+        "",
+        f"{n_walks} walks with a known distance from {df['source'].nunique()} sources "
+        f"({', '.join(f'{s}: {g.walk.nunique()}' for s, g in df.groupby('source'))}). "
+        "Cells: median / worst absolute distance error, percent. `default`: the default profile; "
+        "`loso`: fitted on the walks of all other sources; `loo`: fitted on all other walks.",
+        "",
+        "| scheme | " + " | ".join(methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    for scheme in ("default", "loso", "loo"):
+        g = df[df["scheme"] == scheme]
+        if g.empty:
+            continue
+        cells = []
+        for m in methods:
+            a = g[g["method"] == m]["abs"]
+            cells.append(f"{a.median():.1f} / {a.max():.1f}" if len(a) else "-")
+        lines.append(f"| {scheme} | " + " | ".join(cells) + " |")
+    lines += ["", "Leave-one-source-out, median absolute error by held-out source, percent (walks):", "",
+              "| held-out source | walks | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+    loso = df[df["scheme"] == "loso"]
+    for src, g in loso.groupby("source"):
+        cells = [f"{g[g['method'] == m]['abs'].median():.1f}" for m in methods]
+        lines.append(f"| {src} | {g['walk'].nunique()} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def write_cv(cv_rows, out_dir) -> list[Path]:
+    """Write ``step_length_cv.csv`` and ``step_length_cv.md``."""
+    import pandas as pd
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    p1, p2 = out / "step_length_cv.csv", out / "step_length_cv.md"
+    pd.DataFrame(cv_rows).to_csv(p1, index=False, float_format="%.4f")
+    p2.write_text(cv_markdown(cv_rows))
+    return [p1, p2]
+
+
+def default_jobs() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
