@@ -1,0 +1,200 @@
+"""Track exports: CSV, GeoJSON (RFC 7946) and GPX 1.1, written with the standard library only.
+
+GeoJSON and GPX need geodetic coordinates: tracks (local east/north metres) are converted about the
+origin ``(lat0, lon0, alt0)`` they were computed in, normally the first GPS fix.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from .errors import PdrkitError
+from .path import Track
+
+__all__ = ["write_track_csv", "write_geojson", "write_gpx", "GPX_NS"]
+
+GPX_NS = "http://www.topografix.com/GPX/1/1"
+_LATLON_DECIMALS = 8  # 1e-8 degree is about 1 mm: finer than any track here
+
+
+def _check_track(track, name: str = "track") -> Track:
+    if not isinstance(track, Track):
+        raise PdrkitError(f"'{name}' must be a Track, got {type(track).__name__}")
+    return track
+
+
+def _tracks(tracks) -> dict[str, Track]:
+    if isinstance(tracks, Track):
+        return {"track": tracks}
+    if not isinstance(tracks, Mapping) or not tracks:
+        raise PdrkitError("'tracks' must be a Track or a non-empty mapping of name to Track")
+    return {str(k): _check_track(v, f"tracks[{k!r}]") for k, v in tracks.items()}
+
+
+def _latlon(track: Track, lat0, lon0, alt0):
+    from .geo import local2geodetic
+
+    lat, lon, _ = local2geodetic(track.east_m, track.north_m, None, lat0, lon0, alt0)
+    return lat, (lon + 180.0) % 360.0 - 180.0
+
+
+def write_track_csv(path, track: Track, lat=None, lon=None) -> Path:
+    """Write ``t_s, east_m, north_m`` (and ``lat, lon`` when given) to a CSV file.
+
+    Parameters
+    ----------
+    path : str or Path
+    track : Track
+    lat, lon : array_like, shape (n,), or None
+        Geodetic position of each row, degrees (both or neither); see
+        :func:`pdrkit.geo.local2geodetic`.
+
+    Returns
+    -------
+    Path
+    """
+    track = _check_track(track)
+    if (lat is None) != (lon is None):
+        raise PdrkitError("write_track_csv: give both 'lat' and 'lon' or neither")
+    geo = lat is not None
+    if geo:
+        lat = np.asarray(lat, dtype=float).reshape(-1)
+        lon = np.asarray(lon, dtype=float).reshape(-1)
+        if lat.size != len(track) or lon.size != len(track):
+            raise PdrkitError(
+                f"'lat' and 'lon' must have one value per track row ({len(track)}); got {lat.size} and {lon.size}"
+            )
+    cols = [track.t_s, track.east_m, track.north_m]
+    fmt = ["%.3f", "%.3f", "%.3f"]
+    header = "t_s,east_m,north_m"
+    if geo:
+        cols += [lat, lon]
+        fmt += [f"%.{_LATLON_DECIMALS}f"] * 2
+        header += ",lat,lon"
+    path = Path(path)
+    with path.open("w", encoding="utf-8", newline="") as f:
+        np.savetxt(f, np.column_stack(cols), fmt=fmt, delimiter=",", header=header, comments="")
+    return path
+
+
+def write_geojson(path, tracks, lat0: float, lon0: float, alt0: float | None = 0.0) -> Path:
+    """Write tracks as a GeoJSON FeatureCollection, one LineString Feature per track.
+
+    Coordinates are ``[longitude, latitude]`` in WGS-84 degrees (RFC 7946 order; no ``crs`` member).
+    Each Feature's properties hold ``name``, ``points``, ``path_length_m``, ``t_start_s``,
+    ``t_end_s`` and the per-point times ``t_s``.  A one-row track becomes a Point.
+
+    Parameters
+    ----------
+    path : str or Path
+    tracks : Track or mapping of str to Track
+        Local east/north tracks about the origin.
+    lat0, lon0 : float
+        Origin, degrees (normally the first GPS fix).
+    alt0 : float or None
+        Origin height, metres.
+
+    Returns
+    -------
+    Path
+    """
+    tracks = _tracks(tracks)
+    features = []
+    for name, tr in tracks.items():
+        lat, lon = _latlon(tr, lat0, lon0, alt0)
+        coords = [[round(float(a), _LATLON_DECIMALS), round(float(b), _LATLON_DECIMALS)] for a, b in zip(lon, lat)]
+        geometry = {"type": "LineString", "coordinates": coords} if len(coords) > 1 else {
+            "type": "Point", "coordinates": coords[0]}
+        features.append(
+            {
+                "type": "Feature",
+                "geometry": geometry,
+                "properties": {
+                    "name": name,
+                    "points": len(tr),
+                    "path_length_m": round(tr.path_length_m, 3),
+                    "t_start_s": round(float(tr.t_s[0]), 3),
+                    "t_end_s": round(float(tr.t_s[-1]), 3),
+                    "t_s": [round(float(x), 3) for x in tr.t_s],
+                },
+            }
+        )
+    doc = {"type": "FeatureCollection", "features": features}
+    path = Path(path)
+    path.write_text(json.dumps(doc, allow_nan=False), encoding="utf-8")
+    return path
+
+
+def _iso(start_time: _dt.datetime, t_s: float) -> str:
+    t = start_time + _dt.timedelta(seconds=float(t_s))
+    if t.tzinfo is not None:
+        t = t.astimezone(_dt.timezone.utc)
+        return t.strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    return t.strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3]
+
+
+def write_gpx(
+    path,
+    tracks,
+    lat0: float,
+    lon0: float,
+    alt0: float | None = 0.0,
+    *,
+    start_time: _dt.datetime | None = None,
+    creator: str = "pdrkit",
+) -> Path:
+    """Write tracks as GPX 1.1: one ``<trk>`` (with ``<name>``) and ``<trkseg>`` per track.
+
+    Parameters
+    ----------
+    path : str or Path
+    tracks : Track or mapping of str to Track
+    lat0, lon0 : float
+        Origin, degrees.
+    alt0 : float or None
+        Origin height, metres.
+    start_time : datetime or None
+        Wall-clock time of ``t_s == 0``.  When given, every ``<trkpt>`` gets a ``<time>``: converted
+        to UTC with a ``Z`` suffix when ``start_time`` is time-zone aware; written without a zone
+        designator (allowed by xsd:dateTime) when it is naive, since the zone is then unknown (MATLAB
+        Mobile logs local time).
+    creator : str
+        The ``creator`` attribute.
+
+    Returns
+    -------
+    Path
+    """
+    tracks = _tracks(tracks)
+    if start_time is not None and not isinstance(start_time, _dt.datetime):
+        raise PdrkitError(f"'start_time' must be a datetime or None, got {type(start_time).__name__}")
+    ET.register_namespace("", GPX_NS)
+    q = lambda tag: f"{{{GPX_NS}}}{tag}"  # noqa: E731
+    root = ET.Element(q("gpx"), {"version": "1.1", "creator": creator})
+    meta = ET.SubElement(root, q("metadata"))
+    ET.SubElement(meta, q("name")).text = "pdrkit dead-reckoning track"
+    ET.SubElement(meta, q("desc")).text = (
+        f"Local east/north track converted about origin lat {lat0:.8f}, lon {lon0:.8f} (WGS-84)"
+    )
+    if start_time is not None:
+        ET.SubElement(meta, q("time")).text = _iso(start_time, 0.0)
+    for name, tr in tracks.items():
+        lat, lon = _latlon(tr, lat0, lon0, alt0)
+        trk = ET.SubElement(root, q("trk"))
+        ET.SubElement(trk, q("name")).text = name
+        seg = ET.SubElement(trk, q("trkseg"))
+        for i in range(len(tr)):
+            pt = ET.SubElement(seg, q("trkpt"), {"lat": f"{lat[i]:.8f}", "lon": f"{lon[i]:.8f}"})
+            if start_time is not None:
+                ET.SubElement(pt, q("time")).text = _iso(start_time, tr.t_s[i])
+    tree = ET.ElementTree(root)
+    ET.indent(tree, space=" ")
+    path = Path(path)
+    tree.write(path, encoding="UTF-8", xml_declaration=True)
+    return path
