@@ -149,3 +149,78 @@ class TestTrackFromHeading:
     def test_bad_sampling(self):
         with pytest.raises(PdrkitError, match="sampling"):
             track_from_heading([1.0], 1.0, [0.0, 2.0], [0.0, 0.0], sampling="mean")
+
+
+class TestPipelineStage:
+    """build_tracks / write_path_outputs on a hand-made pipeline result with exact truth."""
+
+    ORIGIN = (-37.8, 144.96, 30.0)
+
+    def result(self, with_gps=True, first_fix_s=0.0):
+        import datetime as dt
+        from types import SimpleNamespace
+
+        from pdrkit.geo import local2geodetic
+        from pdrkit.recording import GpsFixes
+
+        t_steps, L, h_steps = square_walk(side_steps=20, step_m=0.7)
+        truth = dead_reckon(t_steps, L, h_steps)
+        ht = np.arange(0.0, t_steps[-1] + 1.0, 0.02)
+        # The true heading as a series: each step's heading held from just after the previous step.
+        idx = np.clip(np.searchsorted(t_steps, ht - 1e-9), 0, t_steps.size - 1)
+        fused = h_steps[idx]
+        gps = None
+        if with_gps:
+            gt = np.arange(first_fix_s, t_steps[-1], 1.0)
+            en = truth.position_at(gt)
+            # Local frame about the first fix, as the pipeline uses it.
+            lat, lon, alt = local2geodetic(en[:, 0] - en[0, 0], en[:, 1] - en[0, 1], None, *self.ORIGIN)
+            gps = GpsFixes.from_columns(gt, lat, lon, alt_m=np.full(gt.size, self.ORIGIN[2]),
+                                        speed_mps=np.full(gt.size, 1.4), accuracy_m=np.full(gt.size, 3.0),
+                                        course_deg=np.degrees(fused[np.searchsorted(ht, gt)]) % 360)
+        rec = SimpleNamespace(gps=gps, start_time=dt.datetime(2024, 1, 1, tzinfo=dt.timezone.utc))
+        heading = SimpleNamespace(t_s=ht, fused_rad=wrap_angle(fused), magnetometer_rad=wrap_angle(fused + 0.1),
+                                  gyroscope_rad=None, orientation_rad=None, reference="true")
+        res = SimpleNamespace(steps=SimpleNamespace(t_s=t_steps), lengths_m={"fixed": L}, default_method="fixed",
+                              heading=heading, recording=rec, tracks={}, origin=None, gps_comparison=None,
+                              skipped=[])
+        return res, truth
+
+    def test_tracks_and_gps_comparison(self, tmp_path):
+        from pdrkit.path import build_tracks, write_path_outputs
+
+        res, truth = self.result()
+        build_tracks(res, sampling="instant")
+        assert list(res.tracks) == ["fused", "magnetometer"]
+        np.testing.assert_allclose(res.tracks["fused"].en_m, truth.en_m, atol=1e-9)
+        assert res.origin["lat_deg"] == pytest.approx(self.ORIGIN[0], abs=1e-12)
+        assert res.origin["source"] == "first GPS fix"
+        g = res.gps_comparison
+        assert g["track"] == "fused" and g["rmse_m"] < 1e-6  # exact up to the micrometre round trip
+        assert g["by_track"]["magnetometer"]["alignment_rotation_deg"] == pytest.approx(-np.degrees(0.1), abs=1e-6)
+        legs = g["heading_vs_gps_course"]["magnetometer"]
+        assert legs["n_legs"] == 4 and legs["bias_deg"] == pytest.approx(np.degrees(0.1), abs=1e-6)
+        written = write_path_outputs(res, tmp_path)
+        assert sorted(p.name for p in written) == ["track.csv", "track.geojson", "track.gpx", "track_magnetometer.csv"]
+        assert (tmp_path / "track.csv").read_text().splitlines()[0] == "t_s,east_m,north_m,lat,lon"
+
+    def test_first_fix_after_the_walk_started(self):
+        from pdrkit.path import build_tracks
+
+        res, truth = self.result(first_fix_s=3.2)  # the walker is 2.8 m north of the start by then
+        build_tracks(res, sampling="instant")
+        tr = res.tracks["fused"]
+        np.testing.assert_allclose(tr.position_at([3.2])[0], [0.0, 0.0], atol=1e-9)
+        np.testing.assert_allclose(tr.en_m[0], -truth.position_at([3.2])[0], atol=1e-9)
+        assert res.gps_comparison["rmse_m"] < 1e-6
+
+    def test_without_gps(self, tmp_path):
+        from pdrkit.path import build_tracks, write_path_outputs
+
+        res, _ = self.result(with_gps=False)
+        build_tracks(res)
+        assert res.origin is None and res.gps_comparison is None
+        assert any("no GPS" in s for s in res.skipped)
+        written = write_path_outputs(res, tmp_path)
+        assert sorted(p.name for p in written) == ["track.csv", "track_magnetometer.csv"]
+        assert (tmp_path / "track.csv").read_text().splitlines()[0] == "t_s,east_m,north_m"

@@ -13,7 +13,16 @@ import numpy as np
 
 from .errors import PdrkitError
 
-__all__ = ["Track", "dead_reckon", "track_from_heading", "interp_heading", "wrap_angle"]
+__all__ = [
+    "Track",
+    "dead_reckon",
+    "track_from_heading",
+    "interp_heading",
+    "wrap_angle",
+    "HEADING_SOURCES",
+    "build_tracks",
+    "write_path_outputs",
+]
 
 
 @dataclass(frozen=True)
@@ -285,3 +294,98 @@ def track_from_heading(
             _interval_mean_heading(t, float(t0_s), ht[ok], np.unwrap(h[ok]), float(max_interval_s))
         )
     return dead_reckon(t, step_length_m, step_heading, t0_s=t0_s, origin_en_m=origin_en_m)
+
+
+# --------------------------------------------------------------------------------------------------
+# Pipeline stage (called by pdrkit.pipeline): tracks for every heading source, GPS comparison, files
+
+#: Heading sources drawn as tracks, in this order; ``fused`` is the track of ``track.csv``.
+HEADING_SOURCES = ("fused", "magnetometer", "gyroscope", "orientation")
+
+
+def build_tracks(res, *, sampling: str = "interval_mean") -> None:
+    """Fill ``res.tracks``, ``res.origin`` and ``res.gps_comparison`` of a pipeline RunResult.
+
+    One track per available heading source (:data:`HEADING_SOURCES`; attributes
+    ``<source>_rad`` of ``res.heading`` on ``res.heading.t_s``), all with the default step lengths,
+    starting at ``t_s = 0``.  With GPS the local origin is the first fix (``res.origin`` holds it)
+    and every track passes through it at the fix's time; without GPS tracks start at (0, 0),
+    unreferenced.  With GPS, ``res.gps_comparison``
+    holds :func:`pdrkit.metrics.compare_with_gps` of the fused track at the top level, the same for
+    every track under ``by_track``, and the per-leg heading error against GPS course
+    (:func:`pdrkit.metrics.leg_heading_errors`) per heading source under ``heading_vs_gps_course``.
+    """
+    from . import geo, metrics
+
+    steps = res.steps
+    h = res.heading
+    lengths = np.asarray(res.lengths_m[res.default_method], dtype=float)
+    t0 = min(0.0, float(steps.t_s[0])) if steps.t_s.size else 0.0
+    tracks = {}
+    for name in HEADING_SOURCES:
+        series = getattr(h, f"{name}_rad", None)
+        if series is None:
+            continue
+        series = np.asarray(series, dtype=float)
+        if not np.any(np.isfinite(series)):
+            res.skipped.append(f"track {name}: heading has no finite values")
+            continue
+        tracks[name] = track_from_heading(steps.t_s, lengths, h.t_s, series, t0_s=t0, sampling=sampling)
+    gps = res.recording.gps
+    if gps is None or len(gps) == 0:
+        res.tracks = tracks
+        res.skipped.append("gps comparison and geo-referenced exports: the recording has no GPS fixes")
+        return
+    lat0, lon0, alt0 = geo.gps_origin(gps)
+    t_fix = float(gps.t_s[0])
+    # Anchor each track at the first fix *at the fix's time*: when the fix arrives after the first
+    # steps, the start row sits where the walker was before them, not on the fix.
+    for name, tr in tracks.items():
+        shift = tr.position_at([t_fix])[0]
+        if np.any(shift != 0):
+            tracks[name] = Track(tr.t_s, tr.east_m - shift[0], tr.north_m - shift[1])
+    res.tracks = tracks
+    res.origin = {"lat_deg": lat0, "lon_deg": lon0, "alt_m": alt0, "t_s": t_fix,
+                  "source": "first GPS fix"}
+    if not tracks:
+        return
+    by_track = {name: metrics.compare_with_gps(tr, gps, (lat0, lon0, alt0)) for name, tr in tracks.items()}
+    main = "fused" if "fused" in by_track else next(iter(by_track))
+    cmp = {"track": main, "heading_reference": getattr(h, "reference", None), **by_track[main]}
+    cmp["by_track"] = by_track
+    legs = {}
+    for name in tracks:
+        legs[name] = metrics.leg_heading_errors(h.t_s, getattr(h, f"{name}_rad"), gps)
+    cmp["heading_vs_gps_course"] = legs
+    cmp["definitions"] = "docs/metrics.md"
+    res.gps_comparison = cmp
+
+
+def write_path_outputs(res, out_dir) -> list:
+    """Write ``track.csv`` (fused track; ``lat``/``lon`` when geo-referenced), ``track_<source>.csv``
+    for the other heading sources, and ``track.geojson`` / ``track.gpx`` (all tracks) when the
+    recording has GPS.  Returns the paths written."""
+    from pathlib import Path
+
+    from . import export, geo
+
+    out = Path(out_dir)
+    written = []
+    if not res.tracks:
+        return written
+    origin = res.origin
+    main = "fused" if "fused" in res.tracks else next(iter(res.tracks))
+    for name, tr in res.tracks.items():
+        fname = "track.csv" if name == main else f"track_{name}.csv"
+        if origin:
+            lat, lon, _ = geo.local2geodetic(tr.east_m, tr.north_m, None, origin["lat_deg"], origin["lon_deg"],
+                                             origin["alt_m"])
+            written.append(export.write_track_csv(out / fname, tr, lat, lon))
+        else:
+            written.append(export.write_track_csv(out / fname, tr))
+    if origin:
+        ordered = {main: res.tracks[main], **{k: v for k, v in res.tracks.items() if k != main}}
+        o = (origin["lat_deg"], origin["lon_deg"], origin["alt_m"])
+        written.append(export.write_geojson(out / "track.geojson", ordered, *o))
+        written.append(export.write_gpx(out / "track.gpx", ordered, *o, start_time=res.recording.start_time))
+    return written
