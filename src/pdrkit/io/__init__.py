@@ -21,11 +21,13 @@ __all__ = ["read", "FORMATS"]
 #: Reader modules in the order they are tried (most specific first).
 _READERS = [
     "matlab_mobile",
+    "sensorlogger",
 ]
 
 #: Human-readable list used in the unknown-format message.
 FORMATS = {
     "matlab_mobile": "MATLAB Mobile .mat (timetables) and its CSV exports",
+    "sensorlogger": "Sensor Logger CSV folder/zip (schema v2, v3) or JSON export",
 }
 
 

@@ -1,0 +1,168 @@
+"""Helpers shared by the readers: text sniffing, tolerant table loading, clocks and attitude.
+
+Attitude conventions (used by every reader that builds an ``orientation`` stream):
+
+* A quaternion ``(w, x, y, z)`` or rotation matrix ``R`` maps *device* coordinates to a *world* frame,
+  ``v_world = R @ v_device`` (Hamilton convention; verified on Sensor Logger, GetSensorData, Tyrex and
+  Microsoft indoor files, where ``R @ up_device`` is the world vertical).
+* World frames: ``"ENU"`` (Android: x east, y north, z up) and ``"NWU"`` (Apple CoreMotion
+  ``xMagneticNorthZVertical`` / ``xTrueNorthZVertical``: x north, y west, z up).
+* The orientation stream is Android's ``SensorManager.getOrientation`` of the ENU matrix:
+  azimuth = heading of the device y axis, clockwise from north, ``atan2(R[0,1], R[1,1])``;
+  pitch = ``asin(-R[2,1])`` (negative when the top edge is raised); roll = ``atan2(-R[2,0], R[2,2])``.
+  All in radians, azimuth wrapped to (-pi, pi].
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+
+#: Standard gravity, m/s^2 (used to convert readings in g).
+G0 = 9.80665
+
+_NWU_TO_ENU = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def head_text(path: Path, nbytes: int = 4096) -> str:
+    """First ``nbytes`` of a file as text (UTF-8, BOM removed, undecodable bytes replaced)."""
+    with open(path, "rb") as fh:
+        raw = fh.read(nbytes)
+    return raw.decode("utf-8", "replace").lstrip("\ufeff")
+
+
+def first_lines(path: Path, n: int = 5, nbytes: int = 8192) -> list[str]:
+    """Up to ``n`` first lines of a text file (empty list for binary files)."""
+    text = head_text(path, nbytes)
+    if "\0" in text:
+        return []
+    return text.splitlines()[:n]
+
+
+def is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def read_csv(path: Path, what: str = "", **kw):
+    """``pandas.read_csv`` whose failures become one :class:`RecordingError` naming the file."""
+    import pandas as pd
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return pd.read_csv(path, **kw)
+    except pd.errors.EmptyDataError as e:
+        raise RecordingError(path, f"{what or 'the file'} is empty") from e
+    except (pd.errors.ParserError, ValueError, UnicodeDecodeError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise RecordingError(path, f"cannot parse {what or 'the file'} as a table ({msg})") from e
+
+
+def numeric_columns(df, cols, path: Path, what: str) -> np.ndarray:
+    """Columns ``cols`` of ``df`` as a float array; unparsable cells become nan."""
+    import pandas as pd
+
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise RecordingError(path, f"{what}: missing column(s) {', '.join(map(str, missing))}")
+    return np.column_stack([pd.to_numeric(df[c], errors="coerce").to_numpy(float) for c in cols])
+
+
+def drop_leading_zero_rows(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop the rows at the start whose values are all exactly 0 (a sensor that has not yet delivered)."""
+    if len(t) == 0:
+        return t, v
+    nonzero = np.any(v != 0, axis=1)
+    if not nonzero.any():
+        return t[:0], v[:0]
+    k = int(np.argmax(nonzero))
+    return t[k:], v[k:]
+
+
+def sensor_clock_offset(app_times: list[np.ndarray], sensor_times: list[np.ndarray]) -> float:
+    """Offset ``c`` that maps a sensor clock onto an application clock, ``t_app ~ t_sensor + c``.
+
+    The median of ``t_app - t_sensor`` over all samples of the listed sensors: one offset for all
+    of them, since the phone stamps every sensor event on the same clock.
+    """
+    d = np.concatenate([np.asarray(a, float) - np.asarray(s, float) for a, s in zip(app_times, sensor_times)])
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if d.size else 0.0
+
+
+def quaternion_to_matrix(w, x, y, z) -> np.ndarray:
+    """Rotation matrices, shape (n, 3, 3), of unit quaternions (normalised here)."""
+    w, x, y, z = (np.asarray(a, dtype=float) for a in (w, x, y, z))
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    n[n == 0] = np.nan
+    w, x, y, z = w / n, x / n, y / n, z / n
+    r = np.empty(w.shape + (3, 3))
+    r[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    r[..., 0, 1] = 2 * (x * y - z * w)
+    r[..., 0, 2] = 2 * (x * z + y * w)
+    r[..., 1, 0] = 2 * (x * y + z * w)
+    r[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    r[..., 1, 2] = 2 * (y * z - x * w)
+    r[..., 2, 0] = 2 * (x * z - y * w)
+    r[..., 2, 1] = 2 * (y * z + x * w)
+    r[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def orientation_from_matrix(r: np.ndarray) -> np.ndarray:
+    """(azimuth, pitch, roll) in rad, shape (n, 3), from device-to-ENU matrices (Android getOrientation)."""
+    az = np.arctan2(r[..., 0, 1], r[..., 1, 1])
+    pitch = np.arcsin(np.clip(-r[..., 2, 1], -1.0, 1.0))
+    roll = np.arctan2(-r[..., 2, 0], r[..., 2, 2])
+    return np.column_stack([az, pitch, roll])
+
+
+def orientation_from_quaternion(w, x, y, z, *, frame: str = "ENU") -> np.ndarray:
+    """(azimuth, pitch, roll) in rad from device-to-world quaternions; ``frame`` is ``"ENU"`` or ``"NWU"``."""
+    r = quaternion_to_matrix(w, x, y, z)
+    if frame == "NWU":
+        r = _NWU_TO_ENU @ r
+    elif frame != "ENU":
+        raise ValueError(f"'frame' must be 'ENU' or 'NWU', got {frame!r}")
+    return orientation_from_matrix(r)
+
+
+def orientation_from_rotation_vector(x, y, z, w=None) -> np.ndarray:
+    """(azimuth, pitch, roll) in rad from Android rotation-vector samples (``w`` rebuilt when absent)."""
+    x, y, z = (np.asarray(a, dtype=float) for a in (x, y, z))
+    if w is None:
+        w = np.sqrt(np.clip(1.0 - (x * x + y * y + z * z), 0.0, None))
+    return orientation_from_quaternion(w, x, y, z, frame="ENU")
+
+
+def wrap_pi(a):
+    """Angles wrapped to (-pi, pi]."""
+    return -((-np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def median_norm(v: np.ndarray) -> float:
+    """Median Euclidean norm of the rows of ``v`` (nan when empty)."""
+    if len(v) == 0:
+        return float("nan")
+    return float(np.nanmedian(np.linalg.norm(v, axis=1)))
+
+
+def unit_from_header(name: str) -> str:
+    """The unit in parentheses at the end of a column name, e.g. ``'X (m/s^2)'`` -> ``'m/s^2'``."""
+    m = re.search(r"\(([^()]*)\)\s*$", name)
+    return m.group(1).strip() if m else ""
+
+
+def listing(folder: Path, limit: int = 6) -> str:
+    names = sorted(p.name for p in folder.iterdir())
+    more = f", ... ({len(names)} entries)" if len(names) > limit else ""
+    return ", ".join(names[:limit]) + more

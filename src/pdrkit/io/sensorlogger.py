@@ -1,0 +1,323 @@
+"""Sensor Logger (Kelvin Choi's iOS/Android app): CSV export folder (or its zip) and JSON export.
+
+One CSV per sensor plus ``Metadata.csv``.  Schema v3 headers are ``time,seconds_elapsed,z,y,x``
+(``time`` = UTC epoch ns); v2 has no ``seconds_elapsed``.  Columns are read by name.
+
+Translation (with "Standardise Units & Frames" off, the app's default):
+
+* ``Accelerometer.csv`` EXCLUDES gravity -> ``linear_acceleration``.  The gravity-inclusive
+  ``accelerometer`` is ``TotalAcceleration.csv`` when present, else ``Accelerometer + Gravity``
+  (gravity interpolated onto the accelerometer times when they differ).  Without either, there is no
+  ``accelerometer`` stream and ``metadata["notes"]`` says why.
+* iOS acceleration and gravity have the opposite sign to Android (CoreMotion: gravity points down, a
+  phone face up reads z = -1 g): they are negated.  Readings whose gravity magnitude is ~1 are in g
+  and are scaled by 9.80665.  Gyroscope (rad/s) and magnetometer (uT) are the same on both.
+* ``Orientation.csv`` quaternion ``(qw, qx, qy, qz)`` maps device to world: ENU on Android (azimuth
+  clockwise from magnetic north), north-west-up on iOS (reference frame x = true north; the app's
+  iOS ``yaw`` is counter-clockwise, ``azimuth = -yaw - pi/2``).  The stream is (azimuth, pitch,
+  roll) as Android's getOrientation.
+* ``Barometer.csv`` pressure hPa -> Pa; ``Location.csv`` -> GPS (negative speed/bearing = unknown);
+  ``Pedometer.csv`` cumulative steps -> ``reference["pedometer"]`` (``t_s``, ``steps``).
+
+The platform comes from ``Metadata.csv``; without it, from the sign of gravity against the
+orientation quaternion's vertical; without those, Android is assumed (and noted).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+from ..recording import Recording, build_recording
+from ._common import G0, first_lines, head_text, median_norm, numeric_columns, orientation_from_quaternion, read_csv, wrap_pi
+
+NAME = "sensorlogger"
+
+_SENSORS = (
+    "accelerometer",
+    "gravity",
+    "totalacceleration",
+    "gyroscope",
+    "gyroscopeuncalibrated",
+    "magnetometer",
+    "magnetometeruncalibrated",
+    "orientation",
+    "barometer",
+    "location",
+    "pedometer",
+)
+_MOTION = ("accelerometer", "gravity", "totalacceleration", "gyroscope", "gyroscopeuncalibrated",
+           "magnetometer", "magnetometeruncalibrated", "orientation", "barometer")
+_EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
+#: GPS clocks further than this from the motion clock are considered a different clock.
+_GPS_CLOCK_MISMATCH_S = 600.0
+
+
+def sniff(path: Path) -> bool:
+    if path.is_file():
+        if path.suffix.lower() != ".json":
+            return False
+        head = head_text(path, 2048).lstrip()
+        return head.startswith("[") and '"sensor"' in head
+    if not path.is_dir():
+        return False
+    files = {p.stem.lower(): p for p in path.glob("*.csv")}
+    meta = files.get("metadata")
+    if meta is not None:
+        lines = first_lines(meta, 1)
+        if lines and ("device name" in lines[0] or "platform" in lines[0]):
+            return True
+    for name in ("accelerometer", "gravity", "totalacceleration", "gyroscope"):
+        p = files.get(name)
+        if p is not None and p.stat().st_size:
+            lines = first_lines(p, 1)
+            cols = [c.strip() for c in lines[0].split(",")] if lines else []
+            if cols and cols[0] == "time" and {"x", "y", "z"} <= set(cols):
+                return True
+    return False
+
+
+def read(path: Path) -> Recording:
+    notes: list[str] = []
+    if path.is_file():
+        tables, meta = _load_json(path)
+    else:
+        tables, meta = _load_folder(path, notes)
+    motion = {k: v for k, v in tables.items() if k in _MOTION and len(v)}
+    if not motion:
+        found = ", ".join(sorted(tables)) or "no sensor tables"
+        raise RecordingError(path, f"Sensor Logger export without motion sensor samples (found {found})")
+
+    times = {k: _time_ns(df, path, k) for k, df in tables.items()}
+    ref_ns = min(int(times[k].min()) for k in motion)
+    rel = {k: (t - ref_ns).astype(float) / 1e9 for k, t in times.items()}
+
+    platform = str(meta.get("platform", "")).strip().lower()
+    if platform not in ("ios", "android"):
+        platform = _infer_platform(tables, path)
+        if platform:
+            notes.append(f"platform not stated; inferred {platform} from gravity against the orientation quaternion")
+        else:
+            platform = "android"
+            notes.append("platform not stated and not inferable; Android sign conventions assumed")
+    sign = -1.0 if platform == "ios" else 1.0
+
+    def xyz(name):
+        return numeric_columns(tables[name], ["x", "y", "z"], path, f"{name} table")
+
+    raw: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    acc_scale = 1.0
+    for probe in ("gravity", "totalacceleration"):
+        if probe in motion and 0.5 < median_norm(xyz(probe)) < 2.0:
+            acc_scale = G0
+            notes.append(f"{probe} magnitude ~1: acceleration read in g and converted to m/s^2")
+            break
+    if "gravity" in motion:
+        raw["gravity"] = (rel["gravity"], sign * acc_scale * xyz("gravity"))
+    if "accelerometer" in motion:
+        raw["linear_acceleration"] = (rel["accelerometer"], sign * acc_scale * xyz("accelerometer"))
+    if "totalacceleration" in motion:
+        raw["accelerometer"] = (rel["totalacceleration"], sign * acc_scale * xyz("totalacceleration"))
+    elif "linear_acceleration" in raw and "gravity" in raw:
+        raw["accelerometer"] = _add_gravity(raw["linear_acceleration"], raw["gravity"])
+    elif "linear_acceleration" in raw:
+        notes.append(
+            "no gravity-inclusive acceleration: Accelerometer.csv excludes gravity and the export has "
+            "neither Gravity.csv nor TotalAcceleration.csv to rebuild it"
+        )
+    for name in ("gyroscope", "gyroscopeuncalibrated"):
+        if name in motion:
+            raw["gyroscope"] = (rel[name], xyz(name))
+            break
+    for name in ("magnetometer", "magnetometeruncalibrated"):
+        if name in motion:
+            raw["magnetometer"] = (rel[name], xyz(name))
+            break
+    orientation_reference = None
+    if "orientation" in motion:
+        raw["orientation"], orientation_reference = _orientation(tables["orientation"], rel["orientation"], platform, path)
+    if "barometer" in motion:
+        raw["pressure"] = (rel["barometer"], 100.0 * numeric_columns(tables["barometer"], ["pressure"], path, "barometer table"))
+
+    clock_origin = _EPOCH + _dt.timedelta(microseconds=ref_ns // 1000)
+    gps = None
+    if "location" in tables and len(tables["location"]):
+        gps = _gps(tables["location"], rel["location"], path)
+        t_motion = np.concatenate([t for t, _ in raw.values()])
+        lo, hi = float(np.nanmin(t_motion)), float(np.nanmax(t_motion))
+        g0, g1 = float(np.nanmin(gps["t"])), float(np.nanmax(gps["t"]))
+        if g0 > hi + _GPS_CLOCK_MISMATCH_S or g1 < lo - _GPS_CLOCK_MISMATCH_S:
+            notes.append(
+                f"Location.csv timestamps are {g0 - lo:.0f} s away from the motion sensors' clock "
+                "(seen in iOS schema-v2 exports); GPS times were shifted so the first fix coincides "
+                "with the first motion sample: GPS-to-motion alignment is approximate"
+            )
+            gps["t"] = gps["t"] - g0 + lo
+            clock_origin = _EPOCH + _dt.timedelta(microseconds=(int(times["location"].min()) // 1000)) - _dt.timedelta(seconds=lo)
+
+    reference = {}
+    if "pedometer" in tables and len(tables["pedometer"]):
+        reference["pedometer"] = (rel["pedometer"], numeric_columns(tables["pedometer"], ["steps"], path, "pedometer table")[:, 0])
+
+    metadata = {
+        "platform": platform,
+        "schema_version": str(meta.get("version", "")),
+        "device": str(meta.get("device name", "")),
+        "app_version": str(meta.get("appVersion", "")),
+        "time_zone": str(meta.get("recording timezone", "")) or "UTC (epoch timestamps)",
+        "notes": notes,
+    }
+    if orientation_reference:
+        metadata["orientation_reference"] = orientation_reference
+    rec = build_recording(
+        raw,
+        gps=gps,
+        source=str(path),
+        format=NAME,
+        clock_origin=clock_origin,
+        metadata=metadata,
+    )
+    _attach_reference(rec, reference)
+    return rec
+
+
+def _attach_reference(rec: Recording, reference: dict) -> None:
+    import pandas as pd
+
+    off = rec.metadata["clock_offset_s"]
+    for key, (t, steps) in reference.items():
+        rec.reference[key] = pd.DataFrame({"t_s": t - off, "steps": steps})
+
+
+def _load_folder(path: Path, notes: list[str]):
+    files = {p.stem.lower(): p for p in path.glob("*.csv")}
+    meta = {}
+    if "metadata" in files and files["metadata"].stat().st_size:
+        df = read_csv(files["metadata"], "Metadata.csv", dtype=str, keep_default_na=False)
+        if len(df):
+            meta = {str(k).strip(): str(v).strip() for k, v in df.iloc[0].items()}
+    tables = {}
+    for name in _SENSORS:
+        p = files.get(name)
+        if p is None:
+            continue
+        if p.stat().st_size == 0:
+            notes.append(f"{p.name} is empty")
+            continue
+        df = read_csv(p, p.name)
+        df.columns = [str(c).strip() for c in df.columns]
+        if "time" not in df.columns:
+            raise RecordingError(p, "no 'time' column in a Sensor Logger sensor file")
+        tables[name] = df
+    return tables, meta
+
+
+def _load_json(path: Path):
+    import pandas as pd
+
+    try:
+        with open(path, "r", encoding="utf-8") as fh:
+            items = json.load(fh)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise RecordingError(path, f"damaged Sensor Logger JSON export ({e})") from e
+    if not isinstance(items, list) or not items or not all(isinstance(i, dict) for i in items):
+        raise RecordingError(path, "Sensor Logger JSON export must be a non-empty array of objects")
+    df = pd.DataFrame(items)
+    if "sensor" not in df.columns:
+        raise RecordingError(path, "Sensor Logger JSON export: objects have no 'sensor' key")
+    key = df["sensor"].astype(str).str.replace(" ", "", regex=False).str.lower()
+    meta = {}
+    tables = {}
+    for name, part in df.groupby(key, sort=False):
+        part = part.dropna(axis=1, how="all").drop(columns=["sensor"])
+        if name == "metadata":
+            meta = {str(k): str(v) for k, v in part.iloc[0].items()}
+        elif name in _SENSORS:
+            if "time" not in part.columns:
+                raise RecordingError(path, f"Sensor Logger JSON export: {name} objects have no 'time'")
+            tables[name] = part.reset_index(drop=True)
+    return tables, meta
+
+
+def _time_ns(df, path: Path, name: str) -> np.ndarray:
+    import pandas as pd
+
+    col = df["time"]
+    try:
+        t = col.astype("int64").to_numpy()
+    except (ValueError, TypeError):
+        t = pd.to_numeric(col, errors="coerce").to_numpy(float)
+        if np.isnan(t).any():
+            raise RecordingError(path, f"{name}: 'time' column holds non-numeric values") from None
+        t = t.astype(np.int64)
+    if len(t) == 0:
+        raise RecordingError(path, f"{name}: no samples")
+    return t
+
+
+def _add_gravity(lin, grav):
+    t, a = lin
+    tg, g = grav
+    if len(tg) == len(t) and np.array_equal(tg, t):
+        return t, a + g
+    order = np.argsort(tg, kind="stable")
+    tg, g = tg[order], g[order]
+    gi = np.column_stack([np.interp(t, tg, g[:, k], left=np.nan, right=np.nan) for k in range(3)])
+    return t, a + gi
+
+
+def _orientation(df, t, platform: str, path: Path):
+    frame = "NWU" if platform == "ios" else "ENU"
+    reference = "true" if platform == "ios" else "magnetic"
+    if {"qw", "qx", "qy", "qz"} <= set(df.columns):
+        q = numeric_columns(df, ["qw", "qx", "qy", "qz"], path, "orientation table")
+        return (t, orientation_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3], frame=frame)), reference
+    v = numeric_columns(df, ["yaw", "pitch", "roll"], path, "orientation table")
+    az = wrap_pi(-v[:, 0] - np.pi / 2) if platform == "ios" else v[:, 0]
+    return (t, np.column_stack([az, v[:, 1], v[:, 2]])), reference
+
+
+def _infer_platform(tables, path: Path) -> str:
+    if "gravity" not in tables or "orientation" not in tables:
+        return ""
+    o, g = tables["orientation"], tables["gravity"]
+    if not {"qw", "qx", "qy", "qz"} <= set(o.columns):
+        return ""
+    from ._common import quaternion_to_matrix
+
+    n = min(len(o), len(g), 500)
+    q = numeric_columns(o.iloc[:n], ["qw", "qx", "qy", "qz"], path, "orientation table")
+    gv = numeric_columns(g.iloc[:n], ["x", "y", "z"], path, "gravity table")
+    r = quaternion_to_matrix(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+    vertical = np.einsum("nij,nj->ni", r, gv)[:, 2]
+    s = np.nanmedian(vertical)
+    return "android" if s > 0 else "ios" if s < 0 else ""
+
+
+def _gps(df, t, path: Path) -> dict:
+    cols = set(df.columns)
+
+    def col(name):
+        return numeric_columns(df, [name], path, "location table")[:, 0] if name in cols else None
+
+    if "latitude" not in cols or "longitude" not in cols:
+        raise RecordingError(path, "Location table has no latitude/longitude columns")
+    speed, bearing = col("speed"), col("bearing")
+    if speed is not None:
+        speed = np.where(speed < 0, np.nan, speed)
+    if bearing is not None:
+        bearing = np.where(bearing < 0, np.nan, bearing)
+    gps = {
+        "t": t,
+        "lat_deg": col("latitude"),
+        "lon_deg": col("longitude"),
+        "alt_m": col("altitude"),
+        "speed_mps": speed,
+        "course_deg": bearing,
+        "accuracy_m": col("horizontalAccuracy"),
+    }
+    return {k: v for k, v in gps.items() if v is not None}
