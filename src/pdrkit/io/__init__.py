@@ -22,12 +22,14 @@ __all__ = ["read", "FORMATS"]
 _READERS = [
     "matlab_mobile",
     "sensorlogger",
+    "phyphox",
 ]
 
 #: Human-readable list used in the unknown-format message.
 FORMATS = {
     "matlab_mobile": "MATLAB Mobile .mat (timetables) and its CSV exports",
     "sensorlogger": "Sensor Logger CSV folder/zip (schema v2, v3) or JSON export",
+    "phyphox": "phyphox CSV folder/zip/file (comma, tab, semicolon; decimal comma) or Excel .xls/.xlsx",
 }
 
 

@@ -1,0 +1,342 @@
+"""phyphox exports: a folder (or zip) of one CSV per sensor plus ``meta/``, a single CSV, or Excel.
+
+CSV variants: comma, tab or semicolon separated; decimal point or decimal comma; quoted headers such
+as ``"Time (s)","Acceleration x (m/s^2)"`` (Android) or ``"Time (s)","X (m/s^2)"`` (iOS).  Each table
+is recognised by its column names (file or sheet names only break ties), so renamed files such as
+``walk.csv`` or ``GPS.csv`` are read too.  Excel exports hold one sheet per sensor plus
+``Metadata Device`` / ``Metadata Time``.
+
+Translation:
+
+* ``Time (s)`` counts from the experiment start; ``meta/time.csv`` (or the ``Metadata Time`` sheet)
+  gives the wall clock of the START event, which sets ``start_time`` (UTC).
+* Acceleration is already in the Android convention on both platforms (phyphox iOS multiplies
+  CoreMotion's g by -9.81), so nothing is negated.  Linear acceleration (without g) becomes
+  ``linear_acceleration``; phyphox exports no gravity, so when it is the only acceleration there is
+  no ``accelerometer`` stream and ``metadata["notes"]`` says so.
+* Gyroscope rad/s, magnetic field uT, pressure hPa -> Pa, Location -> GPS.
+* A folder holding several exports (sub-folders, or CSVs beside an Excel file) is read as the one
+  with the most useful motion data; the others are listed in ``metadata["notes"]`` (separate
+  experiments have separate clocks and are not merged).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+from ..recording import Recording, build_recording
+from ._common import G0, first_lines, median_norm, read_csv, unit_from_header
+
+NAME = "phyphox"
+
+_EXCEL = (".xls", ".xlsx")
+_AXIS = re.compile(r"(?:^|[\s_])([xyz])(?:[\s_(]|$)")
+
+
+def sniff(path: Path) -> bool:
+    if path.is_file():
+        suffix = path.suffix.lower()
+        if suffix in _EXCEL:
+            return bool(_excel_sheet_names(path))
+        if suffix in (".csv", ".txt", ".tsv"):
+            return _is_phyphox_csv(path)
+        return False
+    if not path.is_dir():
+        return False
+    if (path / "meta" / "device.csv").is_file() or (path / "meta" / "time.csv").is_file():
+        return True
+    if any(_is_phyphox_csv(p) for p in path.glob("*.csv")):
+        return True
+    if any(p.suffix.lower() in _EXCEL and _excel_sheet_names(p) for p in path.iterdir() if p.is_file()):
+        return True
+    return any(p.is_dir() and not p.name.startswith((".", "__")) and sniff(p) for p in path.iterdir())
+
+
+def read(path: Path) -> Recording:
+    candidates = _exports(path)
+    if not candidates:
+        raise RecordingError(path, "no phyphox sensor tables found")
+    parsed = []
+    for src, kind in candidates:
+        try:
+            parsed.append((src, _read_export(src, kind)))
+        except RecordingError as e:
+            if len(candidates) == 1:
+                raise
+            parsed.append((src, e))
+    ok = [(src, rec) for src, rec in parsed if isinstance(rec, Recording)]
+    if not ok:
+        raise parsed[0][1]
+    best_src, best = max(ok, key=lambda item: _usefulness(item[1]))
+    notes = best.metadata.setdefault("notes", [])
+    for src, rec in parsed:
+        if src is best_src:
+            continue
+        name = src.name if isinstance(src, Path) else ", ".join(p.name for p in src)
+        if isinstance(rec, Recording):
+            when = f" recorded {rec.start_time.isoformat()}" if rec.start_time else ""
+            streams = ", ".join(rec.streams) or ("GPS only" if rec.gps is not None else "nothing")
+            notes.append(f"also in the folder: separate phyphox export {name}{when} ({streams}); not merged")
+        else:
+            notes.append(f"also in the folder: {name}, unreadable ({rec.problem})")
+    best.source = str(path)
+    return best
+
+
+def _usefulness(rec: Recording):
+    score = 4 * ("accelerometer" in rec) + 2 * ("linear_acceleration" in rec) + ("gyroscope" in rec)
+    return (score, sum(len(s) for s in rec.streams.values()))
+
+
+def _exports(path: Path):
+    """Candidate exports under ``path``: ``(paths, kind)`` with kind ``"csv"`` or ``"excel"``."""
+    if path.is_file():
+        return [(path, "excel" if path.suffix.lower() in _EXCEL else "csv")]
+    out = []
+    csvs = sorted(p for p in path.glob("*.csv") if _is_phyphox_csv(p))
+    if csvs:
+        out.append((path, "csv"))
+    out += [(p, "excel") for p in sorted(path.iterdir()) if p.is_file() and p.suffix.lower() in _EXCEL and _excel_sheet_names(p)]
+    for sub in sorted(p for p in path.iterdir() if p.is_dir() and p.name != "meta" and not p.name.startswith((".", "__"))):
+        if sniff(sub):
+            out.append((sub, "folder"))
+    return out
+
+
+def _read_export(src: Path, kind: str) -> Recording:
+    if kind == "folder":
+        return read(src)
+    if kind == "excel":
+        tables, meta_time, device = _load_excel(src)
+    elif src.is_dir():
+        tables = [(p.stem, _load_csv(p)) for p in sorted(src.glob("*.csv")) if _is_phyphox_csv(p)]
+        meta_time = _load_csv(src / "meta" / "time.csv") if (src / "meta" / "time.csv").is_file() else None
+        device = _load_csv(src / "meta" / "device.csv") if (src / "meta" / "device.csv").is_file() else None
+    else:
+        tables, meta_time, device = [(src.stem, _load_csv(src))], None, None
+    return _assemble(src, tables, meta_time, device)
+
+
+def _is_phyphox_csv(p: Path) -> bool:
+    if not p.is_file() or p.stat().st_size == 0:
+        return False
+    lines = first_lines(p, 1)
+    if not lines:
+        return False
+    first = re.split(r"[,;\t]", lines[0])[0].strip().strip('"').strip()
+    return first.lower().startswith("time (")
+
+
+def _excel_sheet_names(p: Path) -> list[str]:
+    try:
+        if p.suffix.lower() == ".xls":
+            import xlrd
+
+            with open(p, "rb") as fh:
+                if fh.read(8) != b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":
+                    return []
+            book = xlrd.open_workbook(str(p), on_demand=True)
+            names = book.sheet_names()
+            book.release_resources()
+        else:
+            import openpyxl
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                book = openpyxl.load_workbook(str(p), read_only=True)
+            names = book.sheetnames
+            book.close()
+    except Exception:
+        return []
+    return names if any(n.lower().startswith("metadata") for n in names) else []
+
+
+def _dialect(p: Path) -> tuple[str, str]:
+    lines = first_lines(p, 3)
+    header = lines[0] if lines else ""
+    unquoted = re.sub(r'"[^"]*"', "", header)
+    counts = {sep: unquoted.count(sep) for sep in (",", "\t", ";")}
+    sep = max(counts, key=counts.get) if any(counts.values()) else ","
+    data = " ".join(lines[1:])
+    decimal = "," if sep != "," and re.search(r"\d,\d", data) else "."
+    return sep, decimal
+
+
+def _load_csv(p: Path):
+    sep, decimal = _dialect(p)
+    df = read_csv(p, p.name, sep=sep, decimal=decimal, quotechar='"', skipinitialspace=True)
+    df.columns = [str(c).strip().strip('"') for c in df.columns]
+    return df
+
+
+def _load_excel(p: Path):
+    import pandas as pd
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sheets = pd.read_excel(p, sheet_name=None)
+    except Exception as e:
+        raise RecordingError(p, f"cannot read the Excel workbook, it may be truncated or damaged ({type(e).__name__}: {e})") from e
+    tables, meta_time, device = [], None, None
+    for name, df in sheets.items():
+        df.columns = [str(c).strip() for c in df.columns]
+        low = name.lower()
+        if low == "metadata time":
+            meta_time = df
+        elif low == "metadata device":
+            device = df
+        elif not low.startswith("metadata"):
+            tables.append((name, df))
+    return tables, meta_time, device
+
+
+def _classify(name: str, df) -> tuple[str, dict]:
+    """What a table holds: ``(kind, columns)``; kind in accelerometer, linear_acceleration, gyroscope,
+    magnetometer, pressure, location or '' (not a sensor table phyphox reads)."""
+    cols = list(df.columns)
+    low = [c.lower() for c in cols]
+    tcol = next((c for c, lc in zip(cols, low) if lc.startswith("time")), None)
+    if tcol is None:
+        return "", {}
+    if any("latitude" in lc for lc in low):
+        return "location", {"t": tcol}
+    press = [c for c, lc in zip(cols, low) if lc.startswith("pressure")]
+    if press:
+        return "pressure", {"t": tcol, "v": [press[0]]}
+    axes = {}
+    for c, lc in zip(cols, low):
+        if lc.startswith("time") or "absolute" in lc:
+            continue
+        m = _AXIS.search(lc.split("(")[0] + " ")
+        if m and m.group(1) not in axes:
+            axes[m.group(1)] = c
+    if set(axes) != {"x", "y", "z"}:
+        return "", {}
+    v = [axes["x"], axes["y"], axes["z"]]
+    text = " ".join(low) + " " + name.lower()
+    unit = unit_from_header(axes["x"]).lower()
+    if "gyro" in text or unit in ("rad/s", "deg/s", "°/s"):
+        kind = "gyroscope"
+    elif "magnet" in text or unit in ("µt", "μt", "ut", "mt"):
+        kind = "magnetometer"
+    elif "linear" in text or "without g" in text:
+        kind = "linear_acceleration"
+    elif "acceler" in text or unit in ("m/s^2", "m/s²", "g"):
+        kind = "acceleration?"
+    else:
+        return "", {}
+    return kind, {"t": tcol, "v": v, "unit": unit}
+
+
+def _assemble(src: Path, tables, meta_time, device) -> Recording:
+    import pandas as pd
+
+    raw: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    gps = None
+    notes: list[str] = []
+    for name, df in tables:
+        kind, c = _classify(name, df)
+        if not kind:
+            continue
+        t = pd.to_numeric(df[c["t"]], errors="coerce").to_numpy(float)
+        if kind == "location":
+            gps = _gps(df, t)
+            continue
+        v = np.column_stack([pd.to_numeric(df[k], errors="coerce").to_numpy(float) for k in c["v"]])
+        # A first row of exact zeros is a sensor that has not delivered yet.
+        if len(v) and np.all(v[0] == 0):
+            t, v = t[1:], v[1:]
+        unit = c.get("unit", "")
+        if kind == "pressure":
+            v = v * (100.0 if unit_from_header(c["v"][0]).lower() in ("hpa", "mbar", "") else 1.0)
+        elif kind == "gyroscope" and unit in ("deg/s", "°/s"):
+            v = np.deg2rad(v)
+        elif kind == "magnetometer" and unit == "mt":
+            v = v * 1000.0
+        elif kind in ("acceleration?", "linear_acceleration") and unit == "g":
+            v = v * G0
+        if kind == "acceleration?":
+            # "Acceleration x" is the with-g experiment; an unlabelled X (m/s^2) decides by magnitude.
+            labelled = any("acceleration" in k.lower() and "linear" not in k.lower() for k in c["v"])
+            kind = "accelerometer" if labelled or median_norm(v[np.isfinite(v).all(axis=1)]) > 4.9 else "linear_acceleration"
+        if kind in raw:
+            notes.append(f"second {kind} table {name!r} ignored")
+            continue
+        raw[kind] = (t, v)
+    origin = _clock_origin(meta_time)
+    if not raw:
+        if gps is not None:
+            when = f", recorded {origin.isoformat()}" if origin else ""
+            raise RecordingError(src, f"phyphox export holds only Location (GPS){when}, no motion sensor tables")
+        raise RecordingError(src, "no phyphox sensor tables (acceleration, gyroscope, magnetic field, pressure, location)")
+    if "linear_acceleration" in raw and "accelerometer" not in raw:
+        notes.append(
+            "only linear acceleration (gravity removed by the phone) was exported and phyphox exports no "
+            "gravity: no gravity-inclusive accelerometer stream can be rebuilt"
+        )
+    metadata = {"notes": notes, "time_zone": "UTC"}
+    metadata.update(_device(device))
+    return build_recording(raw, gps=gps, source=str(src), format=NAME, clock_origin=origin, metadata=metadata)
+
+
+def _gps(df, t):
+    import pandas as pd
+
+    def col(*keys, avoid="wgs84"):
+        for c in df.columns:
+            lc = c.lower()
+            if any(lc.startswith(k) for k in keys) and avoid not in lc:
+                return pd.to_numeric(df[c], errors="coerce").to_numpy(float)
+        return None
+
+    g = {
+        "t": t,
+        "lat_deg": col("latitude"),
+        "lon_deg": col("longitude"),
+        "alt_m": col("height", "altitude"),
+        "speed_mps": col("velocity", "speed"),
+        "course_deg": col("direction"),
+        "accuracy_m": col("horizontal accuracy"),
+    }
+    return {k: v for k, v in g.items() if v is not None}
+
+
+def _clock_origin(meta_time):
+    if meta_time is None or not len(meta_time):
+        return None
+    cols = {str(c).strip().lower(): c for c in meta_time.columns}
+    if not {"event", "experiment time", "system time"} <= set(cols):
+        return None
+    ev = meta_time[cols["event"]].astype(str).str.strip().str.upper()
+    starts = meta_time[ev == "START"]
+    if not len(starts):
+        return None
+    row = starts.iloc[0]
+    try:
+        sys_t = float(str(row[cols["system time"]]).replace(",", "."))
+        exp_t = float(str(row[cols["experiment time"]]).replace(",", "."))
+    except ValueError:
+        return None
+    return _dt.datetime.fromtimestamp(sys_t, tz=_dt.timezone.utc) - _dt.timedelta(seconds=exp_t)
+
+
+def _device(device) -> dict:
+    if device is None or device.shape[1] < 2:
+        return {}
+    d = {str(k).strip(): str(v).strip() for k, v in zip(device.iloc[:, 0], device.iloc[:, 1])}
+    out = {}
+    if d.get("deviceModel"):
+        out["device"] = " ".join(x for x in (d.get("deviceBrand", ""), d["deviceModel"]) if x)
+    if d.get("version"):
+        out["app_version"] = d["version"]
+    brand = d.get("deviceBrand", "").lower()
+    if brand:
+        out["platform"] = "ios" if brand == "apple" else "android"
+    return out
