@@ -23,6 +23,7 @@ _READERS = [
     "matlab_mobile",
     "sensorlogger",
     "phyphox",
+    "getsensordata",
 ]
 
 #: Human-readable list used in the unknown-format message.
@@ -30,6 +31,7 @@ FORMATS = {
     "matlab_mobile": "MATLAB Mobile .mat (timetables) and its CSV exports",
     "sensorlogger": "Sensor Logger CSV folder/zip (schema v2, v3) or JSON export",
     "phyphox": "phyphox CSV folder/zip/file (comma, tab, semicolon; decimal comma) or Excel .xls/.xlsx",
+    "getsensordata": "GetSensorData logfile (ACCE/GYRO/MAGN/AHRS/PRES/GNSS/POSI lines)",
 }
 
 
