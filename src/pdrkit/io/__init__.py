@@ -24,6 +24,7 @@ _READERS = [
     "sensorlogger",
     "phyphox",
     "getsensordata",
+    "ms_indoor",
 ]
 
 #: Human-readable list used in the unknown-format message.
@@ -32,6 +33,7 @@ FORMATS = {
     "sensorlogger": "Sensor Logger CSV folder/zip (schema v2, v3) or JSON export",
     "phyphox": "phyphox CSV folder/zip/file (comma, tab, semicolon; decimal comma) or Excel .xls/.xlsx",
     "getsensordata": "GetSensorData logfile (ACCE/GYRO/MAGN/AHRS/PRES/GNSS/POSI lines)",
+    "ms_indoor": "Microsoft Indoor Location 2020 log (tab-separated TYPE_* lines)",
 }
 
 

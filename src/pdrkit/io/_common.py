@@ -77,6 +77,23 @@ def numeric_columns(df, cols, path: Path, what: str) -> np.ndarray:
     return np.column_stack([pd.to_numeric(df[c], errors="coerce").to_numpy(float) for c in cols])
 
 
+def parse_block(lines: list[str], sep: str, columns: list[int], width: int) -> np.ndarray:
+    """Numeric columns of a block of same-type text lines, shape (len(lines), len(columns)).
+
+    ``width`` is the number of fields a line may have at most (short lines are padded with nan,
+    unparsable cells become nan).
+    """
+    import io
+
+    import pandas as pd
+
+    if not lines:
+        return np.empty((0, len(columns)))
+    df = pd.read_csv(io.StringIO("\n".join(lines)), sep=sep, header=None, names=range(width),
+                     index_col=False, dtype=str, engine="c")
+    return np.column_stack([pd.to_numeric(df[c], errors="coerce").to_numpy(float) for c in columns])
+
+
 def drop_leading_zero_rows(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drop the rows at the start whose values are all exactly 0 (a sensor that has not yet delivered)."""
     if len(t) == 0:

@@ -24,7 +24,6 @@ Pa.  POSI -> ``reference["landmarks"]``: DataFrame ``t_s, lat_deg, lon_deg, floo
 
 from __future__ import annotations
 
-import io
 import re
 from pathlib import Path
 
@@ -32,7 +31,7 @@ import numpy as np
 
 from ..errors import RecordingError
 from ..recording import Recording, build_recording
-from ._common import head_text, wrap_pi
+from ._common import head_text, parse_block, wrap_pi
 
 NAME = "getsensordata"
 
@@ -65,13 +64,7 @@ def read(path: Path) -> Recording:
         idx = np.flatnonzero(prefix == kind + ";")
         if not idx.size:
             continue
-        block = "\n".join(lines[i] for i in idx)
-        try:
-            df = pd.read_csv(io.StringIO(block), sep=";", header=None, names=range(n), usecols=range(1, n),
-                             on_bad_lines="skip", engine="c")
-        except Exception as e:  # pandas raises several types for malformed blocks
-            raise RecordingError(path, f"cannot parse the {kind} lines ({type(e).__name__}: {e})") from e
-        tables[kind] = df.apply(pd.to_numeric, errors="coerce").to_numpy(float)
+        tables[kind] = parse_block([lines[i] for i in idx], ";", list(range(1, n)), n + 8)
     sensors = [k for k in ("ACCE", "GYRO", "MAGN", "AHRS", "PRES") if k in tables]
     if not sensors:
         raise RecordingError(path, "GetSensorData logfile without ACCE, GYRO, MAGN, AHRS or PRES lines")
