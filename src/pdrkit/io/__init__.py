@@ -25,6 +25,7 @@ _READERS = [
     "phyphox",
     "getsensordata",
     "ms_indoor",
+    "ipin_xml",
 ]
 
 #: Human-readable list used in the unknown-format message.
@@ -34,6 +35,7 @@ FORMATS = {
     "phyphox": "phyphox CSV folder/zip/file (comma, tab, semicolon; decimal comma) or Excel .xls/.xlsx",
     "getsensordata": "GetSensorData logfile (ACCE/GYRO/MAGN/AHRS/PRES/GNSS/POSI lines)",
     "ms_indoor": "Microsoft Indoor Location 2020 log (tab-separated TYPE_* lines)",
+    "ipin_xml": "IPIN 2019 XML log (<a>, <g>, <m> elements)",
 }
 
 

@@ -106,14 +106,17 @@ def drop_leading_zero_rows(t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np
 
 
 def sensor_clock_offset(app_times: list[np.ndarray], sensor_times: list[np.ndarray]) -> float:
-    """Offset ``c`` that maps a sensor clock onto an application clock, ``t_app ~ t_sensor + c``.
+    """Offset ``c`` mapping a sensor clock onto an application clock: capture time ``~ t_sensor + c``.
 
-    The median of ``t_app - t_sensor`` over all samples of the listed sensors: one offset for all
-    of them, since the phone stamps every sensor event on the same clock.
+    Apps stamp events when they are delivered, never before they are captured, and deliver in
+    bursts (an IPIN 2019 log holds 85 s of delay), so the smallest ``t_app - t_sensor`` is the
+    closest to the capture time; the 1st percentile instead of the minimum keeps one stray stamp
+    from moving the whole recording.  One offset serves all listed sensors, since the phone stamps
+    every sensor event on the same clock.
     """
     d = np.concatenate([np.asarray(a, float) - np.asarray(s, float) for a, s in zip(app_times, sensor_times)])
     d = d[np.isfinite(d)]
-    return float(np.median(d)) if d.size else 0.0
+    return float(np.percentile(d, 1.0)) if d.size else 0.0
 
 
 def quaternion_to_matrix(w, x, y, z) -> np.ndarray:

@@ -8,11 +8,11 @@ SOUN, ...) are skipped.
 
 Clock: ``AppTimestamp`` is the common clock of all lines.  Its spacing is jittery (events arrive in
 bursts), while ``SensorTimestamp`` spacing is the accurate sample interval, so each motion sample's
-time is ``SensorTimestamp + c`` with one offset ``c`` = median(AppTs - SensorTs) over ACCE/GYRO/MAGN
-lines: sensor spacing, on the app clock.  ``t_s = 0`` is the earliest such sample.  (The truth
-sidecars count from the first sensor line's AppTimestamp instead; the app delivered the first samples
-with extra latency, so the two bases differ by a constant of a few tens of ms, reported in
-``metadata["truth_base_offset_s"]`` = our t_s of that first AppTimestamp.)  GNSS and POSI use their
+time is ``SensorTimestamp + c`` with one offset ``c`` from the low end of AppTs - SensorTs over
+ACCE/GYRO/MAGN lines (see ``_common.sensor_clock_offset``): sensor spacing, on the app clock.  ``t_s = 0`` is the earliest such sample.  (The truth
+sidecars count from the first sensor line's AppTimestamp instead, which was stamped with the
+delivery latency of the first burst, so the two bases differ by a constant of up to ~0.1 s, reported
+in ``metadata["truth_base_offset_s"]`` = our t_s of that first AppTimestamp.)  GNSS and POSI use their
 AppTimestamp.
 
 Translation: AHRS is the phone's rotation-vector attitude with YawZ counter-clockwise and PitchX
@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import RecordingError
 from ..recording import Recording, build_recording
-from ._common import head_text, parse_block, wrap_pi
+from ._common import head_text, parse_block, sensor_clock_offset, wrap_pi
 
 NAME = "getsensordata"
 
@@ -114,9 +114,7 @@ def read(path: Path) -> Recording:
 
 
 def _offset(tables, kinds) -> float:
-    d = np.concatenate([tables[k][:, 0] - tables[k][:, 1] for k in kinds])
-    d = d[np.isfinite(d)]
-    return float(np.median(d)) if d.size else 0.0
+    return sensor_clock_offset([tables[k][:, 0] for k in kinds], [tables[k][:, 1] for k in kinds])
 
 
 def _sample_times(a: np.ndarray, offset: float, kind: str, notes: list) -> np.ndarray:

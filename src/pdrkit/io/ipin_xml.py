@@ -1,0 +1,73 @@
+"""IPIN 2019 XML logs: ``<data>`` with ``<a>`` (accelerometer, m/s^2 with gravity), ``<g>`` (gyroscope,
+rad/s) and ``<m>`` (magnetometer, uT) elements ``t="unix ms" x= y= z= st="sensor ns"``; ``<wr>``
+WiFi scans are skipped.
+
+Clock: ``t`` is the time the app received a sample: ms resolution and bursts (in the corpus file
+thousands of samples share one ``t``, delivered up to 85 s late).  ``st`` (the Android event
+timestamp, ns) is the capture time, so sample times are ``st + c`` with one offset ``c`` (see
+``_common.sensor_clock_offset``: the low end of ``t - st``), when every stream has increasing ``st``;
+otherwise ``t``.  The truth
+sidecar counts from the first sample's ``t``; our base differs from it by
+``metadata["truth_base_offset_s"]`` (a few ms).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+from ..recording import Recording, build_recording
+from ._common import head_text, sensor_clock_offset
+
+NAME = "ipin2019-xml"
+
+_TAGS = {"a": "accelerometer", "g": "gyroscope", "m": "magnetometer"}
+
+
+def sniff(path: Path) -> bool:
+    if not path.is_file() or path.suffix.lower() not in (".xml", ""):
+        return False
+    head = head_text(path, 2048).lstrip()
+    if head.startswith("<?xml"):
+        head = head[head.find("?>") + 2:].lstrip()
+    return head.startswith("<data") and any(f"<{t} t=" in head for t in _TAGS)
+
+
+def read(path: Path) -> Recording:
+    import pandas as pd
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise RecordingError(path, f"malformed or truncated XML log ({e})") from e
+    except OSError as e:
+        raise RecordingError(path, f"cannot read the file ({e})") from e
+    data = {}
+    for tag, name in _TAGS.items():
+        rows = [(e.get("t"), e.get("st"), e.get("x"), e.get("y"), e.get("z")) for e in root.iter(tag)]
+        if rows:
+            data[name] = pd.DataFrame(rows).apply(pd.to_numeric, errors="coerce").to_numpy(float)
+    if not data:
+        raise RecordingError(path, "XML log without <a>, <g> or <m> sensor elements")
+    first_t = min(float(np.nanmin(a[:, 0])) for a in data.values()) / 1e3
+    use_st = all(np.isfinite(a[:, 1]).all() and np.all(np.diff(a[:, 1]) > 0) for a in data.values())
+    offset = 0.0
+    if use_st:
+        offset = sensor_clock_offset([a[:, 0] / 1e3 for a in data.values()], [a[:, 1] / 1e9 for a in data.values()])
+    ref = first_t
+    raw = {}
+    for name, a in data.items():
+        t = (a[:, 1] / 1e9 + offset - ref) if use_st else (a[:, 0] / 1e3 - ref)
+        raw[name] = (t, a[:, 2:5])
+    notes = [] if use_st else ["sensor timestamps (st) missing or not increasing: the t attribute is the clock"]
+    metadata = {"notes": notes, "device": root.get("phone", ""), "building": root.get("building", ""),
+                "time_zone": "UTC (unix ms)", "platform": "android"}
+    rec = build_recording(raw, source=str(path), format=NAME, metadata=metadata,
+                          clock_origin=_dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc) + _dt.timedelta(seconds=ref))
+    rec.metadata["truth_base_offset_s"] = -rec.metadata["clock_offset_s"]
+    return rec
+
