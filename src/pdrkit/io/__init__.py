@@ -21,12 +21,22 @@ __all__ = ["read", "FORMATS"]
 #: Reader modules in the order they are tried (most specific first).
 _READERS = [
     "matlab_mobile",
+    "sensorlogger",
+    "phyphox",
+    "getsensordata",
+    "ms_indoor",
+    "ipin_xml",
     "generic_csv",
 ]
 
 #: Human-readable list used in the unknown-format message.
 FORMATS = {
     "matlab_mobile": "MATLAB Mobile .mat (timetables) and its CSV exports",
+    "sensorlogger": "Sensor Logger CSV folder/zip (schema v2, v3) or JSON export",
+    "phyphox": "phyphox CSV folder/zip/file (comma, tab, semicolon; decimal comma) or Excel .xls/.xlsx",
+    "getsensordata": "GetSensorData logfile (ACCE/GYRO/MAGN/AHRS/PRES/GNSS/POSI lines)",
+    "ms_indoor": "Microsoft Indoor Location 2020 log (tab-separated TYPE_* lines)",
+    "ipin_xml": "IPIN 2019 XML log (<a>, <g>, <m> elements)",
     "generic_csv": "generic CSV (a time column such as t_s and axis columns such as acc_x_mps2)",
 }
 
