@@ -55,8 +55,9 @@ class StepSettings:
         each side (so a gentle stretch of a walk is judged against itself).
     edge_prominence : float
         A bout's first/last step may be this weak relative to its neighbours (see ``_extend_bouts``).
-    weak_bout_fraction : float
-        A bout whose median prominence is under this fraction of the strongest bout's is dropped.
+    max_tilt_rate_degps : float
+        Steps count only where the phone's tilt changes slower than this on average over 2 s, deg/s
+        (walking keeps the phone's mean attitude; waving it to calibrate the magnetometer does not).
     edge_gap_range : tuple of float
         ... and must lie this many step periods from the bout.
     max_rate_hz : float
@@ -77,7 +78,7 @@ class StepSettings:
     max_interval_cv: float = 0.35
     reference_neighbours: int = 8
     edge_prominence: float = 0.2
-    weak_bout_fraction: float = 0.2
+    max_tilt_rate_degps: float = 35.0
     edge_gap_range: tuple = (0.6, 1.6)
     max_rate_hz: float = 100.0
 
@@ -244,7 +245,12 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
 
     if active.sum() < 2 * rate:
         return nothing()
-    f0 = dominant_step_frequency(raw[active], rate, settings=s)
+    steady = _steady_attitude(grid, t_s, acc_mps2, rate, s.max_tilt_rate_degps)
+    active &= steady
+    if active.sum() < 2 * rate:
+        return nothing()
+    envelope = np.maximum(_moving_std(raw, 2.0 * rate), s.activity_threshold_mps2)
+    f0 = dominant_step_frequency((raw / envelope)[active], rate, settings=s)
     if not np.isfinite(f0):
         return nothing()
     nyq = 0.5 * rate
@@ -266,7 +272,6 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     strong = prom >= s.relative_prominence * _local_reference(prom, s.reference_neighbours)
     period = rate / f0
     peaks = _rhythmic(cand[strong], period * s.max_gap_factor, s.min_sequence, s.max_interval_cv)
-    peaks = _drop_weak_bouts(peaks, cand, prom, period * s.max_gap_factor, s.weak_bout_fraction)
     if peaks.size == 0:
         return nothing(f0, filt)
     peaks = _extend_bouts(peaks, cand, prom, period, s)
@@ -331,6 +336,25 @@ def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: floa
             continue
         kept.append(r)
     return np.concatenate(kept) if kept else peaks[:0]
+
+
+def _steady_attitude(grid, t_s, acc_mps2, rate, max_rate_degps):
+    """True where the phone's tilt (direction of the low-passed specific force) turns slower than
+    ``max_rate_degps`` on average over 2 s.  Walking with a phone in hand, pocket or bag keeps its
+    mean attitude; waving it about (a magnetometer calibration figure-eight) does not."""
+    from scipy import signal
+
+    t, a = _validate(t_s, acc_mps2)
+    g = np.column_stack([np.interp(grid, t, a[:, i]) for i in range(3)])
+    wn = min(0.5 / (0.5 * rate), 0.99)
+    sos = signal.butter(2, wn, output="sos")
+    g = signal.sosfiltfilt(sos, g, axis=0, padlen=min(3 * int(2 * rate), len(grid) - 1))
+    u = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9)
+    cosang = np.clip(np.einsum("ij,ij->i", u[1:], u[:-1]), -1.0, 1.0)
+    rate_degps = np.rad2deg(np.arccos(cosang)) * rate
+    w = max(int(2 * rate), 1)
+    mean_rate = np.convolve(np.r_[rate_degps, rate_degps[-1:]], np.ones(w) / w, mode="same")
+    return mean_rate <= max_rate_degps
 
 
 def _drop_weak_bouts(peaks, cand, prom, max_gap, fraction):
