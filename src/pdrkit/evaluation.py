@@ -30,7 +30,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,7 @@ __all__ = [
     "Evaluation",
     "find_recordings",
     "truth_waypoints",
+    "waypoint_metrics",
     "utm_to_geodetic",
     "evaluate_recording",
     "evaluate_corpus",
@@ -332,13 +333,16 @@ def _step_counters(rec) -> dict:
     """The phone's own step counts in ``rec.reference``: name -> steps counted over the recording."""
     out = {}
     for key, val in (rec.reference or {}).items():
+        if "foot_switch" in str(key):  # that is the ground truth itself (Oxford)
+            continue
         cols = getattr(val, "columns", None)
         if cols is None or "steps" not in cols or len(val) == 0:
             continue
         s = np.asarray(val["steps"], float)
         s = s[np.isfinite(s)]
         if s.size:
-            out[str(key)] = float(s[-1] - s[0]) if s.size > 1 and np.all(np.diff(s) >= 0) and s[0] > 0 else float(s[-1])
+            # Cumulative counters: since the start of the recording, or (a hardware counter) since boot.
+            out[str(key)] = float(s[-1] - s[0]) if s[0] > s[-1] - s[0] else float(s[-1])
     return out
 
 
@@ -426,38 +430,94 @@ def _turn_block(row, heading, truth):
 
 
 def _gps_block(row, res, heading, notes):
+    """Heading per GPS leg and track against the fixes: the pipeline's own comparison
+    (``res.gps_comparison``, :func:`pdrkit.path.build_tracks`) when it made one, else the same
+    metrics computed here for a track anchored on the GPS at its first step."""
     from . import geo, metrics
 
-    rec = res.recording
-    gps = rec.gps
+    gps = res.recording.gps
     row["gps_fixes"] = len(gps)
-    if heading is not None:
-        ht, h, ref = heading
-        legs = metrics.leg_heading_errors(ht, h, gps)
-        row.update(gps_legs=legs["n_legs"], gps_leg_bias_deg=legs["bias_deg"],
-                   gps_leg_debiased_mean_abs_error_deg=legs["debiased_mean_abs_deg"],
-                   gps_leg_debiased_max_abs_error_deg=legs["debiased_max_abs_deg"])
-        if ref == "true":
-            row.update(gps_leg_mean_abs_error_deg=legs["mean_abs_deg"], gps_leg_max_abs_error_deg=legs["max_abs_deg"])
-        else:
-            notes.append(f"gps legs: heading is {ref}, not true: only the debiased leg errors are meaningful")
-    if res.steps is None or res.steps.count == 0 or heading is None:
+    if heading is None:
         return
-    t0 = float(res.steps.t_s[0] - res.steps.duration_s[0])
-    g_t, g_e, g_n, _ = geo.gps_local(gps)
-    origin = (float(np.interp(t0, g_t, g_e)), float(np.interp(t0, g_t, g_n)))
-    track = _build_track(res, heading, t0_s=t0, origin_en_m=origin)
-    cmp = metrics.compare_with_gps(track, gps)
+    ref = heading[2]
+    cmp = res.gps_comparison
+    legs = None
+    if cmp is not None:
+        legs = (cmp.get("heading_vs_gps_course") or {}).get(cmp.get("track", "fused"))
+    if legs is None:
+        legs = metrics.leg_heading_errors(heading[0], heading[1], gps)
+    row.update(gps_legs=legs["n_legs"], gps_leg_bias_deg=legs["bias_deg"],
+               gps_leg_debiased_mean_abs_error_deg=legs["debiased_mean_abs_deg"],
+               gps_leg_debiased_max_abs_error_deg=legs["debiased_max_abs_deg"])
+    if ref == "true":
+        row.update(gps_leg_mean_abs_error_deg=legs["mean_abs_deg"], gps_leg_max_abs_error_deg=legs["max_abs_deg"])
+    else:
+        notes.append(f"gps: heading is {ref}, not true: leg and position errors only after removing the bias/alignment")
+    if cmp is None:
+        if res.steps is None or res.steps.count == 0:
+            return
+        t0 = float(res.steps.t_s[0] - res.steps.duration_s[0])
+        g_t, g_e, g_n, _ = geo.gps_local(gps)
+        origin = (float(np.interp(t0, g_t, g_e)), float(np.interp(t0, g_t, g_n)))
+        cmp = metrics.compare_with_gps(_build_track(res, heading, t0_s=t0, origin_en_m=origin), gps)
     row.update(gps_median_accuracy_m=cmp["gps_median_accuracy_m"], gps_distance_m=cmp["gps_distance_m"],
                gps_distance_error_pct=cmp["distance_error_pct"], gps_aligned_rmse_m=cmp["aligned_rmse_m"],
                gps_aligned_p75_m=cmp["aligned_p75_m"])
-    if heading[2] == "true":
+    if ref == "true":
         row.update(gps_pos_rmse_m=cmp["rmse_m"], gps_pos_p75_m=cmp["p75_m"])
 
 
-def _position_block(row, res, heading, wp: Waypoints, notes):
+def waypoint_metrics(track, wp: Waypoints, *, heading_reference: str | None) -> tuple[dict, list]:
+    """Position errors of a track at the waypoints (see :func:`pdrkit.metrics.compare_with_track`).
+
+    Parameters
+    ----------
+    track : pdrkit.path.Track
+        In the waypoints' frame (east/north metres about the first waypoint for a north-aligned
+        frame).
+    wp : Waypoints
+    heading_reference : str or None
+        ``"true"``, ``"magnetic"`` or ``"relative"``: the as-is errors (``pos_*``, ``final_error_m``,
+        ``drift_pct``) are reported only for a north-aligned frame and an absolute heading.
+
+    Returns
+    -------
+    metrics : dict
+        The ``results.csv`` position columns: ``pos_mean_m``, ``pos_rmse_m``, ``pos_p75_m``,
+        ``pos_max_m`` (as is), ``aligned_*`` (after the best rigid 2-D alignment),
+        ``alignment_rotation_deg`` (positive clockwise), ``final_error_m``, ``drift_pct`` (as-is
+        final error / path length), ``aligned_final_error_m``, ``aligned_drift_pct``,
+        ``path_length_m``, ``ate_m`` (RoNIN ATE after alignment), ``wp_n_outside``.
+    notes : list of str
+    """
     from . import metrics
 
+    notes = []
+    cmp = metrics.compare_with_track(track, wp.t_s, wp.en_m, outside="hold")
+    out = {
+        "wp_n_outside": cmp["n_outside"],
+        "aligned_mean_m": cmp["aligned_mean_m"], "aligned_rmse_m": cmp["aligned_rmse_m"],
+        "aligned_p75_m": cmp["aligned_p75_m"], "aligned_max_m": cmp["aligned_max_m"],
+        "alignment_rotation_deg": cmp["alignment_rotation_deg"], "path_length_m": cmp["path_length_m"],
+        "ate_m": cmp["ate_m"],
+    }
+    _, _, aligned = metrics.rigid_align_2d(track.position_at(wp.t_s), wp.en_m)
+    final_aligned = float(np.hypot(*(aligned[-1] - wp.en_m[-1])))
+    out["aligned_final_error_m"] = final_aligned
+    out["aligned_drift_pct"] = 100.0 * final_aligned / cmp["path_length_m"] if cmp["path_length_m"] > 0 else NAN
+    if wp.north_aligned and heading_reference in ("true", "magnetic"):
+        out.update(pos_mean_m=cmp["mean_m"], pos_rmse_m=cmp["rmse_m"], pos_p75_m=cmp["p75_m"], pos_max_m=cmp["max_m"],
+                   final_error_m=cmp["final_error_m"], drift_pct=cmp["drift_pct"])
+        if heading_reference == "magnetic":
+            notes.append("position: heading is magnetic (no declination), as-is errors include it")
+    elif not wp.north_aligned:
+        notes.append("position: map frame not north-aligned, as-is error undefined (aligned only)")
+    else:
+        notes.append(f"position: heading is {heading_reference}, as-is error undefined (aligned only)")
+    return out, notes
+
+
+def _position_block(row, res, heading, wp: Waypoints, notes):
     row["wp_frame"] = wp.frame
     row["wp_n"] = len(wp)
     floors = wp.floor[np.isfinite(wp.floor)]
@@ -469,29 +529,9 @@ def _position_block(row, res, heading, wp: Waypoints, notes):
     if len(track) < 2:
         notes.append("position: no steps after the first waypoint")
         return
-    cmp = metrics.compare_with_track(track, wp.t_s, wp.en_m, outside="hold")
-    absolute = wp.north_aligned and heading[2] in ("true", "magnetic")
-    row.update(
-        wp_n_outside=cmp["n_outside"],
-        aligned_mean_m=cmp["aligned_mean_m"], aligned_rmse_m=cmp["aligned_rmse_m"],
-        aligned_p75_m=cmp["aligned_p75_m"], aligned_max_m=cmp["aligned_max_m"],
-        alignment_rotation_deg=cmp["alignment_rotation_deg"], path_length_m=cmp["path_length_m"],
-        ate_m=cmp["ate_m"],
-    )
-    est = track.position_at(wp.t_s)
-    _, _, aligned = metrics.rigid_align_2d(est, wp.en_m)
-    final_aligned = float(np.hypot(*(aligned[-1] - wp.en_m[-1])))
-    row["aligned_final_error_m"] = final_aligned
-    row["aligned_drift_pct"] = 100.0 * final_aligned / cmp["path_length_m"] if cmp["path_length_m"] > 0 else NAN
-    if absolute:
-        row.update(pos_mean_m=cmp["mean_m"], pos_rmse_m=cmp["rmse_m"], pos_p75_m=cmp["p75_m"], pos_max_m=cmp["max_m"],
-                   final_error_m=cmp["final_error_m"], drift_pct=cmp["drift_pct"])
-        if heading[2] == "magnetic":
-            notes.append("position: heading is magnetic (no declination), as-is errors include it")
-    elif not wp.north_aligned:
-        notes.append("position: map frame not north-aligned, as-is error undefined (aligned only)")
-    else:
-        notes.append(f"position: heading is {heading[2]}, as-is error undefined (aligned only)")
+    out, more = waypoint_metrics(track, wp, heading_reference=heading[2])
+    row.update(out)
+    notes.extend(more)
 
 
 def evaluate_recording(path, truth: dict | None = None, *, source: str = "", rel: str | None = None,
@@ -594,8 +634,10 @@ def _evaluate_entry(args):
         row = {c: NAN for c in columns()}
         row.update(path=entry.rel, source=entry.source, status="error", error=_error_text(e), notes="")
         return Evaluation(row)
-    return evaluate_recording(entry.recording, truth, source=entry.source, rel=entry.rel, profile=profile,
-                              heading_options=heading_options)
+    ev = evaluate_recording(entry.recording, truth, source=entry.source, rel=entry.rel, profile=profile,
+                            heading_options=heading_options)
+    ev.row["error"] = str(ev.row["error"]).replace(str(entry.recording), entry.rel)
+    return ev
 
 
 def _size(p: Path) -> int:
