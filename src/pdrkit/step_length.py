@@ -83,7 +83,8 @@ class StepLengthProfile:
     cadence_c0_m, cadence_c1_m_per_hz : float
         ``cadence`` intercept (m) and slope (m per Hz).
     pendulum_k : float
-        ``pendulum`` gain (dimensionless; 1 is the bare geometric model).
+        ``pendulum`` gain (dimensionless; 1 is the bare geometric model; the default 1.24 is the fit
+        on the three seed walks, 1.241, as the Weinberg default is).
     leg_length_m : float
         ``pendulum`` leg length ``l``, m.  Only ``K * sqrt(l)`` is identifiable from distances (the
         vertical excursion is small against the leg), so a calibration fits ``K`` and keeps ``l``.
@@ -104,7 +105,7 @@ class StepLengthProfile:
     kim_k: float = 0.55
     cadence_c0_m: float = 0.25
     cadence_c1_m_per_hz: float = 0.23
-    pendulum_k: float = 1.0
+    pendulum_k: float = 1.24
     leg_length_m: float = 0.90
     default_method: str = "weinberg"
     fitted_on: tuple = field(default_factory=tuple)
@@ -212,7 +213,7 @@ def pendulum_heights(steps: StepDetection) -> np.ndarray:
 
     The band-passed acceleration magnitude (``steps.signal_mps2``; for a phone carried on the body
     the magnitude minus gravity is the vertical acceleration to first order) is integrated twice
-    over each step, from the previous toe strike to this one (at most ``duration_s``), with the mean
+    over each step, the ``duration_s`` up to its toe strike (from just after the previous one), with the mean
     acceleration and the mean velocity of the step removed (a step starts and ends at the same
     height and speed); ``h`` is the range of the resulting displacement.
     """
@@ -223,7 +224,7 @@ def pendulum_heights(steps: StepDetection) -> np.ndarray:
     dt = 1.0 / steps.rate_hz
     width = np.maximum(np.round(steps.duration_s * steps.rate_hz).astype(int), 2)
     end = np.asarray(steps.toe_idx, int)
-    start = np.maximum(end - width, 0)
+    start = np.maximum(end - width + 1, 0)
     length = end - start + 1
     k = np.arange(int(length.max()))
     mask = k[None, :] < length[:, None]
