@@ -826,6 +826,21 @@ def summary_markdown(df, *, command: str = "") -> str:
             lines.append(f"| {r['path']} | {_fmt(r['steps_true'], '.0f')} | {_fmt(r['steps_est'], '.0f')} "
                          f"({_fmt(r['steps_error_pct'], '+.1f')}) | " + " | ".join(cells) + " |")
         lines.append("")
+    pos = ok[ok["aligned_p75_m"].notna()]
+    if len(pos):
+        lines += ["## Position at waypoints and landmarks", "",
+                  "Metres; `as is` needs a north-aligned frame and an absolute heading; `rot` is the rotation "
+                  "of the best alignment (degrees, positive clockwise); drift = final error / path length "
+                  "(as is, or after alignment when as-is is undefined); ATE = RoNIN's, after alignment.", "",
+                  "| recording | frame | n | heading | p75 as is | max as is | p75 aligned | max aligned | rot deg "
+                  "| drift % | ATE m |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for _, r in pos.iterrows():
+            drift = r["drift_pct"] if np.isfinite(r["drift_pct"]) else r["aligned_drift_pct"]
+            lines.append(f"| {r['path']} | {r['wp_frame']} | {_fmt(r['wp_n'], '.0f')} | {r['heading_reference']} | "
+                         f"{_fmt(r['pos_p75_m'])} | {_fmt(r['pos_max_m'])} | {_fmt(r['aligned_p75_m'])} | "
+                         f"{_fmt(r['aligned_max_m'])} | {_fmt(r['alignment_rotation_deg'], '+.0f')} | {_fmt(drift)} | "
+                         f"{_fmt(r['ate_m'])} |")
+        lines.append("")
     worst = ok[ok["steps_error_pct"].notna()].copy()
     if len(worst):
         worst["abs"] = worst["steps_error_pct"].abs()
@@ -951,6 +966,21 @@ def write_cv(cv_rows, out_dir) -> list[Path]:
     pd.DataFrame(cv_rows).to_csv(p1, index=False, float_format="%.4f")
     p2.write_text(cv_markdown(cv_rows))
     return [p1, p2]
+
+
+def update_doc_block(doc_path, name: str, body: str) -> Path:
+    """Replace the text between ``<!-- name:begin -->`` and ``<!-- name:end -->`` in a markdown file
+    (appending the block when the markers are absent)."""
+    import re
+
+    p = Path(doc_path)
+    begin, end = f"<!-- {name}:begin (generated; do not edit by hand) -->", f"<!-- {name}:end -->"
+    text = p.read_text() if p.exists() else "# Accuracy\n"
+    new = f"{begin}\n{body.rstrip()}\n{end}"
+    pat = re.compile(r"<!-- " + re.escape(name) + r":begin[^\n]*-->.*?" + re.escape(end), flags=re.S)
+    text = pat.sub(lambda _: new, text) if pat.search(text) else text.rstrip("\n") + "\n\n" + new + "\n"
+    p.write_text(text)
+    return p
 
 
 def default_jobs() -> int:

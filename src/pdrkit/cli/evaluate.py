@@ -20,13 +20,13 @@ def register(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--seed-tables", action="store_true",
                    help="regenerate the seed tables (CORPUS_DIR defaults to ../shared/data) into --docs")
-    p.add_argument("--docs", help="with --seed-tables: markdown file to update (default docs/accuracy.md)")
+    p.add_argument("--docs", help="markdown file whose generated block to replace: the seed tables with "
+                   "--seed-tables (default docs/accuracy.md), else the corpus summary and cross-validation")
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
     import shlex
-    import sys
     import time
 
     from ..errors import PdrkitError
@@ -49,10 +49,23 @@ def main(args) -> int:
     profile = load_profile(args.profile) if args.profile else StepLengthProfile()
     tick = time.perf_counter()
     evals = evaluation.evaluate_corpus(args.corpus, jobs=jobs, profile=profile, progress=not args.no_progress)
-    command = "pdrkit evaluate " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else ""
+    parts = ["pdrkit", "evaluate", args.corpus, "--out", args.out, "--jobs", str(jobs)]
+    if args.profile:
+        parts += ["--profile", args.profile]
+    command = " ".join(shlex.quote(a) for a in parts)
     csv, md = evaluation.write_results(evals, args.out, command=command)
     walks = [e.walk for e in evals if e.walk is not None]
     cv_paths = evaluation.write_cv(evaluation.cross_validate_step_length(walks), args.out)
+    if args.docs:
+        import datetime as _dt
+
+        from .._version import __version__
+
+        body = (f"Generated {_dt.date.today().isoformat()} by `{command}` (pdrkit {__version__}), "
+                f"{time.perf_counter() - tick:.0f} s on {jobs} worker(s).\n\n"
+                + "\n".join(x for x in md.read_text().split("\n")[2:] if not x.startswith("Command:")).lstrip("\n")
+                + "\n" + cv_paths[1].read_text())
+        evaluation.update_doc_block(args.docs, "corpus", body)
     n_ok = sum(e.row["status"] == "ok" for e in evals)
     print(f"{n_ok} of {len(evals)} recordings evaluated in {time.perf_counter() - tick:.0f} s; "
           f"wrote {csv}, {md}, {cv_paths[1]}")
