@@ -101,6 +101,8 @@ POSITION_COLUMNS = [
     "final_error_m", "drift_pct", "aligned_final_error_m", "aligned_drift_pct", "path_length_m", "ate_m",
 ]
 TAIL_COLUMNS = ["notes"]
+#: Heading sources besides the fused one whose tracks are scored at the waypoints too.
+OTHER_HEADING_SOURCES = ("magnetometer", "gyroscope", "orientation")
 
 
 def columns() -> list:
@@ -532,6 +534,18 @@ def _position_block(row, res, heading, wp: Waypoints, notes):
     out, more = waypoint_metrics(track, wp, heading_reference=heading[2])
     row.update(out)
     notes.extend(more)
+    # The same for the other heading sources (each alone), to see which one the errors come from.
+    for name in OTHER_HEADING_SOURCES:
+        series = getattr(res.heading, f"{name}_rad", None)
+        ht = getattr(res.heading, "t_s", None)
+        if series is None or ht is None or not np.any(np.isfinite(series)):
+            continue
+        ok = np.isfinite(series)
+        other = (np.asarray(ht, float)[ok], np.asarray(series, float)[ok], heading[2])
+        tr = _build_track(res, other, t0_s=float(wp.t_s[0]), origin_en_m=wp.en_m[0])
+        o, _ = waypoint_metrics(tr, wp, heading_reference=heading[2])
+        row[f"aligned_p75_{name}_m"] = o["aligned_p75_m"]
+        row[f"pos_p75_{name}_m"] = o.get("pos_p75_m", NAN)
 
 
 def evaluate_recording(path, truth: dict | None = None, *, source: str = "", rel: str | None = None,
@@ -725,8 +739,10 @@ def results_frame(evaluations):
     rows = [e.row if isinstance(e, Evaluation) else e for e in evaluations]
     base = columns()
     extra = sorted({k for r in rows for k in r} - set(base))
-    # Phone step counters go right after the pedometer's columns.
-    cols = base[: base.index("distance_true_m")] + extra + base[base.index("distance_true_m"):]
+    by_source = [c for c in extra if c.startswith(("aligned_p75_", "pos_p75_"))]
+    counters = [c for c in extra if c not in by_source]
+    # Phone step counters go right after the pedometer's columns, per-heading-source positions last.
+    cols = base[: base.index("distance_true_m")] + counters + base[base.index("distance_true_m"):-1] + by_source + ["notes"]
     return pd.DataFrame(rows).reindex(columns=cols)
 
 
@@ -833,13 +849,15 @@ def summary_markdown(df, *, command: str = "") -> str:
                   "of the best alignment (degrees, positive clockwise); drift = final error / path length "
                   "(as is, or after alignment when as-is is undefined); ATE = RoNIN's, after alignment.", "",
                   "| recording | frame | n | heading | p75 as is | max as is | p75 aligned | max aligned | rot deg "
-                  "| drift % | ATE m |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| drift % | ATE m | p75 aligned, heading from mag / gyro / phone |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for _, r in pos.iterrows():
             drift = r["drift_pct"] if np.isfinite(r["drift_pct"]) else r["aligned_drift_pct"]
+            alt = " / ".join(_fmt(r.get(f"aligned_p75_{n}_m", NAN)) for n in OTHER_HEADING_SOURCES)
             lines.append(f"| {r['path']} | {r['wp_frame']} | {_fmt(r['wp_n'], '.0f')} | {r['heading_reference']} | "
                          f"{_fmt(r['pos_p75_m'])} | {_fmt(r['pos_max_m'])} | {_fmt(r['aligned_p75_m'])} | "
                          f"{_fmt(r['aligned_max_m'])} | {_fmt(r['alignment_rotation_deg'], '+.0f')} | {_fmt(drift)} | "
-                         f"{_fmt(r['ate_m'])} |")
+                         f"{_fmt(r['ate_m'])} | {alt} |")
         lines.append("")
     worst = ok[ok["steps_error_pct"].notna()].copy()
     if len(worst):
