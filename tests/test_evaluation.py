@@ -283,3 +283,28 @@ def test_seed_tables_in_the_docs_are_current():
     assert claimed is not None, "docs/accuracy.md lacks the generated seed-tables block"
     assert claimed.strip() == seedtables.render(seedtables.compute(CORPUS)).strip(), (
         "docs/accuracy.md is stale: run `pdrkit evaluate --seed-tables`")
+
+
+# --------------------------------------------------------------------------------------------------
+# Motion capture (Tyrex)
+
+
+@pytest.mark.parametrize("rel, expected_lag_s", [
+    # timeAlignment.txt: 0.98 s on the Android file clock, which starts 0.154 s before t_s = 0
+    ("tyrex/android/Thibaud_Nexus5_NoDist_Texting", 0.98 + 0.154),
+    ("tyrex/ios/Guillaume_iPhone5_NoDist_Texting", -2.42),
+])
+def test_mocap_clock_found_by_rotation_rate(rel, expected_lag_s):
+    from pdrkit.errors import UnknownFormatError
+
+    path = corpus_path(rel)
+    try:
+        rec = read(path)
+    except UnknownFormatError:
+        pytest.skip("no Tyrex reader in this build")
+    ref = evaluation.load_mocap(evaluation._qualisys_mat(path), rec)
+    assert ref.correlation > 0.95
+    assert ref.lag_s == pytest.approx(expected_lag_s, abs=0.05)  # 50 ms: 20 ms search grid + clock jitter
+    # A 2-minute walk around a motion-capture room of about 4.5 m x 5 m.
+    assert np.ptp(ref.en_m[:, 0]) < 6 and np.ptp(ref.en_m[:, 1]) < 6
+    assert 30 < evaluation.mocap_path_length_m(ref) < 100

@@ -99,6 +99,7 @@ POSITION_COLUMNS = [
     "pos_mean_m", "pos_rmse_m", "pos_p75_m", "pos_max_m",
     "aligned_mean_m", "aligned_rmse_m", "aligned_p75_m", "aligned_max_m", "alignment_rotation_deg",
     "final_error_m", "drift_pct", "aligned_final_error_m", "aligned_drift_pct", "path_length_m", "ate_m",
+    "mocap_lag_s", "mocap_correlation",
 ]
 TAIL_COLUMNS = ["notes"]
 #: Heading sources besides the fused one whose tracks are scored at the waypoints too.
@@ -268,6 +269,96 @@ def truth_waypoints(truth: dict) -> Waypoints | None:
     return Waypoints(t[order], np.column_stack([e, n])[order], floor[order], frame)
 
 
+@dataclass(frozen=True)
+class MocapReference:
+    """A motion-capture trajectory on the recording's clock.
+
+    ``t_s`` (n,), ``en_m`` (n, 2) horizontal position in the capture room's frame (not north-aligned),
+    metres; ``lag_s`` the capture clock minus the recording's (``t_capture = t_s + lag_s``) and
+    ``correlation`` the rotation-rate correlation that found it.
+    """
+
+    t_s: np.ndarray
+    en_m: np.ndarray
+    lag_s: float
+    correlation: float
+
+
+def _qualisys_mat(recording: Path) -> Path | None:
+    """``<recording>/../../qualisys/<name>.mat`` (the Tyrex layout), or one level up."""
+    for base in (recording.parent.parent, recording.parent):
+        cand = base / "qualisys" / (recording.name + ".mat")
+        if cand.is_file():
+            return cand
+    return None
+
+
+def load_mocap(path, rec, *, max_lag_s: float = 5.0) -> MocapReference:
+    """Read a Qualisys ``.mat`` export (one rigid body) and put it on the recording's clock.
+
+    The two clocks are aligned by the lag that maximises the correlation of the rotation speed of
+    the rigid body (from successive rotation matrices) with the phone's gyroscope magnitude, searched
+    within ``+-max_lag_s`` in 20 ms steps (on the Tyrex recordings this is within 0.03 s of their
+    ``timeAlignment.txt`` and correlates at 0.97-0.99).
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.mat`` file (QTM export: ``RigidBodies.Positions`` in mm, ``Rotations`` as 9 DCM
+        elements, ``FrameRate``).
+    rec : Recording
+        Needs a gyroscope.
+    """
+    import matio
+
+    p = Path(path)
+    try:
+        d = matio.load_from_mat(str(p))
+    except Exception as e:  # noqa: BLE001 - any parse failure is a bad reference file
+        raise PdrkitError(f"{p}: cannot read the motion-capture file ({e})") from e
+    top = next(v for k, v in d.items() if not str(k).startswith("__"))
+    s = top[0, 0] if getattr(top, "ndim", 0) == 2 else top
+    body = s["RigidBodies"][0, 0]
+    pos = np.asarray(body["Positions"], float).reshape(3, -1) / 1000.0
+    rot = np.asarray(body["Rotations"], float).reshape(9, -1)
+    rate = float(np.asarray(s["FrameRate"], float).reshape(-1)[0])
+    t_cap = np.arange(pos.shape[1]) / rate
+    gyro = rec.gyroscope
+    if gyro is None:
+        raise PdrkitError("motion-capture alignment needs the recording's gyroscope")
+    R = rot.T.reshape(-1, 3, 3)
+    cos = (np.einsum("nij,nij->n", R[1:], R[:-1]) - 1.0) / 2.0  # trace(R_k+1 R_k^T)
+    speed = np.arccos(np.clip(cos, -1.0, 1.0)) * rate
+    mid = t_cap[:-1] + 0.5 / rate
+    ok = np.isfinite(speed)
+    grid = np.arange(mid[ok][0], mid[ok][-1], 0.02)
+    a = np.interp(grid, mid[ok], speed[ok])
+    g = np.linalg.norm(gyro.values, axis=1)
+    lags = np.arange(-max_lag_s, max_lag_s + 1e-9, 0.02)
+    best = (0.0, -np.inf)
+    for lag in lags:  # a few hundred correlations of a 2-minute series
+        b = np.interp(grid - lag, gyro.t_s, g, left=np.nan, right=np.nan)
+        m = np.isfinite(b)
+        if np.count_nonzero(m) > 0.5 * grid.size:
+            c = float(np.corrcoef(a[m], b[m])[0, 1])
+            if c > best[1]:
+                best = (float(lag), c)
+    fin = np.all(np.isfinite(pos[:2]), axis=0)
+    return MocapReference(t_cap[fin] - best[0], pos[:2, fin].T.copy(), best[0], best[1])
+
+
+def mocap_path_length_m(ref: MocapReference, *, cutoff_hz: float = 0.7) -> float:
+    """Walked distance from a capture trajectory: the horizontal path length after a zero-phase
+    low-pass at ``cutoff_hz`` (below the step frequency, so the phone's sway within each step is
+    not counted as walking)."""
+    from scipy import signal
+
+    dt = float(np.median(np.diff(ref.t_s)))
+    sos = signal.butter(2, cutoff_hz * 2 * dt, output="sos")
+    xy = signal.sosfiltfilt(sos, ref.en_m, axis=0)
+    return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+
+
 # --------------------------------------------------------------------------------------------------
 # One recording
 
@@ -360,7 +451,21 @@ def _segments(wp: Waypoints):
     return np.column_stack([i[keep], i[keep] + 1])
 
 
-def _distance_block(row, res, truth, wp, notes):
+def _mocap_waypoints(path: Path, rec, row: dict):
+    """Motion capture as 1 Hz waypoints (map frame), its low-passed path length (m) as the distance,
+    and the capture's span (s) on the recording's clock."""
+    mat = _qualisys_mat(path)
+    if mat is None:
+        raise PdrkitError(f"no qualisys/{path.name}.mat beside the recording's folder")
+    ref = load_mocap(mat, rec)
+    row["mocap_lag_s"] = ref.lag_s
+    row["mocap_correlation"] = ref.correlation
+    keep = np.searchsorted(ref.t_s, np.arange(ref.t_s[0], ref.t_s[-1], 1.0))
+    wp = Waypoints(ref.t_s[keep], ref.en_m[keep] - ref.en_m[keep[0]], np.full(keep.size, np.nan), "map")
+    return wp, mocap_path_length_m(ref), (float(ref.t_s[0]), float(ref.t_s[-1]))
+
+
+def _distance_block(row, res, truth, wp, notes, mocap=None):
     """Distance truth and per-method estimates; returns (steps used, true distance, reference)."""
     steps = res.steps
     if steps is None:
@@ -373,6 +478,15 @@ def _distance_block(row, res, truth, wp, notes):
         if res.integrated_m is not None and res.integrated_m.size:
             est["integrated"] = float(res.integrated_m[-1])
         ref = "truth"
+    elif mocap is not None:
+        d_true, (t0, t1) = mocap
+        inside = (steps.t_s > t0) & (steps.t_s <= t1)
+        used = _select_steps(steps, inside)
+        est = {m: float(np.sum(res.lengths_m[m][inside])) for m in methods if m in res.lengths_m}
+        if res.integrated_m is not None and res.integrated_m.size:
+            cum = np.interp([t0, t1], res.integrated_t_s, res.integrated_m)
+            est["integrated"] = float(cum[1] - cum[0])
+        ref = "mocap"
     elif wp is not None and len(wp) >= 2:
         seg = _segments(wp)
         if seg.size == 0:
@@ -615,7 +729,12 @@ def evaluate_recording(path, truth: dict | None = None, *, source: str = "", rel
             row[f"steps_{key}"] = n
             row[f"steps_{key}_error_pct"] = _pct(n, n_true) if n_true > 0 else NAN
     wp = block("waypoints", truth_waypoints, truth)
-    dist = block("distance", _distance_block, row, res, truth, wp, notes)
+    mocap = None
+    if wp is None and truth.get("reference") == "mocap":
+        got = block("mocap", _mocap_waypoints, p, rec, row)
+        if got is not None:
+            wp, mocap = got[0], got[1:]
+    dist = block("distance", _distance_block, row, res, truth, wp, notes, mocap)
     if dist is not None:
         walk = DistanceWalk(row["path"], source, row["placement"], dist[0], dist[1], dist[2])
     if truth.get("turns_deg") and heading is not None:
