@@ -26,6 +26,10 @@ _READERS = [
     "getsensordata",
     "ms_indoor",
     "ipin_xml",
+    "oxford_step",
+    "hcu_hamburg",
+    "tyrex",
+    "hyperimu",
 ]
 
 #: Human-readable list used in the unknown-format message.
@@ -36,6 +40,10 @@ FORMATS = {
     "getsensordata": "GetSensorData logfile (ACCE/GYRO/MAGN/AHRS/PRES/GNSS/POSI lines)",
     "ms_indoor": "Microsoft Indoor Location 2020 log (tab-separated TYPE_* lines)",
     "ipin_xml": "IPIN 2019 XML log (<a>, <g>, <m> elements)",
+    "oxford_step": "Oxford step-counter CSV (t_ns,ax,ay,az[,steps]) or folder (accelerometer.csv + stepcounter.csv)",
+    "hcu_hamburg": "HCU Hamburg folder (acc.csv, gyr.csv, mag.csv, bar.csv: t_ms x y z)",
+    "tyrex": "Tyrex folder (accelerometer.txt, gyroscope*.txt, magnetometer*.txt, attitude/rotation-vector)",
+    "hyperimu": "HyperIMU CSV (@ header lines) or a folder of them",
 }
 
 

@@ -1,0 +1,77 @@
+"""HCU Hamburg IPIN 2021 recordings (Hossein-Shoushtari/IPIN21Data): a folder of space-separated files.
+
+``acc.csv`` (m/s^2 with gravity), ``gyr.csv`` (rad/s), ``mag.csv`` (uT): ``t_ms x y z``;
+``bar.csv``: ``t_ms hPa`` -> ``pressure`` in Pa; ``ref.csv``: ``t_ms utm_east utm_north height``
+reference points -> ``reference["waypoints"]`` (DataFrame ``t_s, utm_east_m, utm_north_m, height_m``;
+the file does not state the UTM zone).  ``t_ms`` is unix milliseconds (written as floats).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RecordingError
+from ..recording import Recording, build_recording
+from ._common import first_lines, is_number, read_csv
+
+NAME = "hcu-hamburg"
+
+_FILES = {"acc.csv": ("accelerometer", 3), "gyr.csv": ("gyroscope", 3), "mag.csv": ("magnetometer", 3), "bar.csv": ("pressure", 1)}
+
+
+def sniff(path: Path) -> bool:
+    if not path.is_dir():
+        return False
+    for name in ("acc.csv", "gyr.csv"):
+        p = path / name
+        if p.is_file():
+            lines = first_lines(p, 1)
+            parts = lines[0].split() if lines else []
+            return len(parts) == 4 and all(is_number(x) for x in parts) and float(parts[0]) > 1e11
+    return False
+
+
+def _table(p: Path, ncols: int) -> np.ndarray:
+    df = read_csv(p, p.name, sep=r"\s+", header=None)
+    if df.shape[1] != ncols:
+        raise RecordingError(p, f"expected {ncols} space-separated columns, got {df.shape[1]}")
+    try:
+        return df.to_numpy(float)
+    except (TypeError, ValueError) as e:
+        raise RecordingError(p, f"non-numeric values ({e})") from e
+
+
+def read(path: Path) -> Recording:
+    import pandas as pd
+
+    tables = {}
+    for fname, (name, k) in _FILES.items():
+        p = path / fname
+        if p.is_file() and p.stat().st_size:
+            tables[name] = _table(p, 1 + k)
+    if not tables:
+        raise RecordingError(path, "no acc.csv, gyr.csv, mag.csv or bar.csv with samples")
+    ref_ms = min(float(np.nanmin(a[:, 0])) for a in tables.values())
+    raw = {}
+    for name, a in tables.items():
+        v = a[:, 1:] * (100.0 if name == "pressure" else 1.0)
+        raw[name] = ((a[:, 0] - ref_ms) / 1e3, v)
+    rec = build_recording(
+        raw, source=str(path), format=NAME,
+        clock_origin=_dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc) + _dt.timedelta(milliseconds=ref_ms),
+        metadata={"platform": "android", "time_zone": "UTC (unix ms)", "notes": []},
+    )
+    ref = path / "ref.csv"
+    if ref.is_file() and ref.stat().st_size:
+        w = _table(ref, 4)
+        off = rec.metadata["clock_offset_s"]
+        rec.reference["waypoints"] = pd.DataFrame({
+            "t_s": (w[:, 0] - ref_ms) / 1e3 - off,
+            "utm_east_m": w[:, 1],
+            "utm_north_m": w[:, 2],
+            "height_m": w[:, 3],
+        })
+    return rec
