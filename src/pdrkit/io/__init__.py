@@ -30,6 +30,7 @@ _READERS = [
     "hcu_hamburg",
     "tyrex",
     "hyperimu",
+    "generic_csv",
 ]
 
 #: Human-readable list used in the unknown-format message.
@@ -44,6 +45,7 @@ FORMATS = {
     "hcu_hamburg": "HCU Hamburg folder (acc.csv, gyr.csv, mag.csv, bar.csv: t_ms x y z)",
     "tyrex": "Tyrex folder (accelerometer.txt, gyroscope*.txt, magnetometer*.txt, attitude/rotation-vector)",
     "hyperimu": "HyperIMU CSV (@ header lines) or a folder of them",
+    "generic_csv": "generic CSV (a time column such as t_s and axis columns such as acc_x_mps2)",
 }
 
 
