@@ -77,8 +77,12 @@ def read(path) -> Recording:
         raise RecordingError(p, "no such file or folder")
     if p.is_file() and p.stat().st_size == 0:
         raise RecordingError(p, "the file is empty")
-    if p.is_file() and zipfile.is_zipfile(p) and p.suffix.lower() != ".xlsx":
-        return _read_zip(p)
+    if p.is_file() and p.suffix.lower() != ".xlsx":
+        if zipfile.is_zipfile(p):
+            return _read_zip(p)
+        with open(p, "rb") as fh:
+            if fh.read(4) == b"PK\x03\x04":
+                raise RecordingError(p, "truncated or damaged zip archive (no central directory)")
     for name in _READERS:
         mod = _reader(name)
         try:
@@ -92,6 +96,10 @@ def read(path) -> Recording:
             if not rec.streams or not any(len(s) for s in rec.streams.values()):
                 raise RecordingError(p, f"no sensor samples found ({mod.NAME})")
             return rec
+    if p.is_dir():
+        inner = _single_recording_file(p)
+        if inner is not None:
+            return read(inner)
     raise UnknownFormatError(
         p,
         "unrecognised recording format ("
@@ -124,6 +132,30 @@ def _read_zip(p: Path) -> Recording:
         entries = [x for x in root.iterdir() if not x.name.startswith("__MACOSX")]
         if len(entries) == 1:
             root = entries[0]
-        rec = read(root)
+        try:
+            rec = read(root)
+        except RecordingError as e:
+            inner = Path(e.path)
+            try:
+                where = inner.relative_to(tmp).as_posix()
+            except ValueError:
+                where = inner.name
+            problem = e.problem if where in ("", ".") else f"{where} in the archive: {e.problem}"
+            raise type(e)(p, problem) from e
         rec.source = str(p)
         return rec
+
+
+def _single_recording_file(folder: Path) -> Path | None:
+    """The one data file of a folder that otherwise holds only notes (README, truth sidecars)."""
+    files = [
+        x
+        for x in folder.iterdir()
+        if x.is_file()
+        and not x.name.startswith(".")
+        and not x.name.lower().startswith("readme")
+        and not x.name.endswith(".truth.json")
+        and x.suffix.lower() not in (".md", ".pdf", ".png", ".jpg")
+    ]
+    dirs = [x for x in folder.iterdir() if x.is_dir() and not x.name.startswith((".", "__"))]
+    return files[0] if len(files) == 1 and not dirs else None
