@@ -23,6 +23,7 @@ Translation:
 from __future__ import annotations
 
 import datetime as _dt
+import os
 import re
 import warnings
 from pathlib import Path
@@ -36,6 +37,7 @@ from ._common import G0, first_lines, median_norm, read_csv, unit_from_header
 NAME = "phyphox"
 
 _EXCEL = (".xls", ".xlsx")
+_OLE_MAGIC = b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1"
 _AXIS = re.compile(r"(?:^|[\s_])([xyz])(?:[\s_(]|$)")
 
 
@@ -43,7 +45,8 @@ def sniff(path: Path) -> bool:
     if path.is_file():
         suffix = path.suffix.lower()
         if suffix in _EXCEL:
-            return bool(_excel_sheet_names(path))
+            # A workbook that cannot be opened is still claimed, so its damage is reported.
+            return bool(_excel_sheet_names(path)) or _excel_magic(path)
         if suffix in (".csv", ".txt", ".tsv"):
             return _is_phyphox_csv(path)
         return False
@@ -139,11 +142,12 @@ def _excel_sheet_names(p: Path) -> list[str]:
             import xlrd
 
             with open(p, "rb") as fh:
-                if fh.read(8) != b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":
+                if fh.read(8) != _OLE_MAGIC:
                     return []
-            book = xlrd.open_workbook(str(p), on_demand=True)
-            names = book.sheet_names()
-            book.release_resources()
+            with open(os.devnull, "w") as quiet:
+                book = xlrd.open_workbook(str(p), on_demand=True, logfile=quiet)
+                names = book.sheet_names()
+                book.release_resources()
         else:
             import openpyxl
 
@@ -155,6 +159,12 @@ def _excel_sheet_names(p: Path) -> list[str]:
     except Exception:
         return []
     return names if any(n.lower().startswith("metadata") for n in names) else []
+
+
+def _excel_magic(p: Path) -> bool:
+    with open(p, "rb") as fh:
+        head = fh.read(8)
+    return head == _OLE_MAGIC or head.startswith(b"PK\x03\x04")
 
 
 def _dialect(p: Path) -> tuple[str, str]:
@@ -181,7 +191,11 @@ def _load_excel(p: Path):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            sheets = pd.read_excel(p, sheet_name=None)
+            if p.suffix.lower() == ".xls":
+                with open(os.devnull, "w") as quiet:
+                    sheets = pd.read_excel(p, sheet_name=None, engine_kwargs={"logfile": quiet})
+            else:
+                sheets = pd.read_excel(p, sheet_name=None)
     except Exception as e:
         raise RecordingError(p, f"cannot read the Excel workbook, it may be truncated or damaged ({type(e).__name__}: {e})") from e
     tables, meta_time, device = [], None, None
