@@ -61,7 +61,8 @@ class TestSensorLogger:
         lin = pd.read_csv(p / "Accelerometer.csv")[["x", "y", "z"]].to_numpy()
         grav = pd.read_csv(p / "Gravity.csv")[["x", "y", "z"]].to_numpy()
         # Two rows' timestamps differ by 300 ns between the files, so gravity is interpolated onto
-        # the accelerometer times there: 1e-5 m/s^2 covers a 300 ns shift of a ~100 m/s^3 jerk.
+        # the accelerometer times there: 1e-5 m/s^2 covers a 300 ns shift
+        # of gravity changing at up to 30 m/s^3 (measured: 7e-7 m/s^2).
         np.testing.assert_allclose(rec.accelerometer.values, lin + grav, rtol=0, atol=1e-5)
 
     def test_android_azimuth_is_the_apps_yaw(self):
