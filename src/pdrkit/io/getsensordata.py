@@ -43,6 +43,7 @@ _MAX_OFFSET_IQR_S = 0.5
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like a GetSensorData logfile (cheap: reads at most a few kB)."""
     if not path.is_file():
         return False
     head = head_text(path, 16384)
@@ -50,6 +51,24 @@ def sniff(path: Path) -> bool:
 
 
 def read(path: Path) -> Recording:
+    """Read a GetSensorData logfile.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     import pandas as pd
 
     try:

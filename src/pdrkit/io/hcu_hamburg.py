@@ -23,6 +23,7 @@ _FILES = {"acc.csv": ("accelerometer", 3), "gyr.csv": ("gyroscope", 3), "mag.csv
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like an HCU Hamburg recording folder (cheap: reads at most a few kB)."""
     if not path.is_dir():
         return False
     for name in ("acc.csv", "gyr.csv"):
@@ -45,6 +46,24 @@ def _table(p: Path, ncols: int) -> np.ndarray:
 
 
 def read(path: Path) -> Recording:
+    """Read an HCU Hamburg recording folder.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     import pandas as pd
 
     tables = {}

@@ -30,6 +30,7 @@ NAME = "hyperimu"
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like a HyperIMU CSV file or a folder of them (cheap: reads at most a few kB)."""
     if path.is_dir():
         return any(_is_himu(p) for p in path.glob("*.csv"))
     return _is_himu(path)
@@ -43,6 +44,24 @@ def _is_himu(p: Path) -> bool:
 
 
 def read(path: Path) -> Recording:
+    """Read a HyperIMU CSV file or a folder of them.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     if path.is_dir():
         files = sorted(p for p in path.glob("*.csv") if _is_himu(p))
         if not files:

@@ -29,6 +29,7 @@ _TAGS = {"a": "accelerometer", "g": "gyroscope", "m": "magnetometer"}
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like an IPIN 2019 XML log (cheap: reads at most a few kB)."""
     if not path.is_file() or path.suffix.lower() not in (".xml", ""):
         return False
     head = head_text(path, 2048).lstrip()
@@ -38,6 +39,24 @@ def sniff(path: Path) -> bool:
 
 
 def read(path: Path) -> Recording:
+    """Read an IPIN 2019 XML log.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     import pandas as pd
 
     try:

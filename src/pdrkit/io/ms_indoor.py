@@ -31,6 +31,7 @@ _STREAMS = {
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like a Microsoft indoor 2020 log (cheap: reads at most a few kB)."""
     if not path.is_file():
         return False
     head = head_text(path, 8192)
@@ -46,6 +47,24 @@ def _block(text: str, kind: str, nvalues: int) -> np.ndarray:
 
 
 def read(path: Path) -> Recording:
+    """Read a Microsoft indoor 2020 log.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     import pandas as pd
 
     try:

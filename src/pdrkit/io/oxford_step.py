@@ -41,6 +41,7 @@ def _looks_like_t_ns(token: str) -> bool:
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like an Oxford step-counter CSV file or optimisation folder (cheap: reads at most a few kB)."""
     if path.is_dir():
         acc = path / "accelerometer.csv"
         if not acc.is_file():
@@ -56,6 +57,24 @@ def sniff(path: Path) -> bool:
 
 
 def read(path: Path) -> Recording:
+    """Read an Oxford step-counter CSV file or optimisation folder.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     import pandas as pd
 
     reference = {}

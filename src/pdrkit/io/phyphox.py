@@ -42,6 +42,7 @@ _AXIS = re.compile(r"(?:^|[\s_])([xyz])(?:[\s_(]|$)")
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like a phyphox export (folder, CSV file or Excel workbook) (cheap: reads at most a few kB)."""
     if path.is_file():
         suffix = path.suffix.lower()
         if suffix in _EXCEL:
@@ -62,6 +63,24 @@ def sniff(path: Path) -> bool:
 
 
 def read(path: Path) -> Recording:
+    """Read a phyphox export (folder, CSV file or Excel workbook).
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     candidates = _exports(path)
     if not candidates:
         raise RecordingError(path, "no phyphox sensor tables found")

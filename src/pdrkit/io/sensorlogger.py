@@ -58,6 +58,7 @@ _GPS_CLOCK_MISMATCH_S = 600.0
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like a Sensor Logger export folder or JSON export (cheap: reads at most a few kB)."""
     if path.is_file():
         if path.suffix.lower() != ".json":
             return False
@@ -82,6 +83,24 @@ def sniff(path: Path) -> bool:
 
 
 def read(path: Path) -> Recording:
+    """Read a Sensor Logger export folder or JSON export.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     notes: list[str] = []
     if path.is_file():
         tables, meta = _load_json(path)

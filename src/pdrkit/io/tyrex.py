@@ -28,6 +28,7 @@ NAME = "tyrex"
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` looks like a Tyrex recording folder (cheap: reads at most a few kB)."""
     if not path.is_dir():
         return False
     acc = path / "accelerometer.txt"
@@ -57,6 +58,24 @@ def _first(path: Path, *names: str) -> Path | None:
 
 
 def read(path: Path) -> Recording:
+    """Read a Tyrex recording folder.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
+        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or empty input; the message names the file and the problem.
+    """
     ios = (path / "attitude.txt").is_file() or (path / "description.txt").is_file()
     notes = []
     raw = {}
