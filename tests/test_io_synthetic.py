@@ -294,3 +294,11 @@ def test_oxford_all_zero_accelerometer(tmp_path):
     p.write_text("1000000000000,0.0,0.0,0.0\n1000010000000,0.0,0.0,0.0\n")
     with pytest.raises(RecordingError, match="all rows are zero"):
         pdrkit.read(p)
+
+
+def test_unquoted_time_header_is_a_generic_csv_not_phyphox(tmp_path):
+    # phyphox always quotes its header cells; the generic CSV reader comes last in the dispatch
+    # order, so phyphox must not claim an unquoted "time (s)" table.
+    p = tmp_path / "walk.csv"
+    p.write_text("time (s),acc x (m/s^2),acc y (m/s^2),acc z (m/s^2)\n0.0,0.1,0.2,9.8\n0.01,0.1,0.2,9.8\n")
+    assert pdrkit.read(p).format == "generic-csv"

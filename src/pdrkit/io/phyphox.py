@@ -151,8 +151,9 @@ def _is_phyphox_csv(p: Path) -> bool:
     lines = first_lines(p, 1)
     if not lines:
         return False
-    first = re.split(r"[,;\t]", lines[0])[0].strip().strip('"').strip()
-    return first.lower().startswith("time (")
+    # phyphox always quotes its header cells; an unquoted "time (s)" header is a generic CSV.
+    first = re.split(r"[,;\t]", lines[0])[0].strip()
+    return first.startswith('"') and first.strip('"').strip().lower().startswith("time (")
 
 
 def _excel_sheet_names(p: Path) -> list[str]:
