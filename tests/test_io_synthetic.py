@@ -302,3 +302,41 @@ def test_unquoted_time_header_is_a_generic_csv_not_phyphox(tmp_path):
     p = tmp_path / "walk.csv"
     p.write_text("time (s),acc x (m/s^2),acc y (m/s^2),acc z (m/s^2)\n0.0,0.1,0.2,9.8\n0.01,0.1,0.2,9.8\n")
     assert pdrkit.read(p).format == "generic-csv"
+
+
+def test_phyphox_xlsx_export(tmp_path):
+    import pandas as pd
+
+    t, acc = _phyphox_rows()
+    p = tmp_path / "Experiment 2024-01-01.xlsx"
+    with pd.ExcelWriter(p, engine="openpyxl") as xw:
+        pd.DataFrame(np.column_stack([t, acc]), columns=["Time (s)", "Acceleration x (m/s^2)", "Acceleration y (m/s^2)",
+                                                          "Acceleration z (m/s^2)"]).to_excel(xw, sheet_name="Accelerometer", index=False)
+        pd.DataFrame(np.column_stack([t, acc - [0, 0, 9.81]]), columns=["Time (s)", "Linear Acceleration x (m/s^2)",
+                     "Linear Acceleration y (m/s^2)", "Linear Acceleration z (m/s^2)"]).to_excel(xw, sheet_name="Linear Acceleration", index=False)
+        pd.DataFrame({"event": ["START"], "experiment time": [0.0], "system time": [1700000000.0],
+                      "system time text": ["x"]}).to_excel(xw, sheet_name="Metadata Time", index=False)
+        pd.DataFrame({"property": ["deviceBrand", "deviceModel"], "value": ["Apple", "iPhone14,2"]}).to_excel(
+            xw, sheet_name="Metadata Device", index=False)
+    rec = pdrkit.read(p)
+    assert rec.format == "phyphox" and rec.metadata["platform"] == "ios"
+    np.testing.assert_allclose(rec.accelerometer.values, acc)
+    np.testing.assert_allclose(rec["linear_acceleration"].values, acc - [0, 0, 9.81])
+    assert rec.start_time.timestamp() == pytest.approx(1700000000.01, abs=1e-6)
+
+
+def test_phyphox_zip_of_an_export_folder(tmp_path):
+    t, acc = _phyphox_rows()
+    folder = tmp_path / "Acceleration with g 2024-01-01"
+    folder.mkdir()
+    header = ["Time (s)", "Acceleration x (m/s^2)", "Acceleration y (m/s^2)", "Acceleration z (m/s^2)"]
+    _write_table(folder / "Raw Data.csv", header, np.column_stack([t, acc]), ",", ".")
+    (folder / "meta").mkdir()
+    (folder / "meta" / "device.csv").write_text('"property","value"\n"deviceBrand","samsung"\n')
+    z = tmp_path / "export.zip"
+    with zipfile.ZipFile(z, "w") as zf:
+        for p in folder.rglob("*"):
+            zf.write(p, p.relative_to(tmp_path).as_posix())
+    rec = pdrkit.read(z)
+    assert rec.format == "phyphox" and rec.source == str(z)
+    np.testing.assert_allclose(rec.accelerometer.values, acc)
