@@ -1,0 +1,392 @@
+"""Magnetometer hard- and soft-iron calibration with MATLAB ``magcal`` semantics.
+
+``calibrate_magnetometer(mag_uT)`` returns a :class:`MagneticCalibration` with a soft-iron matrix
+``A`` (3, 3), a hard-iron offset ``b`` (3,) in uT and the field strength ``field_strength_uT``, such
+that the corrected samples ``(mag_uT - b) @ A`` lie on a sphere of radius ``field_strength_uT``.  As in
+``magcal``, ``A`` is symmetric with determinant 1, so ``field_strength_uT`` is the geometric mean of
+the fitted ellipsoid's semi-axes.
+
+Fits (``fit=``):
+
+``"eye"``
+    ``A`` is the identity; only the offset ``b`` is fitted (a sphere).
+``"diag"``
+    ``A`` is diagonal (an axis-aligned ellipsoid).
+``"sym"``
+    ``A`` is a full symmetric matrix (a general ellipsoid).
+``"auto"``
+    The most general of those that the coverage of the samples supports and that improves the
+    residual by at least 10 % over the next simpler fit.
+
+The samples people actually have rarely cover a sphere: a phone held nearly level while walking or
+turning on a table sweeps a *ring* (a circle in one plane).  A sphere or ellipsoid fit is then
+undetermined along the ring's normal.  :func:`calibrate_magnetometer` measures the coverage and falls
+back to what the data supports, saying so in ``notes``:
+
+``"plane"``
+    Samples on a ring: a circle fit gives the offset in the ring's plane; the offset along the normal is
+    set from ``expected_field_uT`` (e.g. the World Magnetic Model's total intensity) when given, else 0.
+``"none"``
+    Too little rotation to fit anything: ``A = I``, ``b = 0``.
+
+Coverage is measured as the spread of the unit directions of ``mag - b`` about their mean: the square
+root of the smallest eigenvalue of their covariance, 0.577 for a full sphere, about 0.29 for a
+hemisphere and 0 for a ring.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import PdrkitError
+
+__all__ = ["MagneticCalibration", "calibrate_magnetometer", "FITS"]
+
+#: Fit kinds accepted by :func:`calibrate_magnetometer`.
+FITS = ("auto", "eye", "diag", "sym")
+
+#: Minimum number of samples for any fit.
+MIN_SAMPLES = 20
+
+#: Direction spread (see module docstring) needed for each 3-D fit.  A hemisphere gives 0.29, a
+#: full sphere 0.577; walks with a nearly level phone give 0.10-0.15 and turns on a table about 0.01.
+_MIN_SPREAD_3D = {"eye": 0.20, "diag": 0.25, "sym": 0.30}
+#: In-plane direction spread needed for the ring (plane) fit: 0.31 for a half circle, 0.71 for a full one.
+_MIN_SPREAD_RING = 0.25
+#: The ring (or sphere) must be large against the field: a phone that did not rotate gives a "ring" of noise.
+_MIN_RADIUS_FRACTION = 0.15
+#: A more general fit must reduce the relative residual by this factor to be chosen by ``"auto"``.
+_AUTO_IMPROVEMENT = 0.9
+#: A 3-D fit must explain the samples this well (RMS of |corrected| - R over R); calibration rotations
+#: give 0.01-0.05, indoor walks whose field is distorted by the building 0.15 and more.
+_MAX_RESIDUAL_3D = 0.08
+#: Largest plausible ratio of the fitted ellipsoid's longest to shortest semi-axis (soft iron in phones
+#: distorts by a few percent; an algebraic fit on poor coverage returns wild shapes).
+_MAX_AXIS_RATIO = 1.5
+
+
+@dataclass(frozen=True, eq=False)
+class MagneticCalibration:
+    """Hard- and soft-iron correction: ``corrected = (mag_uT - b) @ A``.
+
+    Attributes
+    ----------
+    A : ndarray, shape (3, 3)
+        Soft-iron correction, symmetric, determinant 1 (identity for ``"eye"``, ``"plane"``, ``"none"``).
+    b : ndarray, shape (3,)
+        Hard-iron offset, uT.
+    field_strength_uT : float
+        Radius of the sphere the corrected samples lie on, uT.
+    fit : str
+        Fit used: ``"eye"``, ``"diag"``, ``"sym"``, ``"plane"`` or ``"none"``.
+    notes : tuple of str
+        What was detected and decided (coverage, fallbacks).
+    residual : float
+        RMS of ``|corrected| - field_strength_uT`` over the fitted samples, divided by
+        ``field_strength_uT``; for ``"plane"`` the same for the in-plane circle; nan when not fitted.
+    coverage : float
+        Direction spread of the fitted samples (module docstring); nan when not measured.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    field_strength_uT: float
+    fit: str
+    notes: tuple = field(default_factory=tuple)
+    residual: float = float("nan")
+    coverage: float = float("nan")
+
+    def __post_init__(self) -> None:
+        A = np.array(self.A, dtype=float).reshape(3, 3)
+        b = np.array(self.b, dtype=float).reshape(3)
+        A.setflags(write=False)
+        b.setflags(write=False)
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "field_strength_uT", float(self.field_strength_uT))
+        object.__setattr__(self, "notes", tuple(self.notes))
+
+    def apply(self, mag_uT) -> np.ndarray:
+        """Corrected field ``(mag_uT - b) @ A``, uT, same shape as ``mag_uT`` ((n, 3) or (3,))."""
+        m = np.asarray(mag_uT, dtype=float)
+        if m.shape[-1:] != (3,):
+            raise PdrkitError(f"'mag_uT' must have shape (n, 3) or (3,); got {m.shape}")
+        return (m - self.b) @ self.A
+
+    @property
+    def is_identity(self) -> bool:
+        return self.fit == "none"
+
+    @classmethod
+    def identity(cls, field_strength_uT: float = float("nan"), notes=()) -> "MagneticCalibration":
+        """No correction (``A = I``, ``b = 0``)."""
+        return cls(np.eye(3), np.zeros(3), field_strength_uT, "none", tuple(notes))
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (``A`` as nested lists, ``b_uT``, ``field_strength_uT``...)."""
+
+        def num(x):
+            return None if not np.isfinite(x) else round(float(x), 6)
+
+        return {
+            "fit": self.fit,
+            "A": [[round(float(v), 9) for v in row] for row in self.A],
+            "b_uT": [round(float(v), 6) for v in self.b],
+            "field_strength_uT": num(self.field_strength_uT),
+            "residual": num(self.residual),
+            "coverage": num(self.coverage),
+            "notes": list(self.notes),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MagneticCalibration":
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(
+                A=np.asarray(d["A"], dtype=float),
+                b=np.asarray(d["b_uT"], dtype=float),
+                field_strength_uT=float("nan") if d.get("field_strength_uT") is None else d["field_strength_uT"],
+                fit=str(d.get("fit", "sym")),
+                notes=tuple(d.get("notes", ())),
+                residual=float("nan") if d.get("residual") is None else d["residual"],
+                coverage=float("nan") if d.get("coverage") is None else d["coverage"],
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise PdrkitError(f"not a magnetometer calibration ({type(e).__name__}: {e})") from e
+
+
+def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: float | None = None) -> MagneticCalibration:
+    """Fit hard- and soft-iron corrections to raw magnetometer samples (MATLAB ``magcal``).
+
+    Parameters
+    ----------
+    mag_uT : array_like, shape (n, 3)
+        Raw magnetic field samples in the device frame, uT; n >= 20.  They should come from the phone
+        being turned through many orientations (a figure-8 calibration) for the 3-D fits.
+    fit : {"auto", "eye", "diag", "sym"}
+        Kind of correction (module docstring).  An explicit fit that the coverage does not support
+        falls back to the most general supported one, with a note.
+    expected_field_uT : float, optional
+        Magnitude of the Earth's field where the samples were taken (e.g.
+        :func:`pdrkit.geomag.magnetic_field`'s ``total_intensity_uT``).  Used only for a ring, to set
+        the offset along the ring's normal so the field has this magnitude.
+
+    Returns
+    -------
+    MagneticCalibration
+
+    Raises
+    ------
+    PdrkitError
+        ``mag_uT`` is not (n, 3), has non-finite values or fewer than 20 samples; ``fit`` unknown.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> u = rng.normal(size=(500, 3)); u /= np.linalg.norm(u, axis=1, keepdims=True)
+    >>> raw = 50 * u @ np.diag([1.1, 0.95, 1.0]) + [10.0, -5.0, 3.0]
+    >>> cal = calibrate_magnetometer(raw)
+    >>> cal.fit, np.round(cal.b, 3).tolist()
+    ('diag', [10.0, -5.0, 3.0])
+    """
+    m = _validate(mag_uT)
+    if fit not in FITS:
+        raise PdrkitError(f"'fit' must be one of {', '.join(FITS)}; got {fit!r}")
+    if expected_field_uT is not None and not (np.isfinite(expected_field_uT) and expected_field_uT > 0):
+        raise PdrkitError(f"'expected_field_uT' must be a positive number of uT; got {expected_field_uT!r}")
+    notes: list[str] = []
+    median_norm = float(np.median(np.linalg.norm(m, axis=1)))
+
+    sphere = _fit_sphere(m)
+    spread3 = _direction_spread(m - sphere[0]) if sphere is not None else 0.0
+    spread_ok = sphere is not None and sphere[1] >= _MIN_RADIUS_FRACTION * max(median_norm, 1e-9)
+    supported = [k for k in ("eye", "diag", "sym") if spread_ok and spread3 >= _MIN_SPREAD_3D[k]]
+    if supported and _relative_residual(m - sphere[0], sphere[1]) > _MAX_RESIDUAL_3D:
+        notes.append(
+            f"sphere fit residual {_relative_residual(m - sphere[0], sphere[1]):.3f} exceeds "
+            f"{_MAX_RESIDUAL_3D}: the field is distorted, 3-D fits not trusted"
+        )
+        supported = []
+
+    if not supported:
+        cal = _fit_plane(m, expected_field_uT, median_norm, notes, spread3)
+        if fit != "auto":
+            notes.insert(0, f"requested fit {fit!r} is not supported by the samples' coverage")
+        return cal
+
+    candidates = {"eye": _calibration_from_sphere(m, sphere, spread3)}
+    for kind in ("diag", "sym"):
+        if kind in supported:
+            c = _fit_ellipsoid(m, kind)
+            if c is None:
+                notes.append(f"{kind} fit failed (not an ellipsoid or axis ratio above {_MAX_AXIS_RATIO})")
+                supported.remove(kind)
+            else:
+                candidates[kind] = c
+
+    if fit == "auto":
+        chosen = "eye"
+        for kind in ("diag", "sym"):
+            if kind in candidates and candidates[kind].residual < _AUTO_IMPROVEMENT * candidates[chosen].residual:
+                chosen = kind
+        notes.append(
+            f"auto: coverage {spread3:.2f} supports {', '.join(supported)}; chose {chosen} "
+            f"(relative residual {candidates[chosen].residual:.4f})"
+        )
+    elif fit in candidates:
+        chosen = fit
+    else:
+        chosen = supported[-1]
+        notes.append(
+            f"requested fit {fit!r} needs coverage {_MIN_SPREAD_3D[fit]:.2f} (got {spread3:.2f}) "
+            f"or failed; used {chosen}"
+        )
+    c = candidates[chosen]
+    return MagneticCalibration(c.A, c.b, c.field_strength_uT, chosen, tuple(notes), c.residual, spread3)
+
+
+def _validate(mag_uT) -> np.ndarray:
+    try:
+        m = np.asarray(mag_uT, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise PdrkitError(f"'mag_uT' must be a numeric (n, 3) array ({e})") from e
+    if m.ndim != 2 or m.shape[1] != 3:
+        raise PdrkitError(f"'mag_uT' must have shape (n, 3); got {m.shape}")
+    if not np.all(np.isfinite(m)):
+        bad = int(np.sum(~np.all(np.isfinite(m), axis=1)))
+        raise PdrkitError(f"'mag_uT' has {bad} rows with non-finite values")
+    if m.shape[0] < MIN_SAMPLES:
+        raise PdrkitError(f"'mag_uT' needs at least {MIN_SAMPLES} samples to calibrate; got {m.shape[0]}")
+    return m
+
+
+def _direction_spread(v: np.ndarray) -> float:
+    """sqrt of the smallest eigenvalue of the covariance of the unit vectors along the rows of v."""
+    n = np.linalg.norm(v, axis=1)
+    u = v[n > 0] / n[n > 0, None]
+    if len(u) < 3:
+        return 0.0
+    ev = np.linalg.eigvalsh(np.cov(u.T))
+    return float(np.sqrt(max(ev[0], 0.0)))
+
+
+def _fit_sphere(m: np.ndarray):
+    """Linear least-squares sphere |m - b| = R; returns (b, R) or None."""
+    mu = m.mean(axis=0)
+    c = m - mu
+    X = np.column_stack([2 * c, np.ones(len(c))])
+    p, *_ = np.linalg.lstsq(X, np.einsum("ij,ij->i", c, c), rcond=None)
+    r2 = p[3] + p[:3] @ p[:3]
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return mu + p[:3], float(np.sqrt(r2))
+
+
+def _relative_residual(corrected: np.ndarray, radius: float) -> float:
+    return float(np.sqrt(np.mean((np.linalg.norm(corrected, axis=1) - radius) ** 2)) / radius)
+
+
+def _calibration_from_sphere(m, sphere, spread) -> MagneticCalibration:
+    b, R = sphere
+    return MagneticCalibration(np.eye(3), b, R, "eye", (), _relative_residual(m - b, R), spread)
+
+
+def _fit_ellipsoid(m: np.ndarray, kind: str):
+    """Algebraic ellipsoid fit (diag: axis-aligned; sym: general), normalised data, SVD null vector."""
+    mu = m.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((m - mu) ** 2, axis=1))))
+    x, y, z = ((m - mu) / scale).T
+    one = np.ones_like(x)
+    if kind == "diag":
+        D = np.column_stack([x * x, y * y, z * z, x, y, z, one])
+    else:
+        D = np.column_stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, x, y, z, one])
+    _, _, vt = np.linalg.svd(D, full_matrices=False)
+    p = vt[-1]
+    if kind == "diag":
+        M = np.diag(p[:3])
+        lin, c0 = p[3:6], p[6]
+    else:
+        M = np.array([[p[0], p[3], p[4]], [p[3], p[1], p[5]], [p[4], p[5], p[2]]])
+        lin, c0 = p[6:9], p[9]
+    if np.trace(M) < 0:
+        M, lin, c0 = -M, -lin, -c0
+    try:
+        center = -0.5 * np.linalg.solve(M, lin)
+    except np.linalg.LinAlgError:
+        return None
+    s = center @ M @ center - c0
+    if not np.isfinite(s) or s <= 0:
+        return None
+    E = M / s  # (m' - center)^T E (m' - center) = 1 in normalised units
+    w, V = np.linalg.eigh(E)
+    if w[0] <= 0:
+        return None
+    semi_axes = 1.0 / np.sqrt(w)
+    if semi_axes.max() / semi_axes.min() > _MAX_AXIS_RATIO:
+        return None
+    S = (V * np.sqrt(w)) @ V.T  # sqrtm(E)
+    d = float(np.prod(np.sqrt(w)) ** (1.0 / 3.0))
+    A = S / d
+    A = 0.5 * (A + A.T)
+    radius = scale / d
+    b = mu + scale * center
+    corrected = (m - b) @ A
+    spread = _direction_spread(m - b)
+    return MagneticCalibration(A, b, radius, kind, (), _relative_residual(corrected, radius), spread)
+
+
+def _fit_plane(m, expected_field_uT, median_norm, notes, spread3) -> MagneticCalibration:
+    """Ring coverage: circle fit in the plane of the samples; offset along the normal from the expected field."""
+    mu = m.mean(axis=0)
+    c = m - mu
+    _, vecs = np.linalg.eigh(np.cov(c.T))
+    n, e2, e1 = vecs[:, 0], vecs[:, 1], vecs[:, 2]
+    x, y = c @ e1, c @ e2
+    X = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
+    p, *_ = np.linalg.lstsq(X, x * x + y * y, rcond=None)
+    cx, cy = p[0], p[1]
+    r2 = p[2] + cx * cx + cy * cy
+    r = float(np.sqrt(r2)) if r2 > 0 else 0.0
+    ang = np.arctan2(y - cy, x - cx)
+    spread2 = _direction_spread(np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)])[:, :2])
+    in_plane_res = float(np.sqrt(np.mean((np.hypot(x - cx, y - cy) - r) ** 2)) / r) if r > 0 else np.inf
+    if r < _MIN_RADIUS_FRACTION * median_norm or spread2 < _MIN_SPREAD_RING:
+        notes.append(
+            "samples do not cover enough directions to calibrate "
+            f"(3-D coverage {spread3:.2f}, in-plane coverage {spread2:.2f}, "
+            f"rotation radius {r:.1f} uT of a {median_norm:.1f} uT field); no correction applied"
+        )
+        return MagneticCalibration.identity(median_norm, notes)
+    center = mu + cx * e1 + cy * e2
+    c_n = float(center @ n)
+    where = f"(normal {np.round(n, 2).tolist()}, in-plane coverage {spread2:.2f})"
+    if spread3 < _MIN_SPREAD_3D["eye"]:
+        notes.append(
+            f"samples cover a ring (level phone): 3-D coverage {spread3:.2f} is too little for a "
+            f"sphere fit; fitted the offset in the ring's plane {where}"
+        )
+    else:
+        notes.append(f"fitted the offset in the samples' main plane instead {where}")
+    b_n = 0.0
+    if expected_field_uT is not None:
+        if expected_field_uT > r:
+            v = float(np.sqrt(expected_field_uT**2 - r * r))
+            roots = (c_n - v, c_n + v)
+            b_n = min(roots, key=abs)
+            notes.append(
+                f"offset along the ring's normal set to {b_n:.1f} uT so the field is the expected "
+                f"{expected_field_uT:.1f} uT"
+            )
+        else:
+            notes.append(
+                f"ring radius {r:.1f} uT exceeds the expected field {expected_field_uT:.1f} uT; "
+                "offset along the normal left at 0"
+            )
+    else:
+        notes.append("offset along the ring's normal is undetermined; left at 0")
+    b = center - c_n * n + b_n * n
+    radius = float(np.hypot(r, c_n - b_n))
+    return MagneticCalibration(np.eye(3), b, radius, "plane", notes, in_plane_res, spread2)
