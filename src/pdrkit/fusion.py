@@ -1,0 +1,724 @@
+"""One-state Kalman filter fusing the gyroscope's yaw rate with compass headings (the seed's design, done right).
+
+Model (heading ``theta`` in radians clockwise from north, kept continuous/unwrapped)::
+
+    predict   theta_k^- = theta_{k-1} + u_k * dt_k          u: yaw rate, rad/s (the input)
+              P_k^-     = P_{k-1} + q * dt_k                 q: heading random-walk intensity, rad^2/s
+    update    nu_k      = wrap(y_k - theta_k^-)              y: compass heading; wrap to (-pi, pi]
+              K_k       = P_k^- / (P_k^- + R / w_k)          R: compass heading variance, rad^2;
+              theta_k   = theta_k^- + K_k * nu_k             w: weight in [0, 1] (0 = rejected)
+              P_k       = (1 - K_k) * P_k^-
+
+The gain is computed from the *prior* covariance ``P_k^-`` (the seed used the posterior of the previous
+step, so its gain ignored ``Q``).  ``Q_k = q * dt_k`` is the variance the heading gains over one step:
+for white gyro noise of per-sample variance ``s2`` (rad^2/s^2) at ``f`` Hz, ``q = s2 / f``, which is
+what :func:`estimate_noise` measures on a still recording.  ``initial_variance_rad2 = inf`` (default)
+means the first accepted compass heading sets the heading (gain 1).
+
+Two implementations give the same answer (to rounding, tested to 1e-9 rad):
+
+* :class:`HeadingKalman`: streaming, one ``update()`` per sample;
+* :func:`fuse_heading`: batch over arrays, exactly reformulated for numpy.  The covariance recursion
+  does not depend on the data; on a uniform time grid with accept/reject weights it has a closed form
+  per run of accepted updates (a Moebius map with two fixed points).  Given the gains, the state
+  recursion is linear (``theta_k = a_k theta_{k-1} + c_k``) once the compass is unwrapped relative
+  to the prediction; that unwrapping is found by fixed-point iteration (usually one pass) and the
+  recurrence is solved in blocks with cumulative products.  Non-uniform ``dt`` or fractional weights
+  use an exact per-sample loop for the gains only.
+
+Defaults (:data:`DEFAULT_PROCESS_NOISE_RAD2PS`, :data:`DEFAULT_COMPASS_VARIANCE_RAD2`) are for a hand-held
+phone while walking, where the compass errors are dominated by tilt errors and local disturbances rather
+than sensor noise: q = (1 deg)^2 per second, R = (10 deg)^2.  At 50 Hz these give a steady-state gain of
+0.014 (compass time constant about 1.4 s).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PdrkitError, RecordingError
+
+__all__ = [
+    "HeadingKalmanSettings",
+    "HeadingKalman",
+    "fuse_heading",
+    "wrap_angle",
+    "HeadingNoise",
+    "estimate_noise",
+    "load_noise",
+    "DEFAULT_PROCESS_NOISE_RAD2PS",
+    "DEFAULT_COMPASS_VARIANCE_RAD2",
+]
+
+TWO_PI = 2.0 * math.pi
+
+#: Default heading random-walk intensity q: (1 deg)^2 per second, in rad^2/s.
+DEFAULT_PROCESS_NOISE_RAD2PS = math.radians(1.0) ** 2
+#: Default variance of one compass heading R: (10 deg)^2, in rad^2.
+DEFAULT_COMPASS_VARIANCE_RAD2 = math.radians(10.0) ** 2
+
+#: Relative tolerance for treating a time grid as uniform in the batch fast path.
+_UNIFORM_RTOL = 1e-9
+#: Block boundary for the cumulative-product solver: products stay above exp(-_LOG_FLOOR).
+_LOG_FLOOR = 600.0
+
+
+def wrap_angle(angle_rad):
+    """Wrap angles to (-pi, pi]; scalar or array in, same out."""
+    a = np.asarray(angle_rad, dtype=float)
+    out = np.floor((math.pi - a) * (1.0 / TWO_PI))
+    out *= TWO_PI
+    out += a
+    out = np.where(out > math.pi, out - TWO_PI, out) if out.ndim == 0 else _fix_top(out)
+    return float(out) if out.ndim == 0 else out
+
+
+def _fix_top(out: np.ndarray) -> np.ndarray:
+    # floor((pi - a) / 2pi) can round so that the result lands a hair above pi or at -pi.
+    over = out > math.pi
+    if over.any():
+        out[over] -= TWO_PI
+    under = out <= -math.pi
+    if under.any():
+        out[under] += TWO_PI
+    return out
+
+
+@dataclass(frozen=True)
+class HeadingKalmanSettings:
+    """Noise parameters of the heading filter.
+
+    Parameters
+    ----------
+    process_noise_rad2ps : float
+        q >= 0, heading random-walk intensity, rad^2/s; the prediction adds ``Q = q * dt``.
+    compass_variance_rad2 : float
+        R > 0, variance of one compass heading measurement, rad^2.
+    initial_variance_rad2 : float
+        P0 > 0, variance of the initial heading, rad^2; ``inf`` (default): the first accepted compass
+        heading sets it.
+    """
+
+    process_noise_rad2ps: float = DEFAULT_PROCESS_NOISE_RAD2PS
+    compass_variance_rad2: float = DEFAULT_COMPASS_VARIANCE_RAD2
+    initial_variance_rad2: float = math.inf
+
+    def __post_init__(self) -> None:
+        q, r, p0 = self.process_noise_rad2ps, self.compass_variance_rad2, self.initial_variance_rad2
+        if not (isinstance(q, (int, float)) and math.isfinite(q) and q >= 0):
+            raise PdrkitError(f"'process_noise_rad2ps' must be a finite number >= 0 rad^2/s; got {q!r}")
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise PdrkitError(f"'compass_variance_rad2' must be a finite number > 0 rad^2; got {r!r}")
+        if not (isinstance(p0, (int, float)) and not math.isnan(p0) and p0 > 0):
+            raise PdrkitError(f"'initial_variance_rad2' must be > 0 rad^2 (inf allowed); got {p0!r}")
+        object.__setattr__(self, "process_noise_rad2ps", float(q))
+        object.__setattr__(self, "compass_variance_rad2", float(r))
+        object.__setattr__(self, "initial_variance_rad2", float(p0))
+
+    def steady_state(self, dt_s: float) -> tuple[float, float]:
+        """Steady-state gain and posterior variance (rad^2) for updates every ``dt_s`` seconds."""
+        Q, R = self.process_noise_rad2ps * float(dt_s), self.compass_variance_rad2
+        if Q == 0:
+            return 0.0, 0.0
+        p1 = 2.0 * Q * R / (Q + math.sqrt(Q * Q + 4.0 * Q * R))
+        return p1 / R, p1
+
+    def time_constant_s(self, dt_s: float) -> float:
+        """Time constant of the compass correction at steady state, seconds (inf if q = 0)."""
+        k, _ = self.steady_state(dt_s)
+        return math.inf if k <= 0 else -float(dt_s) / math.log1p(-k) if k < 1 else 0.0
+
+    def to_dict(self) -> dict:
+        return {
+            "process_noise_rad2ps": self.process_noise_rad2ps,
+            "compass_variance_rad2": self.compass_variance_rad2,
+            "initial_variance_rad2": None if math.isinf(self.initial_variance_rad2) else self.initial_variance_rad2,
+        }
+
+
+class HeadingKalman:
+    """Streaming heading filter: call :meth:`update` once per sample.
+
+    Parameters
+    ----------
+    settings : HeadingKalmanSettings, optional
+    initial_heading_rad : float
+        Heading before the first update (used until a compass heading is accepted when
+        ``initial_variance_rad2`` is inf; a relative heading if none ever is).
+
+    Attributes
+    ----------
+    heading_rad : float
+        Current heading, rad clockwise from north, continuous (not wrapped).
+    variance_rad2 : float
+        Current posterior variance (inf until the first accepted compass heading, by default).
+    gain : float
+        Gain of the last update (0 if the compass was absent or rejected).
+    """
+
+    def __init__(self, settings: HeadingKalmanSettings | None = None, *, initial_heading_rad: float = 0.0):
+        self.settings = settings if settings is not None else HeadingKalmanSettings()
+        if not math.isfinite(initial_heading_rad):
+            raise PdrkitError(f"'initial_heading_rad' must be finite; got {initial_heading_rad!r}")
+        self.heading_rad = float(initial_heading_rad)
+        self.variance_rad2 = self.settings.initial_variance_rad2
+        self.gain = 0.0
+        self._q = self.settings.process_noise_rad2ps
+        self._r = self.settings.compass_variance_rad2
+
+    def update(self, yaw_rate_radps: float, dt_s: float, compass_rad: float | None = None, compass_weight: float = 1.0) -> float:
+        """Advance by ``dt_s`` with the yaw rate, then correct with a compass heading.
+
+        Parameters
+        ----------
+        yaw_rate_radps : float
+            Mean rate of change of heading over the step, rad/s, positive clockwise.
+        dt_s : float
+            Step, seconds, >= 0.
+        compass_rad : float or None
+            Compass heading, rad clockwise from north (any branch); None or nan: no update.
+        compass_weight : float
+            In [0, 1]: the measurement variance is ``R / compass_weight``; 0 rejects it.
+
+        Returns
+        -------
+        float
+            The posterior heading, rad, continuous.
+        """
+        if not dt_s >= 0:
+            raise PdrkitError(f"'dt_s' must be >= 0 s; got {dt_s!r}")
+        if not 0.0 <= compass_weight <= 1.0:
+            raise PdrkitError(f"'compass_weight' must be in [0, 1]; got {compass_weight!r}")
+        theta = self.heading_rad + yaw_rate_radps * dt_s
+        p = self.variance_rad2 + self._q * dt_s
+        k = 0.0
+        if compass_rad is not None and compass_weight > 0 and math.isfinite(compass_rad):
+            r = self._r / compass_weight
+            nu = math.pi - math.fmod(math.pi - (compass_rad - theta), TWO_PI)
+            if nu > math.pi:  # fmod keeps the sign of its argument
+                nu -= TWO_PI
+            elif nu <= -math.pi:
+                nu += TWO_PI
+            k = 1.0 if math.isinf(p) else p / (p + r)
+            theta += k * nu
+            p = k * r
+        self.heading_rad, self.variance_rad2, self.gain = theta, p, k
+        return theta
+
+
+def fuse_heading(t_s, yaw_rate_radps, compass_rad, *, settings: HeadingKalmanSettings | None = None, valid=None, initial_heading_rad: float = 0.0) -> np.ndarray:
+    """Batch heading filter; the same result as :class:`HeadingKalman` fed sample by sample.
+
+    Equivalent to::
+
+        kf = HeadingKalman(settings, initial_heading_rad=initial_heading_rad)
+        out = [kf.update(yaw_rate_radps[k], t_s[k] - t_s[k - 1] if k else 0.0,
+                         compass_rad[k], float(valid[k])) for k in range(n)]
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Sample times, seconds, non-decreasing.
+    yaw_rate_radps : array_like, shape (n,)
+        Mean heading rate over ``(t_{k-1}, t_k]``, rad/s, positive clockwise (element 0 unused).
+    compass_rad : array_like, shape (n,)
+        Compass headings, rad clockwise from north, any branch; nan where there is none.
+    settings : HeadingKalmanSettings, optional
+    valid : array_like of bool or float in [0, 1], shape (n,), optional
+        Compass weights: False/0 rejects the update (e.g. magnetic disturbance); default all True.
+    initial_heading_rad : float
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Heading, rad clockwise from north, continuous (unwrapped).
+    """
+    settings = settings if settings is not None else HeadingKalmanSettings()
+    t, u, y, w = _validate_batch(t_s, yaw_rate_radps, compass_rad, valid)
+    n = t.shape[0]
+    if n == 0:
+        return np.empty(0)
+    if not math.isfinite(initial_heading_rad):
+        raise PdrkitError(f"'initial_heading_rad' must be finite; got {initial_heading_rad!r}")
+    dt = np.empty(n)
+    dt[0] = 0.0
+    dt[1:] = np.diff(t)
+    w = np.where(np.isfinite(y), w, 0.0)
+    K = _gains(dt, w, settings)
+    step = u * dt
+    step[0] = 0.0
+    return _solve_state(step, y, K, w > 0, float(initial_heading_rad))
+
+
+def _validate_batch(t_s, yaw_rate_radps, compass_rad, valid):
+    t = np.asarray(t_s, dtype=float)
+    if t.ndim != 1:
+        raise PdrkitError(f"'t_s' must be a 1-D array; got shape {t.shape}")
+    n = t.shape[0]
+    u = np.asarray(yaw_rate_radps, dtype=float)
+    y = np.asarray(compass_rad, dtype=float)
+    for name, a in (("yaw_rate_radps", u), ("compass_rad", y)):
+        if a.shape != (n,):
+            raise PdrkitError(f"'{name}' must have shape ({n},) like 't_s'; got {a.shape}")
+    if not np.all(np.isfinite(t)):
+        raise PdrkitError("'t_s' has non-finite values")
+    if n > 1 and np.any(np.diff(t) < 0):
+        raise PdrkitError("'t_s' must be non-decreasing")
+    if n > 1 and not np.all(np.isfinite(u[1:])):
+        raise PdrkitError("'yaw_rate_radps' has non-finite values")
+    if valid is None:
+        w = np.ones(n)
+    else:
+        w = np.asarray(valid, dtype=float)
+        if w.shape != (n,):
+            raise PdrkitError(f"'valid' must have shape ({n},) like 't_s'; got {w.shape}")
+        if not np.all((w >= 0) & (w <= 1)):
+            raise PdrkitError("'valid' must be booleans or weights in [0, 1]")
+    return t, u, y, w
+
+
+def _gains(dt: np.ndarray, w: np.ndarray, s: HeadingKalmanSettings) -> np.ndarray:
+    """Kalman gains K_k (0 where the compass is rejected); data-independent."""
+    n = dt.shape[0]
+    q, R, p0 = s.process_noise_rad2ps, s.compass_variance_rad2, s.initial_variance_rad2
+    binary = bool(np.all((w == 0) | (w == 1)))
+    uniform = True
+    if n > 2:
+        d = dt[1:]
+        med = float(np.median(d))
+        uniform = med > 0 and float(np.max(np.abs(d - med))) <= _UNIFORM_RTOL * med
+    elif n == 2:
+        med = float(dt[1])
+    else:
+        med = 0.0
+    if not (binary and uniform) or n < 2:
+        return _gains_loop(dt, w, q, R, p0)
+
+    K = np.zeros(n)
+    # Sample 0: no prediction.
+    if w[0] > 0:
+        K[0] = 1.0 if math.isinf(p0) else p0 / (p0 + R)
+        p_prev = K[0] * R
+    else:
+        p_prev = p0
+    Q = q * med
+    acc = w[1:] > 0
+    if not acc.any():
+        return K
+    # Runs of accepted updates among samples 1..n-1 (indices into the full arrays).
+    edges = np.diff(np.concatenate([[0], acc.view(np.int8), [0]]))
+    starts = np.flatnonzero(edges == 1) + 1
+    ends = np.flatnonzero(edges == -1) + 1  # exclusive
+    lengths = ends - starts
+    if Q == 0.0:
+        return _gains_q0(K, starts, lengths, p_prev, R)
+    sq = math.sqrt(Q * Q + 4.0 * Q * R)
+    p1 = 2.0 * Q * R / (Q + sq)  # attracting fixed point (steady-state posterior variance)
+    p2 = -0.5 * (Q + sq)  # repelling fixed point (negative)
+    log_rho = math.log1p(-(2.0 * p1 + Q) / (R + Q + p1))
+    gap_prev_end = 0  # index of the last processed sample
+    n_runs = starts.shape[0]
+    one_minus_c = np.empty(n_runs)
+    c_run = np.empty(n_runs)
+    for i in range(n_runs):
+        s0, L = int(starts[i]), int(lengths[i])
+        p_before = p_prev + Q * (s0 - 1 - gap_prev_end)  # prediction-only steps since the last sample done
+        if math.isinf(p_before):
+            c, omc = 1.0, 0.0
+        else:
+            c = (p_before - p1) / (p_before - p2)
+            omc = (p1 - p2) / (p_before - p2)
+        c_run[i], one_minus_c[i] = c, omc
+        # posterior variance after L accepted updates
+        e = math.expm1(L * log_rho)
+        d = c * (1.0 + e)
+        one_minus_d = omc - c * e
+        p_prev = p1 + (p1 - p2) * d / one_minus_d
+        gap_prev_end = s0 + L - 1
+    k_ss = p1 / R
+    # Steps after which a run is at steady state to machine precision (|C| < 1 always).
+    conv = (math.log(1e-17) + math.log(p1 / (p1 - p2))) / log_rho
+    j_conv = int(math.ceil(conv)) + 1 if math.isfinite(conv) and conv > 0 else 1
+    short = np.minimum(lengths, j_conv)
+    K[1:] = acc * k_ss
+    total = int(short.sum())
+    run_of = np.repeat(np.arange(n_runs), short)
+    first = np.cumsum(short) - short
+    j = np.arange(total) - first[run_of] + 1
+    idx = starts[run_of] + j - 1
+    e = np.expm1(j * log_rho)
+    c = c_run[run_of]
+    d = c * (1.0 + e)
+    one_minus_d = one_minus_c[run_of] - c * e
+    P = p1 + (p1 - p2) * d / one_minus_d
+    K[idx] = P / R
+    return K
+
+
+def _gains_q0(K, starts, lengths, p_prev, R):
+    """q = 0: information adds up, 1/P_k = 1/P_start + j/R."""
+    info_prev = 0.0 if math.isinf(p_prev) else 1.0 / p_prev
+    for s0, L in zip(starts.tolist(), lengths.tolist()):
+        j = np.arange(1, L + 1)
+        P = 1.0 / (info_prev + j / R)
+        K[s0 : s0 + L] = P / R
+        info_prev = info_prev + L / R
+    return K
+
+
+def _gains_loop(dt, w, q, R, p0) -> np.ndarray:
+    n = dt.shape[0]
+    K = np.zeros(n)
+    p = p0
+    dtl, wl = dt.tolist(), w.tolist()
+    for k in range(n):
+        p += q * dtl[k]
+        wk = wl[k]
+        if wk > 0:
+            r = R / wk
+            g = 1.0 if math.isinf(p) else p / (p + r)
+            K[k] = g
+            p = g * r
+    return K
+
+
+def _solve_state(step, y, K, accepted, x_init) -> np.ndarray:
+    """theta_k = (1-K_k)(theta_{k-1} + step_k) + K_k z_k, z = compass unwrapped about the prediction."""
+    n = step.shape[0]
+    a = 1.0 - K
+    ia = np.flatnonzero(accepted)
+    z = np.zeros(n)
+    if ia.size:
+        # First guess: compass relative to the gyro dead reckoning, unwrapped along the accepted samples.
+        gyro = np.cumsum(step)
+        gyro += x_init
+        g = gyro[ia]
+        off = y[ia] - g
+        d = wrap_angle(np.diff(off))
+        off[0] = wrap_angle(off[0])
+        np.cumsum(d, out=off[1:])
+        off[1:] += off[0]
+        z[ia] = g + off
+    start = 0
+    x = np.empty(n)
+    x_prev = x_init
+    all_accepted = ia.size == n
+    for _ in range(200):
+        c = K[start:] * z[start:]
+        c += a[start:] * step[start:]
+        x[start:] = _linear_recurrence(a[start:], c, x_prev)
+        if not ia.size:
+            return x
+        # The unwrapping is right where the innovation z - prior lies in (-pi, pi].
+        if all_accepted:
+            sub = None
+            prior = np.empty(n - start)
+            prior[0] = x_prev
+            prior[1:] = x[start:-1]
+            prior += step[start:]
+            innov = z[start:] - prior
+        else:
+            sub = ia[np.searchsorted(ia, start) :]
+            prior = x[np.maximum(sub - 1, 0)]
+            if sub[0] == 0:
+                prior[0] = x_init
+            prior += step[sub]
+            innov = z[sub] - prior
+        bad = np.flatnonzero((innov > math.pi) | (innov <= -math.pi))
+        if bad.size == 0:
+            return x
+        b0 = int(bad[0])
+        idx = np.arange(start + b0, n) if sub is None else sub[b0:]
+        pr = prior[b0:]
+        z[idx] = pr + wrap_angle(y[idx] - pr)
+        start = int(idx[0])
+        x_prev = x[start - 1] if start > 0 else x_init
+    # Pathological: fall back to the exact loop from the first unresolved sample.
+    th = x_prev
+    for k in range(start, n):
+        th = th + step[k]
+        if accepted[k]:
+            th = th + K[k] * float(wrap_angle(y[k] - th))
+        x[k] = th
+    return x
+
+
+#: Runs of constant coefficient at least this long are solved as one IIR filter (scipy.signal.lfilter).
+_MIN_IIR_RUN = 64
+
+
+def _linear_recurrence(a: np.ndarray, c: np.ndarray, x_prev: float) -> np.ndarray:
+    """x_k = a_k x_{k-1} + c_k with a_k in [0, 1].
+
+    Runs of constant ``a`` (steady-state gain, or 1 where the compass is rejected) are solved with
+    ``lfilter``/``cumsum``; the transients between them by blocks of cumulative products.
+    """
+    n = a.shape[0]
+    out = np.empty(n)
+    if n == 0:
+        return out
+    starts = np.flatnonzero(a[1:] != a[:-1]) + 1
+    bounds = np.concatenate([[0], starts, [n]])
+    lengths = np.diff(bounds)
+    long_runs = np.flatnonzero(lengths >= _MIN_IIR_RUN)
+    pos = 0
+    for r in long_runs.tolist():
+        s0, e0 = int(bounds[r]), int(bounds[r + 1])
+        if s0 > pos:
+            x_prev = _recurrence_blocks(a[pos:s0], c[pos:s0], x_prev, out[pos:s0])
+        x_prev = _recurrence_constant(float(a[s0]), c[s0:e0], x_prev, out[s0:e0])
+        pos = e0
+    if pos < n:
+        _recurrence_blocks(a[pos:], c[pos:], x_prev, out[pos:])
+    return out
+
+
+def _recurrence_constant(a: float, c: np.ndarray, x_prev: float, out: np.ndarray) -> float:
+    if a == 1.0:
+        np.cumsum(c, out=out)
+        out += x_prev
+    elif a == 0.0:
+        out[:] = c
+    else:
+        from scipy.signal import lfilter
+
+        out[:], _ = lfilter([1.0], [1.0, -a], c, zi=[a * x_prev])
+    return float(out[-1])
+
+
+def _recurrence_blocks(a: np.ndarray, c: np.ndarray, x_prev: float, out: np.ndarray) -> float:
+    """Variable coefficients: x_k = Phi_k (x_s + sum c_j / Phi_j) within blocks where Phi > exp(-600)."""
+    n = a.shape[0]
+    with np.errstate(divide="ignore"):
+        la = np.where(a > 0, np.log(np.where(a > 0, a, 1.0)), -10.0 * _LOG_FLOOR)
+    neg_cum = -np.cumsum(la)  # non-decreasing
+    s = 0
+    while s < n:
+        e = int(np.searchsorted(neg_cum, neg_cum[s] + _LOG_FLOOR, side="right"))
+        e = max(e, s + 1)
+        xs = a[s] * x_prev + c[s]
+        out[s] = xs
+        if e > s + 1:
+            phi = np.cumprod(a[s + 1 : e])
+            out[s + 1 : e] = phi * (xs + np.cumsum(c[s + 1 : e] / phi))
+        x_prev = float(out[e - 1])
+        s = e
+    return x_prev
+
+
+# ----------------------------------------------------------------------------------------------
+# Noise from a still recording
+# ----------------------------------------------------------------------------------------------
+
+#: A recording is "still" if the gyroscope's standard deviation about its mean is below this (rad/s).
+STILL_GYRO_STD_RADPS = 0.02
+#: ... and the compass heading's standard deviation is below this (rad).
+STILL_COMPASS_STD_RAD = math.radians(5.0)
+
+
+@dataclass(frozen=True, eq=False)
+class HeadingNoise:
+    """Sensor noise measured on a still recording (what ``pdrkit noise`` prints).
+
+    Attributes
+    ----------
+    gyro_bias_radps : ndarray (3,) or None
+        Mean gyroscope reading, rad/s.
+    gyro_variance_rad2ps2 : ndarray (3,) or None
+        Per-axis variance of one gyroscope sample, (rad/s)^2.
+    yaw_rate_variance_rad2ps2 : float
+        Variance of one sample of the rate about the vertical, (rad/s)^2 (nan without gyroscope).
+    gyro_rate_hz : float
+    mag_variance_uT2 : ndarray (3,) or None
+        Per-axis variance of one magnetometer sample, uT^2.
+    compass_variance_rad2 : float
+        Variance of one compass heading, rad^2: this is R (nan without magnetometer).
+    mag_rate_hz : float
+    duration_s : float
+    source : str
+    vertical : str
+        How the vertical was found (``"accelerometer"`` or ``"assumed flat (no accelerometer)"``).
+    """
+
+    gyro_bias_radps: np.ndarray | None
+    gyro_variance_rad2ps2: np.ndarray | None
+    yaw_rate_variance_rad2ps2: float
+    gyro_rate_hz: float
+    mag_variance_uT2: np.ndarray | None
+    compass_variance_rad2: float
+    mag_rate_hz: float
+    duration_s: float
+    source: str = ""
+    vertical: str = ""
+    notes: tuple = field(default_factory=tuple)
+
+    @property
+    def process_noise_rad2ps(self) -> float:
+        """q = yaw-rate sample variance / sample rate: the heading random-walk intensity, rad^2/s."""
+        if not (np.isfinite(self.yaw_rate_variance_rad2ps2) and self.gyro_rate_hz > 0):
+            return float("nan")
+        return float(self.yaw_rate_variance_rad2ps2 / self.gyro_rate_hz)
+
+    def kalman_settings(self, base: HeadingKalmanSettings | None = None) -> HeadingKalmanSettings:
+        """Settings with q and R from this measurement (``base``'s values where not measured)."""
+        base = base if base is not None else HeadingKalmanSettings()
+        q = self.process_noise_rad2ps
+        r = self.compass_variance_rad2
+        return HeadingKalmanSettings(
+            process_noise_rad2ps=q if np.isfinite(q) else base.process_noise_rad2ps,
+            compass_variance_rad2=r if np.isfinite(r) and r > 0 else base.compass_variance_rad2,
+            initial_variance_rad2=base.initial_variance_rad2,
+        )
+
+    def to_dict(self) -> dict:
+        def arr(a):
+            return None if a is None else [float(v) for v in a]
+
+        def num(x):
+            return None if not np.isfinite(x) else float(x)
+
+        return {
+            "schema": "pdrkit-noise/1",
+            "source": self.source,
+            "duration_s": round(self.duration_s, 3),
+            "Q_process_noise_rad2ps": num(self.process_noise_rad2ps),
+            "R_compass_variance_rad2": num(self.compass_variance_rad2),
+            "compass_std_deg": num(math.degrees(math.sqrt(self.compass_variance_rad2))) if np.isfinite(self.compass_variance_rad2) else None,
+            "gyro_bias_radps": arr(self.gyro_bias_radps),
+            "gyro_variance_rad2ps2": arr(self.gyro_variance_rad2ps2),
+            "yaw_rate_variance_rad2ps2": num(self.yaw_rate_variance_rad2ps2),
+            "gyro_rate_hz": num(self.gyro_rate_hz),
+            "mag_variance_uT2": arr(self.mag_variance_uT2),
+            "mag_rate_hz": num(self.mag_rate_hz),
+            "vertical": self.vertical,
+            "notes": list(self.notes),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "") -> "HeadingNoise":
+        def arr(k):
+            v = d.get(k)
+            return None if v is None else np.asarray(v, dtype=float)
+
+        def num(k):
+            v = d.get(k)
+            return float("nan") if v is None else float(v)
+
+        if "R_compass_variance_rad2" not in d and "Q_process_noise_rad2ps" not in d:
+            raise PdrkitError(f"{source or 'noise'}: not a pdrkit noise file (no Q or R)")
+        rate = num("gyro_rate_hz")
+        yaw_var = num("yaw_rate_variance_rad2ps2")
+        if not np.isfinite(yaw_var) and np.isfinite(num("Q_process_noise_rad2ps")):
+            rate, yaw_var = 1.0, num("Q_process_noise_rad2ps")
+        return cls(
+            gyro_bias_radps=arr("gyro_bias_radps"),
+            gyro_variance_rad2ps2=arr("gyro_variance_rad2ps2"),
+            yaw_rate_variance_rad2ps2=yaw_var,
+            gyro_rate_hz=rate,
+            mag_variance_uT2=arr("mag_variance_uT2"),
+            compass_variance_rad2=num("R_compass_variance_rad2"),
+            mag_rate_hz=num("mag_rate_hz"),
+            duration_s=num("duration_s"),
+            source=str(d.get("source", source)),
+            vertical=str(d.get("vertical", "")),
+            notes=tuple(d.get("notes", ())),
+        )
+
+
+def estimate_noise(rec) -> HeadingNoise:
+    """Measure gyroscope and compass noise on a still recording.
+
+    Parameters
+    ----------
+    rec : Recording
+        The phone lying still (e.g. ``matlab-mobile/neva-y/mag-cov.mat``), with a gyroscope and/or
+        magnetometer.  Variances are about the mean; the vertical is the mean accelerometer direction,
+        or the device z axis without an accelerometer.
+
+    Returns
+    -------
+    HeadingNoise
+
+    Raises
+    ------
+    RecordingError
+        No gyroscope and no magnetometer, too few samples, or the phone was not still (gyroscope
+        standard deviation above 0.02 rad/s or compass heading standard deviation above 5 deg).
+    """
+    from .heading import compass_heading
+
+    gyro, mag, acc = rec.gyroscope, rec.magnetometer, rec.accelerometer
+    if gyro is None and mag is None:
+        raise RecordingError(rec.source, "no gyroscope or magnetometer: nothing to measure noise on")
+    for s in (gyro, mag):
+        if s is not None and len(s) < 20:
+            raise RecordingError(rec.source, f"{s.name} has only {len(s)} samples; at least 20 are needed")
+    notes = []
+    if acc is not None:
+        g = acc.values.mean(axis=0)
+        up = g / np.linalg.norm(g)
+        vertical = "accelerometer"
+    else:
+        up = np.array([0.0, 0.0, 1.0])
+        vertical = "assumed flat (no accelerometer)"
+    gb = gv = None
+    yaw_var, grate = float("nan"), float("nan")
+    if gyro is not None:
+        w = gyro.values
+        gb, gv = w.mean(axis=0), w.var(axis=0, ddof=1)
+        if float(np.sqrt(gv.max())) > STILL_GYRO_STD_RADPS:
+            raise RecordingError(
+                rec.source,
+                f"the phone is not still: gyroscope standard deviation {np.sqrt(gv.max()):.3f} rad/s "
+                f"exceeds {STILL_GYRO_STD_RADPS} (a still recording is needed to measure noise)",
+            )
+        yaw_var = float(np.var(-(w @ up), ddof=1))
+        grate = gyro.rate_hz
+    mv = None
+    cvar, mrate = float("nan"), float("nan")
+    if mag is not None:
+        m = mag.values
+        mv = m.var(axis=0, ddof=1)
+        h = compass_heading(m, np.broadcast_to(up, m.shape))
+        mean = math.atan2(float(np.mean(np.sin(h))), float(np.mean(np.cos(h))))
+        cvar = float(np.var(wrap_angle(h - mean), ddof=1))
+        if math.sqrt(cvar) > STILL_COMPASS_STD_RAD:
+            raise RecordingError(
+                rec.source,
+                f"the phone is not still: compass heading standard deviation {math.degrees(math.sqrt(cvar)):.1f} "
+                f"deg exceeds {math.degrees(STILL_COMPASS_STD_RAD):.0f} (or the field is disturbed)",
+            )
+        mrate = mag.rate_hz
+        notes.append("compass variance from the uncalibrated field (a hard-iron offset changes it little)")
+    return HeadingNoise(gb, gv, yaw_var, grate, mv, cvar, mrate, rec.duration_s, rec.source, vertical, tuple(notes))
+
+
+def load_noise(noise) -> HeadingNoise:
+    """A :class:`HeadingNoise` from itself, a Recording, a ``pdrkit noise --json`` file or a recording path."""
+    if isinstance(noise, HeadingNoise):
+        return noise
+    from .recording import Recording
+
+    if isinstance(noise, Recording):
+        return estimate_noise(noise)
+    if isinstance(noise, dict):
+        return HeadingNoise.from_dict(noise)
+    if isinstance(noise, (str, Path)):
+        p = Path(noise)
+        if p.suffix.lower() == ".json" and p.is_file():
+            try:
+                d = json.loads(p.read_text())
+            except (OSError, ValueError) as e:
+                raise RecordingError(p, f"cannot read noise JSON ({e})") from e
+            return HeadingNoise.from_dict(d, str(p))
+        from .io import read
+
+        return estimate_noise(read(p))
+    raise PdrkitError(
+        f"'noise' must be a HeadingNoise, a Recording, a noise JSON file or a recording path; got {type(noise).__name__}"
+    )
