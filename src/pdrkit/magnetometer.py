@@ -24,8 +24,9 @@ undetermined along the ring's normal.  :func:`calibrate_magnetometer` measures t
 back to what the data supports, saying so in ``notes``:
 
 ``"plane"``
-    Samples on a ring: a circle fit gives the offset in the ring's plane; the offset along the normal is
-    set from ``expected_field_uT`` (e.g. the World Magnetic Model's total intensity) when given, else 0.
+    Samples on a ring: a circle fit gives the offset in the ring's plane (the horizontal plane when the
+    gravity direction ``up`` is given); the offset along its normal is set from ``expected_field_uT``
+    (e.g. the World Magnetic Model's total intensity) when given, else 0.
 ``"none"``
     Too little rotation to fit anything: ``A = I``, ``b = 0``.
 
@@ -157,7 +158,7 @@ class MagneticCalibration:
             raise PdrkitError(f"not a magnetometer calibration ({type(e).__name__}: {e})") from e
 
 
-def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: float | None = None) -> MagneticCalibration:
+def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: float | None = None, up=None) -> MagneticCalibration:
     """Fit hard- and soft-iron corrections to raw magnetometer samples (MATLAB ``magcal``).
 
     Parameters
@@ -171,7 +172,11 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
     expected_field_uT : float, optional
         Magnitude of the Earth's field where the samples were taken (e.g.
         :func:`pdrkit.geomag.magnetic_field`'s ``total_intensity_uT``).  Used only for a ring, to set
-        the offset along the ring's normal so the field has this magnitude.
+        the offset along the vertical so the field has this magnitude.
+    up : array_like, shape (n, 3), optional
+        Upward unit vector per sample in the device frame (the low-passed accelerometer).  Used only for
+        a ring: the circle is fitted to each sample's horizontal component, so a tilted phone's vertical
+        field does not leak into it.
 
     Returns
     -------
@@ -192,6 +197,14 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
     ('diag', [10.0, -5.0, 3.0])
     """
     m = _validate(mag_uT)
+    if up is not None:
+        up = np.asarray(up, dtype=float)
+        if up.shape != m.shape or not np.all(np.isfinite(up)):
+            raise PdrkitError(f"'up' must be a finite array of shape {m.shape} like 'mag_uT'; got {up.shape}")
+        norms = np.linalg.norm(up, axis=1, keepdims=True)
+        if np.any(norms == 0):
+            raise PdrkitError("'up' has zero vectors")
+        up = up / norms
     if fit not in FITS:
         raise PdrkitError(f"'fit' must be one of {', '.join(FITS)}; got {fit!r}")
     if expected_field_uT is not None and not (np.isfinite(expected_field_uT) and expected_field_uT > 0):
@@ -211,7 +224,7 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
         supported = []
 
     if not supported:
-        cal = _fit_plane(m, expected_field_uT, median_norm, notes, spread3)
+        cal = _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up)
         if fit != "auto":
             notes.insert(0, f"requested fit {fit!r} is not supported by the samples' coverage")
         return cal
@@ -338,20 +351,42 @@ def _fit_ellipsoid(m: np.ndarray, kind: str):
     return MagneticCalibration(A, b, radius, kind, (), _relative_residual(corrected, radius), spread)
 
 
-def _fit_plane(m, expected_field_uT, median_norm, notes, spread3) -> MagneticCalibration:
-    """Ring coverage: circle fit in the plane of the samples; offset along the normal from the expected field."""
-    mu = m.mean(axis=0)
-    c = m - mu
-    _, vecs = np.linalg.eigh(np.cov(c.T))
-    n, e2, e1 = vecs[:, 0], vecs[:, 1], vecs[:, 2]
-    x, y = c @ e1, c @ e2
-    X = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
-    p, *_ = np.linalg.lstsq(X, x * x + y * y, rcond=None)
-    cx, cy = p[0], p[1]
-    r2 = p[2] + cx * cx + cy * cy
-    r = float(np.sqrt(r2)) if r2 > 0 else 0.0
+def _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up=None) -> MagneticCalibration:
+    """Ring coverage: circle fit of the horizontal field; offset along the vertical from the expected field.
+
+    The vertical is ``up`` per sample when given (gravity direction, so a tilted phone's vertical field
+    does not leak into the circle), else the normal of the samples' best-fit plane.
+    """
+    if up is None:
+        _, vecs = np.linalg.eigh(np.cov((m - m.mean(axis=0)).T))
+        n = vecs[:, 0]
+        upk = np.broadcast_to(n, m.shape)
+        iterations = 1
+    else:
+        n = up.mean(axis=0)
+        n = n / np.linalg.norm(n)
+        upk = up
+        iterations = 3
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    b_n = 0.0
+    b_perp = np.zeros(3)
+    for _ in range(iterations):
+        mm = m - b_n * n
+        h = mm - np.einsum("ij,ij->i", mm, upk)[:, None] * upk
+        x, y = h @ e1, h @ e2
+        mx, my = x.mean(), y.mean()
+        X = np.column_stack([2 * (x - mx), 2 * (y - my), np.ones_like(x)])
+        p, *_ = np.linalg.lstsq(X, (x - mx) ** 2 + (y - my) ** 2, rcond=None)
+        cx, cy = p[0] + mx, p[1] + my
+        r2 = p[2] + p[0] ** 2 + p[1] ** 2
+        r = float(np.sqrt(r2)) if r2 > 0 else 0.0
+        b_perp = cx * e1 + cy * e2
+        v = float(np.mean(np.einsum("ij,ij->i", m - b_perp, upk)))  # = b_n + vertical field
+        b_n, b_note = _normal_offset(v, r, expected_field_uT)
     ang = np.arctan2(y - cy, x - cx)
-    spread2 = _direction_spread(np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)])[:, :2])
+    spread2 = _direction_spread(np.column_stack([np.cos(ang), np.sin(ang)]))
     in_plane_res = float(np.sqrt(np.mean((np.hypot(x - cx, y - cy) - r) ** 2)) / r) if r > 0 else np.inf
     if r < _MIN_RADIUS_FRACTION * median_norm or spread2 < _MIN_SPREAD_RING:
         notes.append(
@@ -360,33 +395,30 @@ def _fit_plane(m, expected_field_uT, median_norm, notes, spread3) -> MagneticCal
             f"rotation radius {r:.1f} uT of a {median_norm:.1f} uT field); no correction applied"
         )
         return MagneticCalibration.identity(median_norm, notes)
-    center = mu + cx * e1 + cy * e2
-    c_n = float(center @ n)
-    where = f"(normal {np.round(n, 2).tolist()}, in-plane coverage {spread2:.2f})"
+    axis = "vertical (gravity)" if up is not None else "ring's normal"
+    where = f"({axis} {np.round(n, 2).tolist()}, in-plane coverage {spread2:.2f})"
     if spread3 < _MIN_SPREAD_3D["eye"]:
         notes.append(
             f"samples cover a ring (level phone): 3-D coverage {spread3:.2f} is too little for a "
-            f"sphere fit; fitted the offset in the ring's plane {where}"
+            f"sphere fit; fitted the offset in the horizontal plane {where}"
         )
     else:
         notes.append(f"fitted the offset in the samples' main plane instead {where}")
-    b_n = 0.0
-    if expected_field_uT is not None:
-        if expected_field_uT > r:
-            v = float(np.sqrt(expected_field_uT**2 - r * r))
-            roots = (c_n - v, c_n + v)
-            b_n = min(roots, key=abs)
-            notes.append(
-                f"offset along the ring's normal set to {b_n:.1f} uT so the field is the expected "
-                f"{expected_field_uT:.1f} uT"
-            )
-        else:
-            notes.append(
-                f"ring radius {r:.1f} uT exceeds the expected field {expected_field_uT:.1f} uT; "
-                "offset along the normal left at 0"
-            )
-    else:
-        notes.append("offset along the ring's normal is undetermined; left at 0")
-    b = center - c_n * n + b_n * n
-    radius = float(np.hypot(r, c_n - b_n))
+    notes.append(b_note.replace("the normal", f"the {axis}"))
+    b = b_perp + b_n * n
+    radius = float(np.hypot(r, v - b_n))
     return MagneticCalibration(np.eye(3), b, radius, "plane", notes, in_plane_res, spread2)
+
+
+def _normal_offset(v: float, r: float, expected_field_uT):
+    """Offset along the vertical given the mean vertical reading v and horizontal radius r."""
+    if expected_field_uT is None:
+        return 0.0, "offset along the normal is undetermined; left at 0"
+    if expected_field_uT <= r:
+        return 0.0, (
+            f"ring radius {r:.1f} uT exceeds the expected field {expected_field_uT:.1f} uT; "
+            "offset along the normal left at 0"
+        )
+    vert = float(np.sqrt(expected_field_uT**2 - r * r))
+    b_n = min((v - vert, v + vert), key=abs)
+    return b_n, f"offset along the normal set to {b_n:.1f} uT so the field is the expected {expected_field_uT:.1f} uT"
