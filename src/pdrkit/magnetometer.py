@@ -64,8 +64,8 @@ _AUTO_IMPROVEMENT = 0.9
 #: give 0.01-0.05, indoor walks whose field is distorted by the building 0.15 and more.
 _MAX_RESIDUAL_3D = 0.08
 #: Largest plausible ratio of the fitted ellipsoid's longest to shortest semi-axis (soft iron in phones
-#: distorts by a few percent; an algebraic fit on poor coverage returns wild shapes).
-_MAX_AXIS_RATIO = 1.5
+#: distorts by a few percent, MATLAB's own magcal example by 2.5; an algebraic fit on poor coverage returns wilder shapes).
+_MAX_AXIS_RATIO = 3.0
 
 
 @dataclass(frozen=True, eq=False)
