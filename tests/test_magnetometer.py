@@ -120,13 +120,15 @@ class TestRing:
         assert np.isfinite(cal.field_strength_uT)
 
     def test_ring_heading_is_right_after_calibration(self):
-        raw, _, psi = _ring()
-        c = calibrate_magnetometer(raw).apply(raw)
-        heading = np.arctan2(-c[:, 0], c[:, 1])
+        from pdrkit.heading import compass_heading
+
+        raw, up, psi = _ring()
+        cal = calibrate_magnetometer(raw, up=up, expected_field_uT=float(np.hypot(21.7, 55.9)))
+        heading = compass_heading(cal.apply(raw), up)
         err = np.degrees(np.angle(np.exp(1j * (heading - psi))))
-        raw_heading = np.arctan2(-raw[:, 0], raw[:, 1])
-        raw_err = np.degrees(np.angle(np.exp(1j * (raw_heading - psi))))
-        assert np.max(np.abs(err)) < 5.0  # noise 0.3 uT on a 21.7 uT horizontal field, 2 deg tilt
+        raw_err = np.degrees(np.angle(np.exp(1j * (compass_heading(raw, up) - psi))))
+        # 0.3 uT noise on a 21.7 uT horizontal field: 0.8 deg rms, so 3 deg is about 4 sigma.
+        assert np.max(np.abs(err)) < 3.0
         assert np.max(np.abs(raw_err)) > 20.0  # what the uncorrected 11 uT offset does
 
     def test_expected_field_sets_the_normal_offset(self):

@@ -216,28 +216,30 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
     spread3 = _direction_spread(m - sphere[0]) if sphere is not None else 0.0
     spread_ok = sphere is not None and sphere[1] >= _MIN_RADIUS_FRACTION * max(median_norm, 1e-9)
     supported = [k for k in ("eye", "diag", "sym") if spread_ok and spread3 >= _MIN_SPREAD_3D[k]]
-    if supported and _relative_residual(m - sphere[0], sphere[1]) > _MAX_RESIDUAL_3D:
-        notes.append(
-            f"sphere fit residual {_relative_residual(m - sphere[0], sphere[1]):.3f} exceeds "
-            f"{_MAX_RESIDUAL_3D}: the field is distorted, 3-D fits not trusted"
-        )
-        supported = []
+
+    candidates = {}
+    if supported:
+        candidates["eye"] = _calibration_from_sphere(m, sphere, spread3)
+        for kind in ("diag", "sym"):
+            if kind in supported:
+                c = _fit_ellipsoid(m, kind)
+                if c is None:
+                    notes.append(f"{kind} fit failed (not an ellipsoid or axis ratio above {_MAX_AXIS_RATIO})")
+                    supported.remove(kind)
+                else:
+                    candidates[kind] = c
+        best = min(c.residual for c in candidates.values())
+        if best > _MAX_RESIDUAL_3D:
+            notes.append(
+                f"best 3-D fit residual {best:.3f} exceeds {_MAX_RESIDUAL_3D}: the field is distorted, "
+                "3-D fits not trusted"
+            )
+            supported, candidates = [], {}
 
     if not supported:
-        cal = _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up)
         if fit != "auto":
-            notes.insert(0, f"requested fit {fit!r} is not supported by the samples' coverage")
-        return cal
-
-    candidates = {"eye": _calibration_from_sphere(m, sphere, spread3)}
-    for kind in ("diag", "sym"):
-        if kind in supported:
-            c = _fit_ellipsoid(m, kind)
-            if c is None:
-                notes.append(f"{kind} fit failed (not an ellipsoid or axis ratio above {_MAX_AXIS_RATIO})")
-                supported.remove(kind)
-            else:
-                candidates[kind] = c
+            notes.append(f"requested fit {fit!r} is not supported by the samples' coverage")
+        return _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up)
 
     if fit == "auto":
         chosen = "eye"
