@@ -58,6 +58,10 @@ _MIN_SPREAD_3D = {"eye": 0.20, "diag": 0.25, "sym": 0.30}
 _MIN_SPREAD_RING = 0.25
 #: The ring (or sphere) must be large against the field: a phone that did not rotate gives a "ring" of noise.
 _MIN_RADIUS_FRACTION = 0.15
+#: Outliers for the robust refit: beyond this many robust standard deviations of the relative radius
+#: deviation, and beyond this fraction of the field.
+_OUTLIER_SIGMAS = 3.0
+_OUTLIER_FLOOR = 0.05
 #: A more general fit must reduce the relative residual by this factor to be chosen by ``"auto"``.
 _AUTO_IMPROVEMENT = 0.9
 #: A 3-D fit must explain the samples this well (RMS of |corrected| - R over R); calibration rotations
@@ -209,7 +213,27 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
         raise PdrkitError(f"'fit' must be one of {', '.join(FITS)}; got {fit!r}")
     if expected_field_uT is not None and not (np.isfinite(expected_field_uT) and expected_field_uT > 0):
         raise PdrkitError(f"'expected_field_uT' must be a positive number of uT; got {expected_field_uT!r}")
-    notes: list[str] = []
+    cal = _calibrate(m, fit, expected_field_uT, up, [])
+    if cal.fit == "none":
+        return cal
+    # One robust pass: leave out samples far off the fitted sphere (magnetic disturbances) and refit.
+    dev = np.abs(np.linalg.norm(cal.apply(m), axis=1) / cal.field_strength_uT - 1.0)
+    limit = max(_OUTLIER_SIGMAS * 1.4826 * float(np.median(dev)), _OUTLIER_FLOOR)
+    keep = dev <= limit
+    n_out = int(np.sum(~keep))
+    if n_out == 0 or keep.sum() < max(MIN_SAMPLES, 0.5 * m.shape[0]):
+        return cal
+    refit = _calibrate(m[keep], fit, expected_field_uT, None if up is None else up[keep], [])
+    if refit.fit == "none":
+        return cal
+    note = (
+        f"{n_out} samples ({100 * n_out / m.shape[0]:.1f} %) whose field was more than {100 * limit:.0f} % off "
+        "the fitted sphere were left out (magnetic disturbances) and the fit repeated"
+    )
+    return MagneticCalibration(refit.A, refit.b, refit.field_strength_uT, refit.fit, refit.notes + (note,), refit.residual, refit.coverage)
+
+
+def _calibrate(m, fit, expected_field_uT, up, notes) -> MagneticCalibration:
     median_norm = float(np.median(np.linalg.norm(m, axis=1)))
 
     sphere = _fit_sphere(m)
