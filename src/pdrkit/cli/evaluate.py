@@ -65,6 +65,7 @@ def main(args) -> int:
                 f"{time.perf_counter() - tick:.0f} s on {jobs} worker(s).\n\n"
                 + "\n".join(x for x in md.read_text().split("\n")[2:] if not x.startswith("Command:")).lstrip("\n")
                 + "\n" + cv_paths[1].read_text())
+        body = "\n".join("#" + x if x.startswith("## ") else x for x in body.split("\n"))
         evaluation.update_doc_block(args.docs, "corpus", body)
     n_ok = sum(e.row["status"] == "ok" for e in evals)
     print(f"{n_ok} of {len(evals)} recordings evaluated in {time.perf_counter() - tick:.0f} s; "
