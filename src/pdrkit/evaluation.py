@@ -805,10 +805,7 @@ def evaluate_corpus(corpus_dir, *, jobs: int = 2, profile=None, heading_options:
     entries = find_recordings(corpus_dir)
     if not entries:
         raise PdrkitError(f"{corpus_dir}: no recording with a {TRUTH_SUFFIX} sidecar below this folder")
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(entries), file=sys.stderr, disable=not progress, unit="rec", desc="evaluate",
-               dynamic_ncols=True)
+    bar = _progress_bar(len(entries), progress)
     results: dict[int, Evaluation] = {}
     # Largest first, so the long recordings do not end up last on one worker.
     order = sorted(range(len(entries)), key=lambda i: -_size(entries[i].recording))
@@ -823,6 +820,35 @@ def evaluate_corpus(corpus_dir, *, jobs: int = 2, profile=None, heading_options:
     finally:
         bar.close()
     return [results[i] for i in range(len(entries))]
+
+
+class _PlainProgress:
+    """A one-line counter on stderr when tqdm is not installed."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.n, self.enabled, self.tick = total, 0, enabled, time.perf_counter()
+
+    def set_postfix_str(self, text, refresh=False):
+        self.text = text
+
+    def update(self, k: int = 1):
+        self.n += k
+        if self.enabled:
+            sys.stderr.write(f"\revaluate: {self.n}/{self.total} ({time.perf_counter() - self.tick:.0f} s)")
+            sys.stderr.flush()
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _progress_bar(total: int, enabled: bool):
+    """tqdm's bar on stderr (optional dependency), else a plain counter."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _PlainProgress(total, enabled)
+    return tqdm(total=total, file=sys.stderr, disable=not enabled, unit="rec", desc="evaluate", dynamic_ncols=True)
 
 
 def _run_pool(entries, order, jobs, profile, heading_options, results, bar):
