@@ -66,7 +66,11 @@ class TestBatchEqualsStreaming:
         ids=["default", "gyro-trusted", "compass-trusted", "q0", "finite-P0"],
     )
     def test_realistic_walk(self, settings):
-        t, gyro, compass, valid, _ = _walk()
+        t, gyro, compass, valid, truth = _walk()
+        turns_360 = np.floor(np.degrees(truth) / 360.0)
+        turns_180 = np.floor((np.degrees(truth) - 180.0) / 360.0)
+        assert np.any(np.diff(turns_360)) and np.any(np.diff(turns_180))  # crosses 0/360 and +-180
+        assert 0.1 < 1 - valid.mean() < 0.3  # a realistic share of rejected compass samples
         batch = fuse_heading(t, gyro, compass, settings=settings, valid=valid)
         stream = _stream(t, gyro, compass, settings, valid)
         np.testing.assert_allclose(batch, stream, rtol=0, atol=SAME_RAD)

@@ -415,28 +415,22 @@ def _solve_state(step, y, K, accepted, x_init) -> np.ndarray:
         if not ia.size:
             return x
         # The unwrapping is right where the innovation z - prior lies in (-pi, pi].
-        if all_accepted:
-            sub = None
-            prior = np.empty(n - start)
-            prior[0] = x_prev
-            prior[1:] = x[start:-1]
-            prior += step[start:]
-            innov = z[start:] - prior
-        else:
-            sub = ia[np.searchsorted(ia, start) :]
-            prior = x[np.maximum(sub - 1, 0)]
-            if sub[0] == 0:
-                prior[0] = x_init
-            prior += step[sub]
-            innov = z[sub] - prior
-        bad = np.flatnonzero((innov > math.pi) | (innov <= -math.pi))
+        prior = np.empty(n - start)
+        prior[0] = x_prev
+        prior[1:] = x[start:-1]
+        prior += step[start:]
+        innov = z[start:] - prior
+        out_of_range = (innov > math.pi) | (innov <= -math.pi)
+        if not all_accepted:
+            out_of_range &= accepted[start:]
+        bad = np.flatnonzero(out_of_range)
         if bad.size == 0:
             return x
         b0 = int(bad[0])
-        idx = np.arange(start + b0, n) if sub is None else sub[b0:]
-        pr = prior[b0:]
+        idx = start + b0 + np.flatnonzero(accepted[start + b0 :])
+        pr = prior[idx - start]
         z[idx] = pr + wrap_angle(y[idx] - pr)
-        start = int(idx[0])
+        start = start + b0
         x_prev = x[start - 1] if start > 0 else x_init
     # Pathological: fall back to the exact loop from the first unresolved sample.
     th = x_prev
