@@ -95,19 +95,53 @@ class SimulatedWalk:
 
 def _heading_profile(t, s: WalkSettings, walking_time):
     """Heading (rad, clockwise from true north) over time: turns every ``leg_s`` of walking."""
-    h = np.full_like(t, np.deg2rad(s.initial_heading_deg))
-    turns = []
+    h0 = np.deg2rad(s.initial_heading_deg)
+    w0s, angles = [], []
     n_turns = int(walking_time[-1] // s.leg_s) if s.leg_s > 0 else 0
     for k in range(1, n_turns + 1):
         w0 = k * s.leg_s
         if w0 + s.leg_s * 0.3 > walking_time[-1]:
             break
         sign = 1.0 if k % 4 != 0 else -1.0
-        angle = np.deg2rad(s.turn_deg) * sign
-        prog = np.clip((walking_time - w0) / s.turn_duration_s, 0, 1)
-        h = h + angle * (0.5 - 0.5 * np.cos(np.pi * prog))
-        turns.append(float(np.rad2deg(angle)))
+        w0s.append(w0)
+        angles.append(np.deg2rad(s.turn_deg) * sign)
+    turns = [float(np.rad2deg(a)) for a in angles]
+    h = _turn_sum(walking_time, h0, np.asarray(w0s, float), np.asarray(angles, float), s.turn_duration_s)
     return h, turns
+
+
+def _turn_sum(walking_time, h0, w0s, angles, turn_s):
+    """``h0 + sum_k angle_k * (1 - cos(pi * clip((w - w0_k) / turn_s, 0, 1))) / 2``, summed turn by turn.
+
+    Each turn changes only the samples of its own window; outside it, it adds exactly 0 (before) or
+    exactly its angle (after).  When the windows do not overlap, a sample's value is therefore the
+    running sum of the completed turns plus at most one partial term, which is computed here
+    without touching the other samples (linear time; bit-identical to :func:`_turn_sum_loop`).
+    """
+    n = walking_time.shape[0]
+    if angles.size == 0:
+        return np.full(n, h0, dtype=float)
+    start = np.searchsorted(walking_time, w0s, side="right")  # first sample with w > w0 (progress > 0)
+    # Past w0 + turn_s (with a margin far above rounding) the progress clips to exactly 1.
+    stop = np.minimum(np.searchsorted(walking_time, w0s + turn_s * (1 + 1e-6), side="right") + 1, n)
+    if np.any(start[1:] < stop[:-1]):
+        return _turn_sum_loop(walking_time, h0, w0s, angles, turn_s)
+    base = np.cumsum(np.concatenate([[h0], angles]))  # base[k] = ((h0 + a_1) + a_2) ... + a_k, in order
+    h = base[np.searchsorted(stop, np.arange(n), side="right")]
+    for k in range(angles.size):
+        i0, i1 = int(start[k]), int(stop[k])
+        prog = np.clip((walking_time[i0:i1] - w0s[k]) / turn_s, 0, 1)
+        h[i0:i1] = base[k] + angles[k] * (0.5 - 0.5 * np.cos(np.pi * prog))
+    return h
+
+
+def _turn_sum_loop(walking_time, h0, w0s, angles, turn_s):
+    """Reference form of :func:`_turn_sum`: every turn over every sample (quadratic; overlapping turns)."""
+    h = np.full_like(walking_time, h0)
+    for w0, angle in zip(w0s.tolist(), angles.tolist()):
+        prog = np.clip((walking_time - w0) / turn_s, 0, 1)
+        h = h + angle * (0.5 - 0.5 * np.cos(np.pi * prog))
+    return h
 
 
 def simulate_walk(settings: WalkSettings | None = None, **overrides) -> SimulatedWalk:
@@ -154,15 +188,18 @@ def simulate_walk(settings: WalkSettings | None = None, **overrides) -> Simulate
     # Attitude: yaw follows heading, constant pitch, a little roll sway with the stride.
     pitch = np.deg2rad(s.pitch_deg)
     roll = np.where(walking_now, np.deg2rad(3.0) * np.sin(np.pi * np.nan_to_num(phase_w)), 0.0)
-    R = _device_to_world(heading, pitch, roll)  # (n, 3, 3)
-    a_world = np.column_stack([a_fwd * np.sin(heading), a_fwd * np.cos(heading), a_vert + G])
-    acc = np.einsum("nji,nj->ni", R, a_world) + s.acc_noise_mps2 * rng.standard_normal((n, 3))
-    # Body rates from the attitude's time derivative (exact for the simulated motion).
-    omega_world = _world_rates(R, t)
-    gyro = np.einsum("nji,nj->ni", R, omega_world) + np.asarray(s.gyro_bias_radps) + s.gyro_noise_radps * rng.standard_normal((n, 3))
+    acc_noise = s.acc_noise_mps2 * rng.standard_normal((n, 3))
+    gyro_noise = s.gyro_noise_radps * rng.standard_normal((n, 3))
+    mag_noise = s.mag_noise_uT * rng.standard_normal((n, 3))
     dec, inc = np.deg2rad(s.declination_deg), np.deg2rad(s.inclination_deg)
     b_world = s.field_uT * np.array([np.cos(inc) * np.sin(dec), np.cos(inc) * np.cos(dec), np.sin(inc)])
-    mag = np.einsum("nji,j->ni", R, b_world) + np.asarray(s.hard_iron_uT) + s.mag_noise_uT * rng.standard_normal((n, 3))
+    acc, gyro, mag = _body_signals(t, heading, pitch, roll, a_fwd, a_vert, b_world)
+    acc += acc_noise
+    gyro += np.asarray(s.gyro_bias_radps)
+    gyro += gyro_noise
+    mag += np.asarray(s.hard_iron_uT)
+    mag += mag_noise
+    del acc_noise, gyro_noise, mag_noise
     drift = np.deg2rad(4.0) * np.sin(2 * np.pi * t / 97.0)
     azimuth = np.mod(heading - dec + drift + np.pi, 2 * np.pi) - np.pi
     orientation = np.column_stack([azimuth, -pitch * np.ones(n), roll])
@@ -190,29 +227,73 @@ def _nearest(t, sorted_edges):
     return np.minimum(np.abs(t - sorted_edges[i - 1]), np.abs(t - sorted_edges[i]))
 
 
-def _device_to_world(heading, pitch, roll):
-    """Rotation matrices device->ENU: yaw by -heading about up, then pitch about x, roll about y."""
+def _rotation(heading, pitch, roll):
+    """Device->ENU rotation ``Rz(heading) @ Rx(pitch) @ Ry(roll)`` as nine (n,) arrays ``R[i][j]``.
+
+    Yaw by -heading about up, then pitch about x, roll about y; written out element by element (the
+    same products as the matrix form; sums may round differently in the last bit).
+    """
     ch, sh = np.cos(heading), np.sin(heading)
-    n = heading.shape[0]
-    Rz = np.zeros((n, 3, 3))
-    Rz[:, 0, 0], Rz[:, 0, 1] = ch, sh
-    Rz[:, 1, 0], Rz[:, 1, 1] = -sh, ch
-    Rz[:, 2, 2] = 1
     cp, sp = np.cos(pitch), np.sin(pitch)
-    Rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
     cr, sr = np.cos(roll), np.sin(roll)
-    Ry = np.zeros((n, 3, 3))
-    Ry[:, 0, 0], Ry[:, 0, 2] = cr, sr
-    Ry[:, 1, 1] = 1
-    Ry[:, 2, 0], Ry[:, 2, 2] = -sr, cr
-    return Rz @ Rx @ Ry
+    # M = Rz @ Rx: every element is a single product.
+    m = ((ch, sh * cp, sh * -sp), (-sh, ch * cp, ch * -sp), (0.0 * ch, sp + 0.0 * ch, cp + 0.0 * ch))
+    return [[mi[0] * cr + mi[2] * -sr, mi[1], mi[0] * sr + mi[2] * cr] for mi in m]
 
 
-def _world_rates(R, t):
-    """World-frame angular velocity from dR/dt R^T (central differences)."""
-    dR = np.gradient(R, t, axis=0)
-    W = dR @ np.transpose(R, (0, 2, 1))
-    return np.column_stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]])
+def _body_signals(t, heading, pitch, roll, a_fwd, a_vert, b_world, *, chunk: int = 1 << 17):
+    """Noise-free accelerometer, gyroscope and magnetometer in device axes, shape (n, 3) each.
+
+    accelerometer ``R^T (a_world + g up)``; gyroscope ``R^T omega_world`` with the world rates from
+    ``dR/dt R^T`` (central differences over ``t``, as :func:`numpy.gradient`); magnetometer
+    ``R^T B_world``.  Computed in chunks (one sample of overlap for the differences) so memory stays
+    flat for long walks.
+    """
+    n = t.shape[0]
+    acc, gyro, mag = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    dt_all = np.diff(t)
+    uniform_dx = dt_all[0] if n > 1 and bool(np.all(dt_all == dt_all[0])) else None
+    del dt_all
+    for i0 in range(0, n, chunk):
+        i1 = min(i0 + chunk, n)
+        e0, e1 = max(i0 - 1, 0), min(i1 + 1, n)  # extended by the neighbours the differences need
+        R = _rotation(heading[e0:e1], pitch, roll[e0:e1])
+        dR = [[_gradient(R[i][j], t[e0:e1], uniform_dx, e0 == 0, e1 == n) for j in range(3)] for i in range(3)]
+        lo, hi = i0 - e0, i1 - e0
+        R = [[c[lo:hi] for c in row] for row in R]
+        dR = [[c[lo:hi] for c in row] for row in dR]
+        hd = heading[i0:i1]
+        a_world = (a_fwd[i0:i1] * np.sin(hd), a_fwd[i0:i1] * np.cos(hd), a_vert[i0:i1] + G)
+        # omega_world = (W[2,1], W[0,2], W[1,0]) with W = dR @ R^T
+        w_world = tuple(sum(dR[a][k] * R[b][k] for k in range(3)) for a, b in ((2, 1), (0, 2), (1, 0)))
+        for i in range(3):
+            acc[i0:i1, i] = R[0][i] * a_world[0] + R[1][i] * a_world[1] + R[2][i] * a_world[2]
+            gyro[i0:i1, i] = R[0][i] * w_world[0] + R[1][i] * w_world[1] + R[2][i] * w_world[2]
+            mag[i0:i1, i] = R[0][i] * b_world[0] + R[1][i] * b_world[1] + R[2][i] * b_world[2]
+    return acc, gyro, mag
+
+
+def _gradient(f, t, uniform_dx, at_start: bool, at_end: bool):
+    """:func:`numpy.gradient` ``(f, t_full)`` evaluated on a window ``f = f_full[e0:e1]`` of the full
+    series (same formulas, so the same values); ``uniform_dx`` is the full series' constant step or
+    None, ``at_start``/``at_end`` say whether the window touches the series' ends."""
+    out = np.empty_like(f)
+    if uniform_dx is not None:
+        out[1:-1] = (f[2:] - f[:-2]) / (2.0 * uniform_dx)
+        d0 = dn = uniform_dx
+    else:
+        dx = np.diff(t)
+        dx1, dx2 = dx[:-1], dx[1:]
+        a = -(dx2) / (dx1 * (dx1 + dx2))
+        b = (dx2 - dx1) / (dx1 * dx2)
+        c = dx1 / (dx2 * (dx1 + dx2))
+        out[1:-1] = a * f[:-2] + b * f[1:-1] + c * f[2:]
+        d0, dn = dx[0], dx[-1]
+    if at_start:
+        out[0] = (f[1] - f[0]) / d0
+    if at_end:
+        out[-1] = (f[-1] - f[-2]) / dn
+    return out
 
 
 def _gps(t, step_t, east, north, s: WalkSettings, rng) -> dict:
@@ -231,30 +312,55 @@ def _gps(t, step_t, east, north, s: WalkSettings, rng) -> dict:
             "accuracy_m": np.full(gt.size, 2.0 * s.gps_noise_m), "east_m": e, "north_m": nn}
 
 
+#: Columns of the simulated CSV: time, then the IMU rows' cells, then the GPS rows' cells.
+_IMU_COLUMNS = ("t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
+                "mag_x_uT", "mag_y_uT", "mag_z_uT", "azimuth_rad", "pitch_rad", "roll_rad")
+_GPS_COLUMNS = ("lat_deg", "lon_deg", "alt_m", "speed_mps", "course_deg", "accuracy_m")
+
+
+def _write_table(path: Path, walk: SimulatedWalk) -> None:
+    """The IMU samples and the GPS fixes in one table sorted by time (IMU row first at equal times),
+    cells ``'%.6f'``, the other kind's cells empty: the bytes ``pandas.concat([imu, fixes])
+    .sort_values('t_s', kind='stable').to_csv(index=False, float_format='%.6f')`` gives, written
+    in blocks by :func:`pdrkit._fastcsv.write_csv`."""
+    from ._fastcsv import write_csv
+
+    g = walk.gps
+    n, ng = walk.t_s.shape[0], g["t_s"].shape[0]
+    imu = (walk.t_s[:, None], walk.acc_mps2, walk.gyro_radps, walk.mag_uT, walk.orientation_rad)
+    fixes = np.column_stack([g["t_s"]] + [g[k] for k in _GPS_COLUMNS])
+    order = np.argsort(np.concatenate([walk.t_s, g["t_s"]]), kind="stable")
+    ncol = len(_IMU_COLUMNS) + len(_GPS_COLUMNS)
+
+    def block(r0, r1):
+        idx = order[r0:r1]
+        rows = np.full((idx.shape[0], ncol), np.nan)
+        is_fix = idx >= n
+        ii = idx[~is_fix]
+        c = 0
+        for part in imu:
+            rows[~is_fix, c : c + part.shape[1]] = part[ii]
+            c += part.shape[1]
+        fi = idx[is_fix] - n
+        rows[is_fix, 0] = fixes[fi, 0]
+        rows[is_fix, c:] = fixes[fi, 1:]
+        return rows
+
+    write_csv(path, _IMU_COLUMNS + _GPS_COLUMNS, n + ng, block, decimals=6)
+
+
 def write_simulation(walk: SimulatedWalk, out_dir, *, name: str = "walk.csv") -> Path:
     """Write the walk as a generic CSV (see :mod:`pdrkit.io.generic_csv`) with a truth sidecar.
 
     Returns the recording's path; its truth is ``<path>.truth.json`` (schema ``pdr-truth/1``).
     """
-    import pandas as pd
     import pymap3d
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / name
     s = walk.settings
-    imu = pd.DataFrame({
-        "t_s": walk.t_s,
-        "acc_x_mps2": walk.acc_mps2[:, 0], "acc_y_mps2": walk.acc_mps2[:, 1], "acc_z_mps2": walk.acc_mps2[:, 2],
-        "gyro_x_radps": walk.gyro_radps[:, 0], "gyro_y_radps": walk.gyro_radps[:, 1], "gyro_z_radps": walk.gyro_radps[:, 2],
-        "mag_x_uT": walk.mag_uT[:, 0], "mag_y_uT": walk.mag_uT[:, 1], "mag_z_uT": walk.mag_uT[:, 2],
-        "azimuth_rad": walk.orientation_rad[:, 0], "pitch_rad": walk.orientation_rad[:, 1], "roll_rad": walk.orientation_rad[:, 2],
-    })
-    g = walk.gps
-    fixes = pd.DataFrame({"t_s": g["t_s"], "lat_deg": g["lat_deg"], "lon_deg": g["lon_deg"], "alt_m": g["alt_m"],
-                          "speed_mps": g["speed_mps"], "course_deg": g["course_deg"], "accuracy_m": g["accuracy_m"]})
-    table = pd.concat([imu, fixes], ignore_index=True).sort_values("t_s", kind="stable")
-    table.to_csv(path, index=False, float_format="%.6f")
+    _write_table(path, walk)
     wp_t = np.concatenate([[0.0], walk.step_t_s])
     lat, lon, _ = pymap3d.enu2geodetic(walk.east_m, walk.north_m, 0 * walk.east_m, s.origin_lat_deg, s.origin_lon_deg, s.origin_alt_m)
     every = max(1, len(wp_t) // 50)

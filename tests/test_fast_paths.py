@@ -1,0 +1,157 @@
+"""The fast paths of the simulator and its CSV writer give what the plain formulations give.
+
+Each fast path is checked against a slow reference written out here: the numpy CSV formatter against
+Python's ``'%.6f' %`` (and the file against pandas' ``to_csv``), the linear-time turn profile against
+the turn-by-turn sum, the element-wise attitude signals against the matrix products.
+"""
+
+from __future__ import annotations
+
+import filecmp
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pdrkit import simulate as sim
+from pdrkit._fastcsv import format_rows
+from pdrkit.io import read
+
+
+def _python_rows(x, d, eol):
+    f = f"%.{d}f"
+    return "".join(",".join("" if v != v else f % v for v in row) + eol for row in x.tolist()).encode()
+
+
+def _awkward_table(rng, m=300, c=6):
+    """Floats over 19 decades with NaN, +-0, +-inf, huge values and exact decimal ties."""
+    x = rng.normal(size=(m, c)) * 10.0 ** rng.integers(-8, 11, size=(m, c))
+    for val, p in ((np.nan, 0.1), (0.0, 0.02), (-0.0, 0.02), (np.inf, 0.01), (-np.inf, 0.01)):
+        x[rng.random((m, c)) < p] = val
+    k = rng.random((m, c)) < 0.03
+    x[k] = rng.integers(-10**6, 10**6, size=k.sum()) / 128.0  # dyadic: ties at 6 decimals
+    k = rng.random((m, c)) < 0.02
+    x[k] = -(rng.integers(0, 10**6, size=k.sum()) + 0.5) * 1e-7  # near-ties, negative, rounding to -0
+    return x
+
+
+@pytest.mark.parametrize("decimals", range(10))
+@pytest.mark.parametrize("eol", ["\n", "\r\n"])
+def test_format_rows_equals_python_formatting(decimals, eol):
+    rng = np.random.default_rng(decimals)
+    for _ in range(5):
+        x = _awkward_table(rng)
+        k = rng.random(x.shape) < 0.02
+        x[k] = (rng.integers(0, 10**9, size=k.sum()) + 0.5) / 10**decimals  # halves at this precision
+        assert format_rows(x, decimals, eol=eol) == _python_rows(x, decimals, eol)
+
+
+def test_format_rows_edges():
+    assert format_rows(np.empty((0, 3))) == b""
+    assert format_rows(np.full((2, 2), np.nan), eol="\n") == b",\n,\n"
+    assert format_rows(np.array([[-0.0, 999999999.9999996, 1e9]]), eol="\n") == b"-0.000000,1000000000.000000,1000000000.000000\n"
+    with pytest.raises(ValueError, match="decimals"):
+        format_rows(np.zeros((1, 1)), 10)
+    with pytest.raises(ValueError, match="2-D"):
+        format_rows(np.zeros(3))
+
+
+def _pandas_write(walk, path):
+    """write_simulation's table as pandas wrote it before the fast writer (the reference)."""
+    imu = pd.DataFrame({
+        "t_s": walk.t_s,
+        "acc_x_mps2": walk.acc_mps2[:, 0], "acc_y_mps2": walk.acc_mps2[:, 1], "acc_z_mps2": walk.acc_mps2[:, 2],
+        "gyro_x_radps": walk.gyro_radps[:, 0], "gyro_y_radps": walk.gyro_radps[:, 1], "gyro_z_radps": walk.gyro_radps[:, 2],
+        "mag_x_uT": walk.mag_uT[:, 0], "mag_y_uT": walk.mag_uT[:, 1], "mag_z_uT": walk.mag_uT[:, 2],
+        "azimuth_rad": walk.orientation_rad[:, 0], "pitch_rad": walk.orientation_rad[:, 1], "roll_rad": walk.orientation_rad[:, 2],
+    })
+    g = walk.gps
+    fixes = pd.DataFrame({"t_s": g["t_s"], "lat_deg": g["lat_deg"], "lon_deg": g["lon_deg"], "alt_m": g["alt_m"],
+                          "speed_mps": g["speed_mps"], "course_deg": g["course_deg"], "accuracy_m": g["accuracy_m"]})
+    table = pd.concat([imu, fixes], ignore_index=True).sort_values("t_s", kind="stable")
+    table.to_csv(path, index=False, float_format="%.6f")
+
+
+@pytest.mark.parametrize("rate", [50.0, 33.3])
+def test_simulation_csv_is_byte_identical_to_pandas(tmp_path, rate):
+    walk = sim.simulate_walk(duration_s=150, rate_hz=rate, seed=1)
+    path = sim.write_simulation(walk, tmp_path)
+    _pandas_write(walk, tmp_path / "ref.csv")
+    assert filecmp.cmp(path, tmp_path / "ref.csv", shallow=False)
+
+
+def test_simulation_csv_reads_back(tmp_path):
+    walk = sim.simulate_walk(duration_s=60, rate_hz=100, seed=2)
+    rec = read(sim.write_simulation(walk, tmp_path))
+    # 6 decimals in the file: values come back within half a unit of the last digit (+ float rounding).
+    tol = 0.5e-6 + 1e-12
+    assert np.max(np.abs(rec.accelerometer.values - walk.acc_mps2)) <= tol
+    assert np.max(np.abs(rec.gyroscope.t_s - walk.t_s)) <= tol
+    assert len(rec.gps) == walk.gps["t_s"].size
+
+
+@pytest.mark.parametrize("kw,fast", [
+    ({}, True),
+    ({"leg_s": 5.0, "turn_duration_s": 4.9}, True),
+    ({"pause_s": 0.0, "turn_deg": -135.0, "rate_hz": 13.0}, True),
+    ({"leg_s": 3.0, "turn_duration_s": 3.0, "rate_hz": 64.0}, False),  # windows touch: the loop
+])
+def test_turn_profile_fast_path_is_exact(kw, fast, monkeypatch):
+    s = sim.WalkSettings(duration_s=400, **{k: v for k, v in kw.items() if k != "rate_hz"})
+    rate = kw.get("rate_hz", 100.0)
+    t = np.arange(int(s.duration_s * rate)) / rate
+    moving = (t >= s.still_s) & ~((t > 200) & (t < 210))  # a stand at the start and a pause
+    walking = np.concatenate([[0.0], np.cumsum(moving[1:] * np.diff(t))])
+    loop_calls = []
+    loop = sim._turn_sum_loop
+    monkeypatch.setattr(sim, "_turn_sum_loop", lambda *a: loop_calls.append(1) or loop(*a))
+    h, turns = sim._heading_profile(t, s, walking)
+    assert bool(loop_calls) is not fast
+    n = len(turns)
+    w0 = np.arange(1, n + 1) * s.leg_s
+    angles = np.deg2rad(np.asarray(turns))
+    ref = loop(walking, np.deg2rad(s.initial_heading_deg), w0, angles, s.turn_duration_s)
+    assert n > 10
+    np.testing.assert_array_equal(h, ref)
+
+
+def test_turn_profile_overlapping_turns_use_the_loop():
+    walking = np.linspace(0, 100, 5001)
+    w0 = np.array([10.0, 12.0, 40.0])
+    a = np.array([1.0, -0.5, 2.0])
+    np.testing.assert_array_equal(sim._turn_sum(walking, 0.3, w0, a, 5.0), sim._turn_sum_loop(walking, 0.3, w0, a, 5.0))
+
+
+def _matrix_signals(t, heading, pitch, roll, a_fwd, a_vert, b_world):
+    """The attitude signals as matrix products (the simulator's original formulation)."""
+    n = heading.shape[0]
+    ch, sh = np.cos(heading), np.sin(heading)
+    Rz = np.zeros((n, 3, 3))
+    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = ch, sh, -sh, ch, 1
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    Rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+    cr, sr = np.cos(roll), np.sin(roll)
+    Ry = np.zeros((n, 3, 3))
+    Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 1, 1], Ry[:, 2, 0], Ry[:, 2, 2] = cr, sr, 1, -sr, cr
+    R = Rz @ Rx @ Ry
+    a_world = np.column_stack([a_fwd * np.sin(heading), a_fwd * np.cos(heading), a_vert + sim.G])
+    W = np.gradient(R, t, axis=0) @ np.transpose(R, (0, 2, 1))
+    omega = np.column_stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]])
+    return (np.einsum("nji,nj->ni", R, a_world), np.einsum("nji,nj->ni", R, omega), np.einsum("nji,j->ni", R, b_world))
+
+
+@pytest.mark.parametrize("uniform", [True, False])
+def test_attitude_signals_match_matrix_form(uniform):
+    rng = np.random.default_rng(3)
+    n = 2500
+    t = np.arange(n) / 64.0 if uniform else np.cumsum(rng.uniform(0.005, 0.015, n))
+    heading = np.cumsum(rng.normal(0, 0.02, n))
+    roll = 0.05 * np.sin(t * 7)
+    a_fwd, a_vert = rng.normal(0, 1, n), rng.normal(0, 2, n)
+    b = np.array([5.0, 22.0, -50.0])
+    fast = sim._body_signals(t, heading, np.deg2rad(25.0), roll, a_fwd, a_vert, b, chunk=333)
+    ref = _matrix_signals(t, heading, np.deg2rad(25.0), roll, a_fwd, a_vert, b)
+    # Same products; sums may round differently in the last bit (the matrix product may use FMA).
+    # Differences then pass through d/dt (x 1/dt ~ 100) for the gyroscope: allow 1e-12 absolute.
+    for f, r in zip(fast, ref):
+        np.testing.assert_allclose(f, r, rtol=0, atol=1e-12)
