@@ -155,3 +155,31 @@ def test_attitude_signals_match_matrix_form(uniform):
     # Differences then pass through d/dt (x 1/dt ~ 100) for the gyroscope: allow 1e-12 absolute.
     for f, r in zip(fast, ref):
         np.testing.assert_allclose(f, r, rtol=0, atol=1e-12)
+
+
+def test_generic_csv_rows_units_and_gaps(tmp_path):
+    # Each sensor keeps the rows where its time and all its axes are finite numbers; units are
+    # scaled (g, deg/s, nT, degrees); an unparsable cell, an empty cell and an inf drop their row only.
+    p = tmp_path / "mixed.csv"
+    p.write_text(
+        "t_s,acc_x_g,acc_y_g,acc_z_g,gyro_x_dps,gyro_y_dps,gyro_z_dps,mag_x_nT,mag_y_nT,mag_z_nT,"
+        "azimuth_deg,pitch_deg,roll_deg,lat,lon,speed\n"
+        "10.0,0,0,1,90,0,0,1000,2000,3000,90,0,0,,,\n"
+        "10.5,0.5,,1,180,0,0,1000,2000,3000,180,0,0,-37.8,144.9,1.5\n"
+        "11.0,0,0,1,x,0,0,1000,2000,inf,270,0,0,,,\n"
+        "11.5,0,1,0,0,0,-90,,,,,,,-37.9,145.0,\n"
+    )
+    rec = read(p)
+    acc, gyr, mag, ori = rec.accelerometer, rec.gyroscope, rec.magnetometer, rec.orientation
+    g0 = 9.80665
+    np.testing.assert_array_equal(acc.t_s, [0.0, 1.0, 1.5])
+    np.testing.assert_array_equal(acc.values, np.array([[0, 0, 1], [0, 0, 1], [0, 1, 0]]) * g0)
+    np.testing.assert_array_equal(gyr.t_s, [0.0, 0.5, 1.5])
+    np.testing.assert_array_equal(gyr.values, np.array([[90, 0, 0], [180, 0, 0], [0, 0, -90]]) * (np.pi / 180))
+    np.testing.assert_array_equal(mag.t_s, [0.0, 0.5])
+    np.testing.assert_array_equal(mag.values, np.array([[1000, 2000, 3000]] * 2) * 1e-3)
+    np.testing.assert_array_equal(ori.t_s, [0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(ori.values[:, 0], np.deg2rad([90.0, 180.0, 270.0]))
+    np.testing.assert_array_equal(rec.gps.t_s, [0.5, 1.5])
+    np.testing.assert_array_equal(rec.gps.speed_mps, [1.5, np.nan])
+    assert rec.metadata["clock_offset_s"] == 10.0

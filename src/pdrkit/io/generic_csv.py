@@ -147,6 +147,7 @@ def read(path: Path) -> Recording:
         raise RecordingError(path, "no time column (expected t_s, time_s, timestamp_ms, ...)")
     tcol = tcols[0]
     t, origin = _times(df[tcol], roles[tcol][1], path)
+    t_ok = np.isfinite(t)
     raw = {}
     groups: dict[str, dict[str, tuple[str, str]]] = {}
     for col, r in roles.items():
@@ -157,7 +158,7 @@ def read(path: Path) -> Recording:
         missing = [a for a in order if a not in axes]
         if missing:
             raise RecordingError(path, f"{stream} lacks column(s) for {', '.join(missing)}")
-        vals = np.column_stack([pd.to_numeric(df[axes[a][0]], errors="coerce").to_numpy(float) for a in order])
+        cols = [_numeric(df[axes[a][0]]) for a in order]
         units = {axes[a][1] for a in order}
         if len(units) != 1:
             raise RecordingError(path, f"{stream} columns have different units {sorted(units)}")
@@ -166,26 +167,49 @@ def read(path: Path) -> Recording:
             if unit not in ("deg", "rad", "°"):
                 raise RecordingError(path, f"orientation unit {unit!r} not understood (use _deg or _rad)")
             if unit != "rad":
-                vals = np.deg2rad(vals)
+                cols = [np.deg2rad(c) for c in cols]
         else:
             table = _SCALE[_KIND[stream]]
             if unit not in table:
                 raise RecordingError(path, f"{stream} unit {unit!r} not understood (expected one of {', '.join(k for k in table if k)})")
-            vals = vals * table[unit]
-        ok = np.all(np.isfinite(vals), axis=1) & np.isfinite(t)
-        raw[stream] = (t[ok], vals[ok])
+            if table[unit] != 1.0:  # x * 1.0 is x: skip the copy
+                cols = [c * table[unit] for c in cols]
+        raw[stream] = _finite_rows(t, t_ok, cols)
     if "accelerometer" not in raw and "linear_acceleration" in raw and "gravity" in raw:
         _rebuild_total(raw)
     gps = None
     gcols = {r[1]: c for c, r in roles.items() if r[0] == "gps"}
     if "lat_deg" in gcols and "lon_deg" in gcols:
-        g = {k: pd.to_numeric(df[c], errors="coerce").to_numpy(float) for k, c in gcols.items()}
-        ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]) & np.isfinite(t)
+        g = {k: _numeric(df[c]) for k, c in gcols.items()}
+        ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]) & t_ok
         gps = {"t": t[ok], **{k: v[ok] for k, v in g.items()}}
     if not raw:
         raise RecordingError(path, "no sensor columns recognised (see pdrkit.io.generic_csv for the header rules)")
     return build_recording(raw, gps=gps, source=str(path), format=NAME, clock_origin=origin,
                            metadata={"orientation_reference": "magnetic"})
+
+
+def _numeric(col) -> np.ndarray:
+    """A column as float64, unparsable cells NaN (``pd.to_numeric(errors="coerce")``); float64
+    columns, the usual case, pass through without a copy."""
+    if col.dtype == np.float64:
+        return col.to_numpy()
+    import pandas as pd
+
+    return pd.to_numeric(col, errors="coerce").to_numpy(float)
+
+
+def _finite_rows(t, t_ok, cols):
+    """``(t[ok], column_stack(cols)[ok])`` for the rows where the time and every column are finite."""
+    ok = t_ok.copy()
+    for c in cols:
+        ok &= np.isfinite(c)
+    if ok.all():
+        return t, np.column_stack(cols)
+    vals = np.empty((int(np.count_nonzero(ok)), len(cols)))
+    for i, c in enumerate(cols):
+        vals[:, i] = c[ok]
+    return t[ok], vals
 
 
 def _rebuild_total(raw: dict) -> None:
