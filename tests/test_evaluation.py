@@ -99,6 +99,20 @@ def test_turn_and_position_columns_when_heading_available(evaluated):
     assert row["ate_m"] == pytest.approx(row["aligned_rmse_m"] / math.sqrt(2), rel=1e-3)
 
 
+def test_heading_against_the_phones_orientation(corpus):
+    # The simulated phone azimuth errs by 4 sin(2 pi t / 97 s) degrees (referred to the same north as
+    # the fused heading): the fused heading stays within that plus ~1 degree of its own error.
+    rel = "sim/a/walk.csv"
+    truth = json.loads((corpus / (rel + ".truth.json")).read_text())
+    truth["reference"] = "orientation"
+    row = evaluation.evaluate_recording(corpus / rel, truth).row
+    if row["heading_reference"] != "true":
+        pytest.skip("no heading estimator in this build")
+    assert row["orient_median_abs_diff_deg"] < 5.0
+    assert row["orient_p95_abs_diff_deg"] < 6.0
+    assert row["orient_debiased_median_abs_diff_deg"] <= row["orient_median_abs_diff_deg"] + 1e-9
+
+
 def test_parallel_run_gives_the_same_rows(corpus, evaluated):
     _, df, _ = evaluated
     par = evaluation.results_frame(evaluation.evaluate_corpus(corpus, jobs=2, progress=False))

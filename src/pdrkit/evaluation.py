@@ -88,6 +88,8 @@ TURN_COLUMNS = [
     "turns_true", "turns_est", "turns_matched", "turns_missed", "turns_extra",
     "turn_mean_abs_error_deg", "turn_max_abs_error_deg", "turn_errors_deg",
 ]
+ORIENTATION_COLUMNS = ["orient_median_abs_diff_deg", "orient_p95_abs_diff_deg", "orient_mean_diff_deg",
+                       "orient_debiased_median_abs_diff_deg"]
 GPS_COLUMNS = [
     "gps_fixes", "gps_median_accuracy_m", "gps_legs", "gps_leg_mean_abs_error_deg", "gps_leg_max_abs_error_deg",
     "gps_leg_bias_deg", "gps_leg_debiased_mean_abs_error_deg", "gps_leg_debiased_max_abs_error_deg",
@@ -108,7 +110,7 @@ OTHER_HEADING_SOURCES = ("magnetometer", "gyroscope", "orientation")
 
 def columns() -> list:
     """The fixed columns of ``results.csv``, in order."""
-    return BASE_COLUMNS + _distance_columns() + TURN_COLUMNS + GPS_COLUMNS + POSITION_COLUMNS + TAIL_COLUMNS
+    return BASE_COLUMNS + _distance_columns() + TURN_COLUMNS + ORIENTATION_COLUMNS + GPS_COLUMNS + POSITION_COLUMNS + TAIL_COLUMNS
 
 
 # --------------------------------------------------------------------------------------------------
@@ -545,6 +547,27 @@ def _turn_block(row, heading, truth):
     )
 
 
+def _orientation_block(row, res, heading):
+    """Fused heading against the phone's own orientation (a weak reference), on the heading grid:
+    median and 95th percentile of the absolute difference (wrapped to +-180 degrees) and its circular
+    mean (the constant offset), and the median absolute difference once that offset is removed."""
+    series = getattr(res.heading, "orientation_rad", None)
+    if series is None:
+        raise PdrkitError("the recording has no orientation stream")
+    ht = np.asarray(getattr(res.heading, "t_s"), float)
+    o = np.asarray(series, float)
+    ok = np.isfinite(o)
+    from .path import interp_heading, wrap_angle
+
+    diff = wrap_angle(interp_heading(ht[ok], heading[0], heading[1]) - o[ok])
+    a = np.degrees(np.abs(diff))
+    row["orient_median_abs_diff_deg"] = float(np.median(a))
+    row["orient_p95_abs_diff_deg"] = float(np.percentile(a, 95))
+    bias = float(np.arctan2(np.mean(np.sin(diff)), np.mean(np.cos(diff))))
+    row["orient_mean_diff_deg"] = float(np.degrees(bias))
+    row["orient_debiased_median_abs_diff_deg"] = float(np.median(np.degrees(np.abs(wrap_angle(diff - bias)))))
+
+
 def _gps_block(row, res, heading, notes):
     """Heading per GPS leg and track against the fixes: the pipeline's own comparison
     (``res.gps_comparison``, :func:`pdrkit.path.build_tracks`) when it made one, else the same
@@ -739,6 +762,8 @@ def evaluate_recording(path, truth: dict | None = None, *, source: str = "", rel
         walk = DistanceWalk(row["path"], source, row["placement"], dist[0], dist[1], dist[2])
     if truth.get("turns_deg") and heading is not None:
         block("turns", _turn_block, row, heading, truth)
+    if truth.get("reference") == "orientation" and heading is not None:
+        block("orientation", _orientation_block, row, res, heading)
     if "gps" in str(truth.get("reference", "")) and rec.gps is not None and len(rec.gps) >= 2:
         block("gps", _gps_block, row, res, heading, notes)
     if wp is not None and len(wp) >= 2:
@@ -1003,6 +1028,18 @@ def summary_markdown(df, *, command: str = "") -> str:
                          f"{_fmt(r['pos_p75_m'])} | {_fmt(r['pos_max_m'])} | {_fmt(r['aligned_p75_m'])} | "
                          f"{_fmt(r['aligned_max_m'])} | {_fmt(r['alignment_rotation_deg'], '+.0f')} | {_fmt(drift)} | "
                          f"{_fmt(r['ate_m'])} | {alt} |")
+        lines.append("")
+    ori = ok[ok["orient_median_abs_diff_deg"].notna()]
+    if len(ori):
+        lines += ["## Heading against the phone's own orientation", "",
+                  "Where the truth's reference is the phone's orientation (a weak reference): absolute "
+                  "difference of the fused heading from it, degrees.", "",
+                  "| recording | heading | median | 95th percentile | mean offset | median without the offset |",
+                  "|---|---|---|---|---|---|"]
+        for _, r in ori.iterrows():
+            lines.append(f"| {r['path']} | {r['heading_reference']} | {_fmt(r['orient_median_abs_diff_deg'])} | "
+                         f"{_fmt(r['orient_p95_abs_diff_deg'])} | {_fmt(r['orient_mean_diff_deg'], '+.1f')} | "
+                         f"{_fmt(r['orient_debiased_median_abs_diff_deg'])} |")
         lines.append("")
     worst = ok[ok["steps_error_pct"].notna()].copy()
     if len(worst):
