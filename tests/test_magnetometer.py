@@ -231,3 +231,14 @@ class TestCorpus:
         cal = calibrate_magnetometer(self._mag("matlab-mobile/neva-y/kitchenwalk.mat"))
         assert cal.fit in ("plane", "none")
         assert any("distorted" in n for n in cal.notes)
+
+
+def test_docstring_examples():
+    import doctest
+
+    import pdrkit.geomag
+    import pdrkit.magnetometer
+
+    for mod in (pdrkit.magnetometer, pdrkit.geomag):
+        res = doctest.testmod(mod, extraglobs={"np": np})
+        assert res.attempted > 0 and res.failed == 0

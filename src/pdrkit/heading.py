@@ -12,7 +12,7 @@ measured rates, over the span both cover) and computes
   while the phone is still), integrated by time;
 * the **fused** heading: :func:`pdrkit.fusion.fuse_heading` with the gyroscope yaw rate as input and
   the compass as measurement, rejecting compass samples whose field magnitude or dip is off the
-  expected value (magnetic disturbance);
+  expected value (magnetic disturbance) or taken while the phone turns fast (compass lag);
 * the phone's own **orientation** azimuth, for comparison.
 
 Headings are referred to true north when the declination is known (World Magnetic Model at the
@@ -357,7 +357,8 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     declination_deg : float, optional
         Declination, degrees east; overrides the World Magnetic Model.
     location : (lat_deg, lon_deg), optional
-        Where the recording was made, for the World Magnetic Model when it has no GPS.
+        Where the recording was made, for the World Magnetic Model (declination, and the expected field
+        for calibration and disturbance checks); overrides the recording's first GPS fix.
     noise : HeadingNoise, Recording, path or dict, optional
         A still recording (or its ``pdrkit noise --json`` output) giving the filter's q and R.
     settings : HeadingSettings, optional

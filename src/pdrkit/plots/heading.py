@@ -21,7 +21,7 @@ def plot_heading(estimate, path, *, title: str | None = None) -> Path:
 
     The curves are unwrapped (continuous) and shifted by whole turns so the fused heading starts in
     [0, 360); the others are placed on the turn nearest the fused heading, so they overlap where they
-    agree.  Compass samples rejected as disturbed are shaded.
+    agree.  Where the fusion did not use the compass (disturbed, or turning fast) is shaded.
 
     Parameters
     ----------
@@ -55,7 +55,7 @@ def plot_heading(estimate, path, *, title: str | None = None) -> Path:
             ax.plot(t, deg, **style)
         if estimate.compass_valid is not None and not estimate.compass_valid.all():
             bad = ~estimate.compass_valid
-            ax.fill_between(t, 0, 1, where=bad, transform=ax.get_xaxis_transform(), color="tab:red", alpha=0.08, lw=0, label="compass rejected")
+            ax.fill_between(t, 0, 1, where=bad, transform=ax.get_xaxis_transform(), color="tab:red", alpha=0.08, lw=0, label="compass not used (disturbed or turning fast)")
         ref = {"true": "true north", "magnetic": "magnetic north", "relative": "relative to start"}[estimate.reference]
         ax.set_xlabel("time t_s (s)")
         ax.set_ylabel(f"heading (deg clockwise, {ref})")
