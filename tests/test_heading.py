@@ -321,9 +321,9 @@ class TestNevaTableTurns:
                 "heading_test.mat",
                 marks=pytest.mark.xfail(
                     strict=True,
-                    reason="indoor field: before the last turn the compass is 18 deg off with its dip 8 deg "
-                    "off the World Magnetic Model's, inside the 10 deg tolerance, so the fused heading "
-                    "follows it (last turn 203 deg vs gyroscope 189 deg)",
+                    reason="indoor field: after the last turn the compass is 18 deg off the gyroscope, but its "
+                    "magnitude and dip (-61 deg, the recording's median; the World Magnetic Model says -69) "
+                    "pass the checks, so the fused heading follows it (last turn 203 deg, gyroscope 189)",
                 ),
             ),
         ],
