@@ -67,6 +67,9 @@ class HeadingSettings:
         Compass samples are not used while the heading turns faster than this, rad/s: phone
         magnetometers lag (internal filtering, timestamps offset from the gyroscope's by 0.1-0.3 s),
         so during a turn the compass is off by rate x lag, while the gyroscope is at its best.
+    turn_window_s : float
+        ... with the rate averaged over this window, s, so the sway of each step (which averages
+        out) does not count as turning.
     kalman : HeadingKalmanSettings
         Filter noise (q, R); replaced by a still recording's measurement when ``noise=`` is given.
     grid_rate_hz : float or None
@@ -81,12 +84,13 @@ class HeadingSettings:
     field_tolerance: float = 0.15
     dip_tolerance_rad: float = math.radians(10.0)
     max_compass_rate_radps: float = 0.5
+    turn_window_s: float = 0.5
     kalman: HeadingKalmanSettings = field(default_factory=HeadingKalmanSettings)
     grid_rate_hz: float | None = None
     self_calibrate: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps"):
+        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps", "turn_window_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
@@ -334,6 +338,17 @@ def _still_mask(t_s: np.ndarray, gyro: np.ndarray, threshold: float, min_duratio
     return mask
 
 
+def _moving_average(x: np.ndarray, window_samples: float) -> np.ndarray:
+    w = int(round(window_samples))
+    if w <= 1:
+        return x
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    half = w // 2
+    lo = np.clip(np.arange(x.size) - half, 0, x.size)
+    hi = np.clip(np.arange(x.size) - half + w, 0, x.size)
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
 def _interp_rows(t_out, t, v):
     return np.column_stack([np.interp(t_out, t, v[:, i]) for i in range(v.shape[1])])
 
@@ -490,7 +505,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                 f"compass variance scaled by {rate / mag.rate_hz:.2f}: the magnetometer ({mag.rate_hz:.1f} Hz) "
                 f"is interpolated onto the {rate:.1f} Hz grid"
             )
-        turning = np.abs(yaw_rate) > settings.max_compass_rate_radps
+        turning = np.abs(_moving_average(yaw_rate, settings.turn_window_s * rate)) > settings.max_compass_rate_radps
         if turning.any():
             notes.append(
                 f"compass not used while turning faster than {math.degrees(settings.max_compass_rate_radps):.0f} deg/s: "
