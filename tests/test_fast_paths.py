@@ -183,3 +183,48 @@ def test_generic_csv_rows_units_and_gaps(tmp_path):
     np.testing.assert_array_equal(rec.gps.t_s, [0.5, 1.5])
     np.testing.assert_array_equal(rec.gps.speed_mps, [1.5, np.nan])
     assert rec.metadata["clock_offset_s"] == 10.0
+
+
+def test_frame_to_csv_is_byte_identical_to_pandas(tmp_path):
+    from pdrkit._fastcsv import frame_to_csv
+
+    rng = np.random.default_rng(7)
+    x = _awkward_table(rng, m=2000, c=4)
+    frames = {
+        "floats": pd.DataFrame({"t_s": np.arange(2000) * 0.01, "a_deg": x[:, 0], "b_deg": x[:, 1], "c": x[:, 2]}),
+        "with ints": pd.DataFrame({"t_s": np.arange(5) * 0.5, "n": np.arange(5)}),  # pandas path
+        "empty": pd.DataFrame({"t_s": np.array([], float), "x_deg": np.array([], float)}),
+    }
+    for name, df in frames.items():
+        for fmt in ("%.4f", "%.6f", "%.0f"):
+            frame_to_csv(df, tmp_path / "fast.csv", float_format=fmt)
+            df.to_csv(tmp_path / "ref.csv", index=False, float_format=fmt)
+            assert filecmp.cmp(tmp_path / "fast.csv", tmp_path / "ref.csv", shallow=False), (name, fmt)
+
+
+def test_leg_heading_errors_equal_per_leg_interpolation():
+    from pdrkit import geo
+    from pdrkit.metrics import leg_heading_errors
+    from pdrkit.path import interp_heading, wrap_angle
+
+    walk = sim.simulate_walk(duration_s=240, rate_hz=50, seed=4, initial_heading_deg=170.0)  # legs across +-180
+    rec_gps = read_walk_gps(walk)
+    rng = np.random.default_rng(1)
+    heading = walk.heading_rad + 0.05 * rng.standard_normal(walk.t_s.size) + 0.1
+    got = leg_heading_errors(walk.t_s, heading, rec_gps)
+    # Reference: the heading interpolated leg by leg (the original formulation).
+    errs = []
+    for leg in geo.gps_course_legs(rec_gps):
+        sel = (rec_gps.t_s >= leg.t0_s) & (rec_gps.t_s <= leg.t1_s)
+        h = interp_heading(rec_gps.t_s[sel], walk.t_s, heading)
+        errs.append(float(wrap_angle(float(np.arctan2(np.mean(np.sin(h)), np.mean(np.cos(h)))) - leg.course_rad)))
+    assert got["n_legs"] == len(errs) >= 8
+    assert got["errors_deg"] == [float(np.degrees(e)) for e in errs]
+
+
+def read_walk_gps(walk):
+    from pdrkit.recording import GpsFixes
+
+    g = walk.gps
+    return GpsFixes.from_columns(g["t_s"], g["lat_deg"], g["lon_deg"], alt_m=g["alt_m"], speed_mps=g["speed_mps"],
+                                 course_deg=g["course_deg"], accuracy_m=g["accuracy_m"])

@@ -11,10 +11,11 @@ puts its row through Python's formatting instead.
 from __future__ import annotations
 
 import os
+import re
 
 import numpy as np
 
-__all__ = ["format_rows", "write_csv"]
+__all__ = ["format_rows", "write_csv", "frame_to_csv"]
 
 _LUT3 = np.frombuffer("".join(f"{i:03d}" for i in range(1000)).encode(), dtype=np.uint8).reshape(1000, 3)
 _MAX_ABS = 1e9
@@ -136,3 +137,19 @@ def write_csv(path, names, n_rows: int, block, *, decimals: int = 6, eol: str = 
         for r0 in range(0, n_rows, chunk_rows):
             r1 = min(r0 + chunk_rows, n_rows)
             fh.write(format_rows(block(r0, r1), decimals, eol=eol))
+
+
+def frame_to_csv(frame, path, *, float_format: str = "%.6f") -> None:
+    """``frame.to_csv(path, index=False, float_format=float_format)``, the same bytes, fast.
+
+    The fast path takes frames whose columns are all float64 with plain string names and a
+    ``'%.<d>f'`` format; anything else goes to pandas unchanged.
+    """
+    m = re.fullmatch(r"%\.(\d)f", float_format)
+    names = [c for c in frame.columns]
+    plain = all(isinstance(c, str) and not any(ch in c for ch in ',"\r\n') for c in names)
+    if m is None or not plain or len(names) == 0 or not all(dt == np.float64 for dt in frame.dtypes):
+        frame.to_csv(path, index=False, float_format=float_format)
+        return
+    values = frame.to_numpy(dtype=np.float64)
+    write_csv(path, names, values.shape[0], lambda r0, r1: values[r0:r1], decimals=int(m.group(1)))

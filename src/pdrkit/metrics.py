@@ -550,9 +550,12 @@ def leg_heading_errors(heading_t_s, heading_rad, gps: GpsFixes, **leg_options) -
 
     legs = geo.gps_course_legs(gps, **leg_options)
     errs = []
+    # The heading at every fix, interpolated once (interp_heading is pointwise in its query times, so
+    # this is the per-leg call's result; one unwrap of the series instead of one per leg).
+    h_fix = interp_heading(gps.t_s, heading_t_s, heading_rad) if legs else None
     for leg in legs:
         sel = (gps.t_s >= leg.t0_s) & (gps.t_s <= leg.t1_s)
-        h = interp_heading(gps.t_s[sel], heading_t_s, heading_rad)
+        h = h_fix[sel]
         mean_h = float(np.arctan2(np.mean(np.sin(h)), np.mean(np.cos(h))))
         errs.append(float(wrap_angle(mean_h - leg.course_rad)))
     out: dict = {"n_legs": len(errs), "errors_deg": [float(np.degrees(e)) for e in errs]}

@@ -169,7 +169,9 @@ def write_outputs(res: RunResult, out_dir, *, figures: bool = True) -> list[Path
     written.append(_write_steps_csv(res, out / "steps.csv"))
     if res.heading is not None:
         p = out / "heading.csv"
-        res.heading.to_frame().to_csv(p, index=False, float_format="%.4f")
+        from ._fastcsv import frame_to_csv  # byte-identical to DataFrame.to_csv, ~10x faster
+
+        frame_to_csv(res.heading.to_frame(), p, float_format="%.4f")
         written.append(p)
     try:
         from .path import write_path_outputs
