@@ -29,6 +29,11 @@ _LAZY = {
     "fit_profile": "step_length",
     "calibrate_magnetometer": "magnetometer",
     "MagneticCalibration": "magnetometer",
+    "estimate_heading": "heading",
+    "HeadingEstimate": "heading",
+    "fuse_heading": "fusion",
+    "HeadingKalman": "fusion",
+    "HeadingKalmanSettings": "fusion",
     "run": "pipeline",
     "simulate_walk": "simulate",
 }
