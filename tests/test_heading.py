@@ -185,14 +185,24 @@ class TestSyntheticRecording:
         assert np.max(np.abs(_err_deg(est.magnetometer_rad, est.t_s)[window])) > 30.0
         assert np.max(np.abs(_err_deg(est.fused_rad, est.t_s)[window])) < 5.0
 
-    def test_disturbance_perpendicular_to_the_field_is_not_detected(self):
-        # Known limit: 27 uT across the 60 uT field changes its magnitude by 3 % and dip by < 8 deg,
-        # inside the tolerances (15 %, 10 deg), so the compass is trusted and the fused heading is pulled.
+    def test_disturbance_perpendicular_to_the_field_is_caught_by_the_gyroscope(self):
+        # 27 uT across the 60 uT field changes its magnitude by 3 % and dip by < 8 deg, inside the
+        # tolerances (15 %, 10 deg); the compass swings by up to 68 deg.  The magnitude and dip checks
+        # pass it, but the compass disagrees with the gyroscope-propagated heading, so it is rejected.
         rec = _recording(disturbance=(33.0, 38.0, np.array([25.0, 10.0, -5.0])))
-        est = estimate_heading(rec, declination_deg=DECL_DEG, location=MELBOURNE)
-        window = (est.t_s > 33.2) & (est.t_s < 37.8)
-        assert est.compass_valid[window].mean() > 0.5
-        assert np.max(np.abs(_err_deg(est.fused_rad, est.t_s)[window])) > 20.0
+        window = None
+        for gate, rejected, max_err in ((math.radians(15.0), True, 8.0), (math.inf, False, None)):
+            est = estimate_heading(rec, declination_deg=DECL_DEG, location=MELBOURNE, settings=HeadingSettings(consistency_gate_rad=gate))
+            window = (est.t_s > 33.2) & (est.t_s < 37.8)
+            assert np.max(np.abs(_err_deg(est.magnetometer_rad, est.t_s)[window])) > 40.0
+            err = np.max(np.abs(_err_deg(est.fused_rad, est.t_s)[window]))
+            if rejected:
+                assert est.compass_valid[window].mean() < 0.05
+                # 8 deg: the gyroscope's drift over the 5 s patch plus the filter's lag after the 30 s turn.
+                assert err < max_err
+            else:  # the gate is what does it: without it the field checks alone let the compass pull
+                assert est.compass_valid[window].mean() > 0.5
+                assert err > 20.0
 
     def test_no_magnetometer_is_relative(self):
         est = estimate_heading(_recording(with_mag=False))

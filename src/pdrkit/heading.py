@@ -39,6 +39,7 @@ __all__ = [
     "gravity_direction",
     "steady_segments",
     "circular_mean",
+    "compass_gyro_offset",
 ]
 
 REFERENCES = ("true", "magnetic", "relative")
@@ -70,6 +71,23 @@ class HeadingSettings:
     turn_window_s : float
         ... with the rate averaged over this window, s, so the sway of each step (which averages
         out) does not count as turning.
+    consistency_gate_rad : float
+        Compass samples more than this off the gyroscope-propagated heading are rejected, rad: the
+        compass minus the integrated gyroscope is fitted, robustly and over the whole recording, by a
+        slowly varying offset (:func:`compass_gyro_offset`), and samples off that offset by more than
+        this are magnetically disturbed even when their field magnitude and dip look right.  inf: off.
+    offset_knot_s : float
+        Knot spacing of that offset (a linear spline), s: the time scale of gyroscope bias changes.
+    bias_prior_radps : float
+        Prior standard deviation of the gyroscope yaw bias left after the still-period estimate, rad/s
+        (the offset's slope is the bias; it is corrected while walking, not only while still).
+    bias_drift_radps2 : float
+        Prior standard deviation of the rate of change of that bias, rad/s per second.
+    compass_correlation_s : float
+        Correlation time of compass heading errors, s: tilt errors and the local field change with the
+        walker's position, not from sample to sample, so one compass heading per this many seconds is
+        independent.  The filter's per-sample R is ``kalman.compass_variance_rad2`` times the number of
+        grid samples in this time (0: one independent heading per magnetometer sample, as before).
     kalman : HeadingKalmanSettings
         Filter noise (q, R); replaced by a still recording's measurement when ``noise=`` is given.
     grid_rate_hz : float or None
@@ -85,15 +103,26 @@ class HeadingSettings:
     dip_tolerance_rad: float = math.radians(10.0)
     max_compass_rate_radps: float = 0.5
     turn_window_s: float = 0.5
+    consistency_gate_rad: float = math.radians(15.0)
+    offset_knot_s: float = 30.0
+    bias_prior_radps: float = math.radians(0.5)
+    bias_drift_radps2: float = math.radians(0.5) / 60.0
+    compass_correlation_s: float = 1.0
     kalman: HeadingKalmanSettings = field(default_factory=HeadingKalmanSettings)
     grid_rate_hz: float | None = None
     self_calibrate: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps", "turn_window_s"):
+        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps", "turn_window_s", "offset_knot_s", "bias_prior_radps", "bias_drift_radps2"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
+        g = self.consistency_gate_rad
+        if not (isinstance(g, (int, float)) and not math.isnan(g) and g > 0):
+            raise PdrkitError(f"'consistency_gate_rad' must be a positive number of rad (inf: off); got {g!r}")
+        c = self.compass_correlation_s
+        if not (isinstance(c, (int, float)) and math.isfinite(c) and c >= 0):
+            raise PdrkitError(f"'compass_correlation_s' must be a number of seconds >= 0; got {c!r}")
         if self.grid_rate_hz is not None and not (math.isfinite(self.grid_rate_hz) and self.grid_rate_hz > 0):
             raise PdrkitError(f"'grid_rate_hz' must be a positive number of Hz or None; got {self.grid_rate_hz!r}")
         if not isinstance(self.kalman, HeadingKalmanSettings):
@@ -349,6 +378,130 @@ def _moving_average(x: np.ndarray, window_samples: float) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)
 
 
+def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_s: float = 30.0, sigma_rad: float = math.radians(10.0), bias_prior_radps: float = math.radians(0.5), bias_drift_radps2: float = math.radians(0.5) / 60.0, scale_prior: float = 0.01, bin_s: float = 1.0, iterations: int = 8, min_sigma_rad: float = math.radians(2.0)) -> tuple[np.ndarray, float]:
+    """Slowly varying offset between the compass and the integrated gyroscope, fitted robustly.
+
+    The compass minus the gyroscope heading is, for an undisturbed compass, a constant (the unknown
+    initial heading) plus the integral of the gyroscope's residual yaw bias, which changes slowly.
+    It is fitted by a linear spline with knots every ``knot_s`` seconds, penalised towards a small and
+    slowly changing bias, with redescending weights so that magnetic disturbances (the compass off by
+    tens of degrees for seconds or minutes) do not pull it.  The spline's slope is minus the bias.
+
+    Parameters
+    ----------
+    t_s : array_like (n,)
+        Increasing times, s.
+    compass_rad, gyro_heading_rad : array_like (n,)
+        Compass heading and integrated gyroscope heading, rad clockwise (any branch).
+    valid : array_like of bool (n,), optional
+        Compass samples to use (default all finite ones).
+    knot_s : float
+        Knot spacing, s.
+    sigma_rad : float
+        Initial scale of compass errors, rad (per ``bin_s`` bin); re-estimated from the residuals
+        (1.4826 x their median absolute value, at least ``min_sigma_rad``) at every pass.  Residuals
+        beyond 4.7 of these are ignored.
+    bias_prior_radps : float
+        Prior standard deviation of the bias (the slope), rad/s.
+    bias_drift_radps2 : float
+        Prior standard deviation of the bias' rate of change, rad/s^2.
+    scale_prior : float
+        Prior standard deviation of the gyroscope's scale-factor error (a fraction; 0: not fitted).
+        The offset then also holds ``-error x gyro_heading_rad``: a gyroscope that over-reads turns
+        by 3 % drifts 3 % of every turn from the compass.
+    bin_s : float
+        The residual is averaged in bins of this many seconds before the fit.
+    iterations : int
+        Reweighting passes: the first half fit a straight line (Huber, then Tukey's biweight weights),
+        the second half the spline, starting from the line's weights (Tukey).
+    min_sigma_rad : float
+        Floor of the re-estimated scale, rad.
+
+    Returns
+    -------
+    offset_rad : ndarray (n,)
+        Offset, rad, continuous: ``gyro_heading_rad + offset`` follows the undisturbed compass.
+        Zeros when no sample is valid.
+    scale_rad : float
+        Robust scale of the compass about ``gyro_heading_rad + offset``, rad, per ``bin_s`` bin: how
+        disturbed the compass is (nan when no sample is valid).
+    """
+    t = np.asarray(t_s, dtype=float)
+    y = np.asarray(compass_rad, dtype=float) - np.asarray(gyro_heading_rad, dtype=float)
+    ok = np.isfinite(y) if valid is None else (np.asarray(valid, dtype=bool) & np.isfinite(y))
+    n = t.shape[0]
+    if not ok.any():
+        return np.zeros(n), float("nan")
+    tv = t[ok]
+    yv = np.unwrap(wrap_angle(y[ok]))
+    t0 = float(t[0])
+    b = np.floor((tv - t0) / bin_s).astype(np.int64)
+    cnt = np.bincount(b)
+    keep = cnt > 0
+    tb = (np.bincount(b, weights=tv)[keep]) / cnt[keep]
+    yb = (np.bincount(b, weights=yv)[keep]) / cnt[keep]
+    g_all = np.asarray(gyro_heading_rad, dtype=float)
+    g_ref = float(np.mean(g_all[ok]))
+    gb = (np.bincount(b, weights=g_all[ok] - g_ref)[keep]) / cnt[keep]
+    span = max(float(t[-1]) - t0, bin_s)
+    m = int(math.ceil(span / knot_s)) + 1
+    h = span / (m - 1)
+
+    def basis(x):
+        u = np.clip((x - t0) / h, 0.0, m - 1 - 1e-12)
+        j = np.floor(u).astype(np.int64)
+        f = u - j
+        return j, f
+
+    j, f = basis(tb)
+    B = np.zeros((tb.shape[0], m))
+    rows = np.arange(tb.shape[0])
+    B[rows, j] = 1.0 - f
+    B[rows, j + 1] += f
+    pen = []
+    if m >= 2:
+        D1 = (np.eye(m)[1:] - np.eye(m)[:-1]) / (h * bias_prior_radps)
+        pen.append(D1)
+    if m >= 3:
+        D2 = (np.eye(m)[2:] - 2.0 * np.eye(m)[1:-1] + np.eye(m)[:-2]) / (h * h * bias_drift_radps2)
+        pen.append(D2)
+    fit_scale = scale_prior > 0
+    if fit_scale:
+        B = np.column_stack([B, gb])
+        pen = [np.column_stack([p_, np.zeros(p_.shape[0])]) for p_ in pen]
+        row = np.zeros((1, m + 1))
+        row[0, m] = 1.0 / scale_prior
+        pen.append(row)
+    P = np.vstack(pen) if pen else np.zeros((0, B.shape[1]))
+    # First passes: a stiff spline (a straight line, plus the scale term), so that a long disturbance
+    # is rejected before the spline is free to bend towards it (graduated non-convexity).
+    stiff = np.ones(P.shape[0])
+    if m >= 3:
+        stiff[m - 1 : 2 * m - 3] = 1e4
+    w = np.ones(tb.shape[0])
+    c = None
+    sigma = float(sigma_rad)
+    for it in range(iterations):
+        sw = np.sqrt(w) / sigma
+        A = np.vstack([B * sw[:, None], P * stiff[:, None] if it < iterations // 2 else P])
+        rhs = np.concatenate([yb * sw, np.zeros(P.shape[0])])
+        c = np.linalg.lstsq(A, rhs, rcond=None)[0]
+        res = np.abs(yb - B @ c)
+        sigma = max(float(min_sigma_rad), 1.4826 * float(np.median(res)))
+        r = res / min(sigma, float(sigma_rad))
+        if it < iterations // 4:
+            w = np.minimum(1.0, 1.5 / np.maximum(r, 1e-12))
+        else:
+            w = np.where(r < 4.685, (1.0 - (r / 4.685) ** 2) ** 2, 0.0)
+            if not np.any(w > 0):
+                w = np.ones_like(w)
+    j, f = basis(t)
+    out = c[j] * (1.0 - f) + c[j + 1] * f
+    if fit_scale:
+        out += c[m] * (g_all - g_ref)
+    return out, sigma
+
+
 def _interp_rows(t_out, t, v):
     return np.column_stack([np.interp(t_out, t, v[:, i]) for i in range(v.shape[1])])
 
@@ -498,13 +651,6 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         yaw_rate = np.empty(n)
         yaw_rate[0] = 0.0
         yaw_rate[1:] = np.diff(gyro_heading) / np.diff(t)
-        kal_used = kalman
-        if mag.rate_hz < rate:
-            kal_used = replace(kalman, compass_variance_rad2=kalman.compass_variance_rad2 * rate / mag.rate_hz)
-            notes.append(
-                f"compass variance scaled by {rate / mag.rate_hz:.2f}: the magnetometer ({mag.rate_hz:.1f} Hz) "
-                f"is interpolated onto the {rate:.1f} Hz grid"
-            )
         turning = np.abs(_moving_average(yaw_rate, settings.turn_window_s * rate)) > settings.max_compass_rate_radps
         if turning.any():
             notes.append(
@@ -512,8 +658,39 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                 f"{100 * turning.mean():.1f} % of samples"
             )
             valid = valid & ~turning
-        if not valid.any():
-            notes.append("every compass sample was rejected as disturbed: the fused heading is gyroscope only")
+        kal_used = kalman
+        r_compass = kalman.compass_variance_rad2
+        if valid.any():
+            offset, spread = compass_gyro_offset(
+                t, compass, gyro_heading, valid, knot_s=settings.offset_knot_s,
+                bias_prior_radps=settings.bias_prior_radps, bias_drift_radps2=settings.bias_drift_radps2,
+            )
+            slope = np.diff(offset) / np.diff(t)
+            yaw_rate[1:] += slope
+            notes.append(
+                f"gyroscope yaw bias corrected while walking from the compass (offset spline, knots every "
+                f"{settings.offset_knot_s:g} s): {math.degrees(-float(np.median(slope))):.3f} deg/s median, "
+                f"{math.degrees(float(np.max(np.abs(slope)))):.3f} deg/s largest; compass spread about the "
+                f"gyroscope-propagated heading {math.degrees(spread):.1f} deg"
+            )
+            if spread ** 2 > r_compass:
+                r_compass = spread ** 2
+                notes.append(f"compass variance raised to its measured spread, ({math.degrees(spread):.1f} deg)^2")
+            if math.isfinite(settings.consistency_gate_rad):
+                off_gyro = np.abs(wrap_angle(compass - gyro_heading - offset)) > settings.consistency_gate_rad
+                notes.append(
+                    f"compass rejected where it disagrees with the gyroscope-propagated heading by more than "
+                    f"{math.degrees(settings.consistency_gate_rad):.0f} deg: {100 * np.mean(off_gyro & valid):.1f} % more of the samples"
+                )
+                valid = valid & ~off_gyro
+        scale = max(rate / mag.rate_hz, 1.0)
+        why = f"the magnetometer ({mag.rate_hz:.1f} Hz) is interpolated onto the {rate:.1f} Hz grid"
+        if rate * settings.compass_correlation_s > scale:
+            scale = rate * settings.compass_correlation_s
+            why = f"compass errors are correlated over {settings.compass_correlation_s:g} s ({scale:.0f} grid samples)"
+        if scale > 1.0:
+            notes.append(f"compass variance per sample scaled by {scale:.2f}: {why}")
+        kal_used = replace(kalman, compass_variance_rad2=r_compass * scale)
         fused = fuse_heading(t, yaw_rate, compass, settings=kal_used, valid=valid)
         if valid.any():
             i0 = int(np.argmax(valid))

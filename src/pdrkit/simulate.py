@@ -12,7 +12,8 @@ Signals (device axes, Android convention):
   the step's length (so a stride model can be recovered), plus forward sway and white noise;
 * gyroscope: ``R^T omega_world`` (turns about the vertical) plus a constant bias and white noise;
 * magnetometer: ``R^T B_world`` for an Earth field of given declination, inclination and strength,
-  plus a hard-iron offset and white noise;
+  plus a hard-iron offset and white noise, and optional magnetic disturbance patches (an extra
+  world-frame field over a time window, as near steel or electrical installations indoors);
 * orientation: the phone's own azimuth (magnetic north) with a slowly varying error;
 * GPS at 1 Hz: true position plus noise, with accuracy, speed and course.
 """
@@ -38,6 +39,9 @@ class WalkSettings:
 
     ``leg_s`` is the walking time of each straight leg, s; legs are joined by turns of
     ``turn_deg`` (positive clockwise) taken over ``turn_duration_s``.
+
+    ``disturbances`` is a tuple of ``(t_start_s, t_end_s, east_uT, north_uT, up_uT)``: an extra field,
+    world frame, added to the Earth's between those times (none by default).
     """
 
     duration_s: float = 60.0
@@ -67,6 +71,7 @@ class WalkSettings:
     origin_alt_m: float = 30.0
     start_time_unix_s: float = 1_700_000_000.0
     seed: int = 0
+    disturbances: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -194,6 +199,14 @@ def simulate_walk(settings: WalkSettings | None = None, **overrides) -> Simulate
     dec, inc = np.deg2rad(s.declination_deg), np.deg2rad(s.inclination_deg)
     b_world = s.field_uT * np.array([np.cos(inc) * np.sin(dec), np.cos(inc) * np.cos(dec), np.sin(inc)])
     acc, gyro, mag = _body_signals(t, heading, pitch, roll, a_fwd, a_vert, b_world)
+    for d in s.disturbances:
+        try:
+            t0, t1, de, dn, du = (float(v) for v in d)
+        except (TypeError, ValueError) as e:
+            raise PdrkitError(f"'disturbances' must hold (t_start_s, t_end_s, east_uT, north_uT, up_uT) tuples; got {d!r}") from e
+        sel = np.flatnonzero((t >= t0) & (t <= t1))
+        if sel.size:
+            mag[sel] += _body_signals(t[sel], heading[sel], pitch, roll[sel], a_fwd[sel], a_vert[sel], np.array([de, dn, du]))[2]
     acc += acc_noise
     gyro += np.asarray(s.gyro_bias_radps)
     gyro += gyro_noise

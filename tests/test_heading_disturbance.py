@@ -1,0 +1,130 @@
+"""Heading under magnetic disturbance: the compass checked against the gyroscope, bias fitted while walking.
+
+Synthetic walks (pdrkit.simulate) give the heading exactly; disturbances are extra world-frame fields
+that turn the compass while leaving magnitude and dip nearly unchanged (what the field checks cannot see).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pdrkit.errors import PdrkitError
+from pdrkit.fusion import wrap_angle
+from pdrkit.heading import HeadingSettings, compass_gyro_offset, estimate_heading
+from pdrkit.recording import build_recording
+from pdrkit.simulate import simulate_walk
+
+# 11 uT east, -4 uT north on the simulator's 58 uT field (horizontal 23.6 uT): the compass turns by
+# about 25 deg, the magnitude changes by under 1 %, the dip by under 3 deg: inside the field checks.
+PATCH = (20.0, 40.0, 11.0, -4.0, 0.0)
+
+
+def _walk_and_estimate(disturbances=(), gate_rad=math.radians(15.0), **walk):
+    w = simulate_walk(duration_s=90.0, disturbances=disturbances, **walk)
+    rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps), "magnetometer": (w.t_s, w.mag_uT)}, source="sim")
+    est = estimate_heading(rec, declination_deg=w.settings.declination_deg, settings=HeadingSettings(consistency_gate_rad=gate_rad))
+    truth = np.interp(est.t_s, w.t_s, w.heading_rad)
+    return est, np.degrees(wrap_angle(est.fused_rad - truth)), np.degrees(wrap_angle(est.magnetometer_rad - truth))
+
+
+class TestSimulatedDisturbance:
+    def test_simulator_patch_turns_the_compass_only_inside_it(self):
+        clean = simulate_walk(duration_s=90.0)
+        dist = simulate_walk(duration_s=90.0, disturbances=(PATCH,))
+        inside = (clean.t_s >= PATCH[0]) & (clean.t_s <= PATCH[1])
+        np.testing.assert_array_equal(clean.mag_uT[~inside], dist.mag_uT[~inside])
+        np.testing.assert_array_equal(clean.gyro_radps, dist.gyro_radps)
+        extra = np.linalg.norm(dist.mag_uT[inside] - clean.mag_uT[inside], axis=1)
+        np.testing.assert_allclose(extra, math.hypot(11.0, 4.0), rtol=1e-9)  # a rotation keeps the norm
+
+    def test_bad_disturbance_is_refused(self):
+        with pytest.raises(PdrkitError, match="'disturbances'"):
+            simulate_walk(duration_s=20.0, disturbances=((1.0, 2.0, 3.0),))
+
+    def test_patch_inside_the_field_checks_is_rejected_and_bridged_by_the_gyroscope(self):
+        est, err, err_mag = _walk_and_estimate((PATCH,))
+        window = (est.t_s > PATCH[0] + 1) & (est.t_s < PATCH[1] - 1)
+        assert np.max(np.abs(err_mag[window])) > 25.0  # the compass is really off
+        assert est.compass_valid[window].mean() < 0.05
+        # 5 deg: the clean walk's own worst error (compass lag after turns, 3.3 deg) plus gyroscope
+        # drift over the 20 s patch.
+        assert np.max(np.abs(err)) < 5.0
+
+    def test_without_the_gate_the_patch_pulls_the_heading(self):
+        est, err, _ = _walk_and_estimate((PATCH,), gate_rad=math.inf)
+        window = (est.t_s > PATCH[0] + 1) & (est.t_s < PATCH[1] - 1)
+        assert est.compass_valid[window].mean() > 0.5
+        assert np.max(np.abs(err[window])) > 15.0
+
+    def test_clean_walk_is_unchanged_by_the_gate(self):
+        est, err, _ = _walk_and_estimate(())
+        est_off, err_off, _ = _walk_and_estimate((), gate_rad=math.inf)
+        assert np.sqrt(np.mean(err**2)) < 1.5
+        assert abs(np.sqrt(np.mean(err**2)) - np.sqrt(np.mean(err_off**2))) < 0.2
+
+    def test_yaw_bias_while_walking_without_a_still_period(self):
+        # No still start, a 0.4 deg/s yaw bias (phone face up: z is the vertical): the still-period
+        # estimate cannot see it; the compass-referenced offset must.
+        bias = math.radians(0.4)
+        est, err, _ = _walk_and_estimate((), still_s=0.0, gyro_bias_radps=(0.0, 0.0, bias), pitch_deg=0.0, pause_s=0.0)
+        assert not any("from" in n and "s still" in n for n in est.notes)
+        gyro_err = np.degrees(wrap_angle(est.gyroscope_rad - est.gyroscope_rad[0] - (est.fused_rad - est.fused_rad[0])))
+        assert abs(gyro_err[-1]) > 25.0  # 0.4 deg/s over 90 s: the raw gyroscope drifts ~36 deg
+        assert np.max(np.abs(err[est.t_s > 5.0])) < 5.0
+
+
+class TestCompassGyroOffset:
+    def _series(self, rate=50.0, duration=300.0, bias_radps=math.radians(0.3), scale_error=0.0, seed=0):
+        rng = np.random.default_rng(seed)
+        t = np.arange(int(duration * rate)) / rate
+        truth = np.radians(40.0) + np.radians(90.0) * np.floor(t / 30.0) % (2 * np.pi)  # turns every 30 s
+        truth = np.unwrap(truth)
+        gyro = truth * (1.0 + scale_error) + bias_radps * t + 1.0  # arbitrary initial heading
+        compass = wrap_angle(truth + rng.normal(0.0, np.radians(5.0), t.size))
+        return t, truth, gyro, compass
+
+    def test_recovers_the_bias_under_a_long_disturbance(self):
+        t, truth, gyro, compass = self._series()
+        patch = (t > 100) & (t < 160)  # a 60 s disturbance of 40 deg
+        compass = wrap_angle(compass + np.where(patch, np.radians(40.0), 0.0))
+        offset, spread = compass_gyro_offset(t, compass, gyro)
+        err = np.degrees(wrap_angle(gyro + offset - truth))
+        # 3 deg: the 5 deg compass noise averaged over tens of seconds, plus the spline's stiffness.
+        assert np.max(np.abs(err)) < 3.0
+        slope = np.diff(offset) / np.diff(t)
+        assert np.median(slope) == pytest.approx(-math.radians(0.3), abs=math.radians(0.05))
+        # Per 1 s bin the 5 deg noise averages to 0.7 deg, under the 2 deg floor; the patch is not counted.
+        assert math.degrees(spread) < 3.0
+
+    def test_scale_factor_error(self):
+        t, truth, gyro, compass = self._series(bias_radps=0.0, scale_error=0.01)
+        offset, _ = compass_gyro_offset(t, compass, gyro)
+        err = np.degrees(wrap_angle(gyro + offset - truth))
+        assert np.max(np.abs(err)) < 3.0  # uncorrected, 1 % of 900 deg of turns is 9 deg
+
+    def test_garbage_compass_keeps_the_gyroscope(self):
+        rng = np.random.default_rng(3)
+        t, truth, gyro, _ = self._series(bias_radps=0.0)
+        compass = rng.uniform(-np.pi, np.pi, t.size)
+        offset, spread = compass_gyro_offset(t, compass, gyro)
+        assert math.degrees(spread) > 60.0
+        slope = np.diff(offset) / np.diff(t)
+        assert np.max(np.abs(slope)) < math.radians(0.5)  # no invented bias beyond the prior
+
+    def test_no_valid_sample(self):
+        t, _, gyro, compass = self._series(duration=10.0)
+        offset, spread = compass_gyro_offset(t, compass, gyro, np.zeros(t.size, bool))
+        assert np.all(offset == 0) and math.isnan(spread)
+
+
+def test_settings_validation():
+    with pytest.raises(PdrkitError, match="'consistency_gate_rad'"):
+        HeadingSettings(consistency_gate_rad=0.0)
+    with pytest.raises(PdrkitError, match="'compass_correlation_s'"):
+        HeadingSettings(compass_correlation_s=-1.0)
+    with pytest.raises(PdrkitError, match="'offset_knot_s'"):
+        HeadingSettings(offset_knot_s=0.0)
+    HeadingSettings(consistency_gate_rad=math.inf, compass_correlation_s=0.0)
