@@ -454,39 +454,53 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
         return j, f
 
     j, f = basis(tb)
-    B = np.zeros((tb.shape[0], m))
-    rows = np.arange(tb.shape[0])
-    B[rows, j] = 1.0 - f
-    B[rows, j + 1] += f
-    pen = []
-    if m >= 2:
-        D1 = (np.eye(m)[1:] - np.eye(m)[:-1]) / (h * bias_prior_radps)
-        pen.append(D1)
-    if m >= 3:
-        D2 = (np.eye(m)[2:] - 2.0 * np.eye(m)[1:-1] + np.eye(m)[:-2]) / (h * h * bias_drift_radps2)
-        pen.append(D2)
     fit_scale = scale_prior > 0
-    if fit_scale:
-        B = np.column_stack([B, gb])
-        pen = [np.column_stack([p_, np.zeros(p_.shape[0])]) for p_ in pen]
-        row = np.zeros((1, m + 1))
-        row[0, m] = 1.0 / scale_prior
-        pen.append(row)
-    P = np.vstack(pen) if pen else np.zeros((0, B.shape[1]))
-    # First passes: a stiff spline (a straight line, plus the scale term), so that a long disturbance
-    # is rejected before the spline is free to bend towards it (graduated non-convexity).
-    stiff = np.ones(P.shape[0])
+    k = m + 1 if fit_scale else m
+    # Penalties (prior) as a normal-equation block; the data's block is banded and built by bincount,
+    # so memory grows with the number of knots, not with bins x knots.
+    eye = np.eye(m)
+    pen_line = np.zeros((k, k))  # D1' D1: the bias prior
+    pen_bend = np.zeros((k, k))  # D2' D2: the bias-change prior
+    if m >= 2:
+        D1 = (eye[1:] - eye[:-1]) / (h * bias_prior_radps)
+        pen_line[:m, :m] = D1.T @ D1
     if m >= 3:
-        stiff[m - 1 : 2 * m - 3] = 1e4
+        D2 = (eye[2:] - 2.0 * eye[1:-1] + eye[:-2]) / (h * h * bias_drift_radps2)
+        pen_bend[:m, :m] = D2.T @ D2
+    if fit_scale:
+        pen_line[m, m] = 1.0 / scale_prior**2
+    a0, a1 = 1.0 - f, f
+
+    def model(c):
+        out = c[j] * a0 + c[j + 1] * a1
+        return out + c[m] * gb if fit_scale else out
+
     w = np.ones(tb.shape[0])
-    c = None
+    c = np.zeros(k)
     sigma = float(sigma_rad)
+    diag_idx = np.arange(m)
     for it in range(iterations):
-        sw = np.sqrt(w) / sigma
-        A = np.vstack([B * sw[:, None], P * stiff[:, None] if it < iterations // 2 else P])
-        rhs = np.concatenate([yb * sw, np.zeros(P.shape[0])])
-        c = np.linalg.lstsq(A, rhs, rcond=None)[0]
-        res = np.abs(yb - B @ c)
+        wd = w / (sigma * sigma)
+        N = pen_line + (1e8 if it < iterations // 2 else 1.0) * pen_bend
+        # First passes: a stiff spline (a straight line, plus the scale term), so that a long
+        # disturbance is rejected before the spline may bend towards it (graduated non-convexity).
+        N[diag_idx, diag_idx] += np.bincount(j, wd * a0 * a0, m) + np.bincount(j + 1, wd * a1 * a1, m)
+        off = np.bincount(j, wd * a0 * a1, m - 1) if m >= 2 else np.zeros(0)
+        N[diag_idx[:-1], diag_idx[1:]] += off
+        N[diag_idx[1:], diag_idx[:-1]] += off
+        rhs = np.zeros(k)
+        rhs[:m] = np.bincount(j, wd * a0 * yb, m) + np.bincount(j + 1, wd * a1 * yb, m)
+        if fit_scale:
+            col = np.bincount(j, wd * a0 * gb, m) + np.bincount(j + 1, wd * a1 * gb, m)
+            N[:m, m] += col
+            N[m, :m] += col
+            N[m, m] += float(np.sum(wd * gb * gb))
+            rhs[m] = float(np.sum(wd * gb * yb))
+        try:
+            c = np.linalg.solve(N, rhs)
+        except np.linalg.LinAlgError:
+            c = np.linalg.lstsq(N, rhs, rcond=None)[0]
+        res = np.abs(yb - model(c))
         sigma = max(float(min_sigma_rad), 1.4826 * float(np.median(res)))
         r = res / min(sigma, float(sigma_rad))
         if it < iterations // 4:
