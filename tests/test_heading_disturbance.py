@@ -128,3 +128,14 @@ def test_settings_validation():
     with pytest.raises(PdrkitError, match="'offset_knot_s'"):
         HeadingSettings(offset_knot_s=0.0)
     HeadingSettings(consistency_gate_rad=math.inf, compass_correlation_s=0.0)
+
+
+class TestUprightPhone:
+    @pytest.mark.parametrize("pitch_deg, used", [(60.0, True), (80.0, False)])
+    def test_compass_not_used_when_the_y_axis_is_near_vertical(self, pitch_deg, used):
+        # The default limit is 70 deg of y-axis elevation (the heading's horizontal lever is cos 70 = 0.34).
+        w = simulate_walk(duration_s=30.0, pitch_deg=pitch_deg)
+        rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps), "magnetometer": (w.t_s, w.mag_uT)}, source="sim")
+        est = estimate_heading(rec, declination_deg=w.settings.declination_deg)
+        assert bool(est.compass_valid.mean() > 0.5) is used  # turns and the field checks take some
+        assert any("device y axis" in n for n in est.notes) is not used

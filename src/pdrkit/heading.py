@@ -71,6 +71,10 @@ class HeadingSettings:
     turn_window_s : float
         ... with the rate averaged over this window, s, so the sway of each step (which averages
         out) does not count as turning.
+    max_upright_rad : float
+        Compass samples are not used while the device y axis is more than this above or below the
+        horizontal, rad: the heading of its horizontal projection is then ill-conditioned (a phone held
+        upright or in a pocket; its horizontal part shrinks as the cosine of the elevation).
     consistency_gate_rad : float
         Compass samples more than this off the gyroscope-propagated heading are rejected, rad: the
         compass minus the integrated gyroscope is fitted, robustly and over the whole recording, by a
@@ -103,6 +107,7 @@ class HeadingSettings:
     dip_tolerance_rad: float = math.radians(10.0)
     max_compass_rate_radps: float = 0.5
     turn_window_s: float = 0.5
+    max_upright_rad: float = math.radians(70.0)
     consistency_gate_rad: float = math.radians(15.0)
     offset_knot_s: float = 30.0
     bias_prior_radps: float = math.radians(0.5)
@@ -113,7 +118,7 @@ class HeadingSettings:
     self_calibrate: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps", "turn_window_s", "offset_knot_s", "bias_prior_radps", "bias_drift_radps2"):
+        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps", "turn_window_s", "max_upright_rad", "offset_knot_s", "bias_prior_radps", "bias_drift_radps2"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
@@ -656,6 +661,13 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         if decl is not None:
             compass = compass + math.radians(decl)
         valid = _undisturbed(b_cal, up_grid, cal, field_model, settings, notes)
+        upright = np.abs(up_grid[:, 1]) > math.sin(settings.max_upright_rad)
+        if upright.any():
+            notes.append(
+                f"compass not used while the device y axis is more than {math.degrees(settings.max_upright_rad):.0f} deg "
+                f"from the horizontal (phone upright: its heading is ill-conditioned): {100 * upright.mean():.1f} % of samples"
+            )
+            valid = valid & ~upright
     else:
         skipped.append("magnetometer heading: no magnetometer stream")
 
