@@ -11,8 +11,16 @@ measured rates, over the span both cover) and computes
 * the **gyroscope** heading: the rate about the vertical (gravity direction), bias removed (estimated
   while the phone is still), integrated by time;
 * the **fused** heading: :func:`pdrkit.fusion.fuse_heading` with the gyroscope yaw rate as input and
-  the compass as measurement, rejecting compass samples whose field magnitude or dip is off the
-  expected value (magnetic disturbance) or taken while the phone turns fast (compass lag);
+  the compass as measurement.  Compass samples are rejected whose field magnitude or dip is off the
+  expected value (magnetic disturbance), taken while the phone turns fast (compass lag) or is upright
+  (heading ill-conditioned), or that disagree with the gyroscope-propagated heading: the compass
+  minus the integrated gyroscope is fitted over the whole recording by a slowly varying offset
+  (:func:`compass_gyro_offset`: robust linear spline, its slope the gyroscope's yaw bias while
+  walking, plus a scale-factor term), the yaw rate is corrected by it, and samples more than
+  ``consistency_gate_rad`` off it are dropped.  The compass variance R is raised to the compass's
+  measured spread about that offset and scaled by the number of grid samples in its error
+  correlation time, so a disturbed compass (indoors) pulls the heading slowly and the gyroscope
+  carries it;
 * the phone's own **orientation** azimuth, for comparison.
 
 Headings are referred to true north when the declination is known (World Magnetic Model at the
