@@ -90,34 +90,49 @@ class TestCompassGyroOffset:
         t, truth, gyro, compass = self._series()
         patch = (t > 100) & (t < 160)  # a 60 s disturbance of 40 deg
         compass = wrap_angle(compass + np.where(patch, np.radians(40.0), 0.0))
-        offset, spread = compass_gyro_offset(t, compass, gyro)
+        fit = compass_gyro_offset(t, compass, gyro)
+        offset, spread = fit.offset_rad, fit.spread_rad
         err = np.degrees(wrap_angle(gyro + offset - truth))
         # 3 deg: the 5 deg compass noise averaged over tens of seconds, plus the spline's stiffness.
         assert np.max(np.abs(err)) < 3.0
         slope = np.diff(offset) / np.diff(t)
         assert np.median(slope) == pytest.approx(-math.radians(0.3), abs=math.radians(0.05))
+        assert np.median(fit.bias_radps) == pytest.approx(math.radians(0.3), abs=math.radians(0.05))
         # Per 1 s bin the 5 deg noise averages to 0.7 deg, under the 2 deg floor; the patch is not counted.
         assert math.degrees(spread) < 3.0
 
     def test_scale_factor_error(self):
+        # Turns alternate (+180, -180 deg every 30 s) so the scale error is not confused with a bias.
+        rng = np.random.default_rng(1)
+        t = np.arange(15000) / 50.0
+        truth = np.radians(40.0) + np.pi * (np.floor(t / 30.0) % 2)
+        gyro = truth * 1.01 + 1.0
+        compass = wrap_angle(truth + rng.normal(0.0, np.radians(5.0), t.size))
+        fit = compass_gyro_offset(t, compass, gyro)
+        err = np.degrees(wrap_angle(gyro + fit.offset_rad - truth))
+        assert fit.scale_error == pytest.approx(0.01 / 1.01, abs=0.001)
+        assert np.max(np.abs(err)) < 1.0  # uncorrected, 1 % of each 180 deg turn is 1.8 deg
+
+    def test_scale_error_with_turns_one_way_is_still_tracked(self):
+        # Turns all one way: scale error and bias look alike; either explains it, the heading is right.
         t, truth, gyro, compass = self._series(bias_radps=0.0, scale_error=0.01)
-        offset, _ = compass_gyro_offset(t, compass, gyro)
-        err = np.degrees(wrap_angle(gyro + offset - truth))
+        fit = compass_gyro_offset(t, compass, gyro)
+        err = np.degrees(wrap_angle(gyro + fit.offset_rad - truth))
         assert np.max(np.abs(err)) < 3.0  # uncorrected, 1 % of 900 deg of turns is 9 deg
 
     def test_garbage_compass_keeps_the_gyroscope(self):
         rng = np.random.default_rng(3)
         t, truth, gyro, _ = self._series(bias_radps=0.0)
         compass = rng.uniform(-np.pi, np.pi, t.size)
-        offset, spread = compass_gyro_offset(t, compass, gyro)
-        assert math.degrees(spread) > 60.0
-        slope = np.diff(offset) / np.diff(t)
+        fit = compass_gyro_offset(t, compass, gyro)
+        assert math.degrees(fit.spread_rad) > 60.0
+        slope = np.diff(fit.offset_rad) / np.diff(t)
         assert np.max(np.abs(slope)) < math.radians(0.5)  # no invented bias beyond the prior
 
     def test_no_valid_sample(self):
         t, _, gyro, compass = self._series(duration=10.0)
-        offset, spread = compass_gyro_offset(t, compass, gyro, np.zeros(t.size, bool))
-        assert np.all(offset == 0) and math.isnan(spread)
+        fit = compass_gyro_offset(t, compass, gyro, np.zeros(t.size, bool))
+        assert np.all(fit.offset_rad == 0) and math.isnan(fit.spread_rad) and fit.scale_error == 0.0
 
 
 def test_settings_validation():
@@ -125,6 +140,8 @@ def test_settings_validation():
         HeadingSettings(consistency_gate_rad=0.0)
     with pytest.raises(PdrkitError, match="'compass_correlation_s'"):
         HeadingSettings(compass_correlation_s=-1.0)
+    with pytest.raises(PdrkitError, match="'gyro_scale_prior'"):
+        HeadingSettings(gyro_scale_prior=-0.1)
     with pytest.raises(PdrkitError, match="'offset_knot_s'"):
         HeadingSettings(offset_knot_s=0.0)
     HeadingSettings(consistency_gate_rad=math.inf, compass_correlation_s=0.0)

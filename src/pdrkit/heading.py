@@ -48,6 +48,7 @@ __all__ = [
     "steady_segments",
     "circular_mean",
     "compass_gyro_offset",
+    "CompassGyroOffset",
 ]
 
 REFERENCES = ("true", "magnetic", "relative")
@@ -95,6 +96,8 @@ class HeadingSettings:
         (the offset's slope is the bias; it is corrected while walking, not only while still).
     bias_drift_radps2 : float
         Prior standard deviation of the rate of change of that bias, rad/s per second.
+    gyro_scale_prior : float
+        Prior standard deviation of the gyroscope's scale-factor error, a fraction (0: not fitted).
     compass_correlation_s : float
         Correlation time of compass heading errors, s: tilt errors and the local field change with the
         walker's position, not from sample to sample, so one compass heading per this many seconds is
@@ -120,6 +123,7 @@ class HeadingSettings:
     offset_knot_s: float = 30.0
     bias_prior_radps: float = math.radians(0.5)
     bias_drift_radps2: float = math.radians(0.5) / 60.0
+    gyro_scale_prior: float = 0.01
     compass_correlation_s: float = 1.0
     kalman: HeadingKalmanSettings = field(default_factory=HeadingKalmanSettings)
     grid_rate_hz: float | None = None
@@ -133,6 +137,9 @@ class HeadingSettings:
         g = self.consistency_gate_rad
         if not (isinstance(g, (int, float)) and not math.isnan(g) and g > 0):
             raise PdrkitError(f"'consistency_gate_rad' must be a positive number of rad (inf: off); got {g!r}")
+        sp = self.gyro_scale_prior
+        if not (isinstance(sp, (int, float)) and math.isfinite(sp) and sp >= 0):
+            raise PdrkitError(f"'gyro_scale_prior' must be a fraction >= 0; got {sp!r}")
         c = self.compass_correlation_s
         if not (isinstance(c, (int, float)) and math.isfinite(c) and c >= 0):
             raise PdrkitError(f"'compass_correlation_s' must be a number of seconds >= 0; got {c!r}")
@@ -391,7 +398,32 @@ def _moving_average(x: np.ndarray, window_samples: float) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)
 
 
-def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_s: float = 30.0, sigma_rad: float = math.radians(10.0), bias_prior_radps: float = math.radians(0.5), bias_drift_radps2: float = math.radians(0.5) / 60.0, scale_prior: float = 0.01, bin_s: float = 1.0, iterations: int = 8, min_sigma_rad: float = math.radians(2.0)) -> tuple[np.ndarray, float]:
+@dataclass(frozen=True, eq=False)
+class CompassGyroOffset:
+    """Result of :func:`compass_gyro_offset`.
+
+    Attributes
+    ----------
+    offset_rad : ndarray (n,)
+        Offset, rad, continuous: ``gyro_heading_rad + offset_rad`` follows the undisturbed compass
+        (zeros when no sample is valid).
+    spread_rad : float
+        Robust scale of the compass about ``gyro_heading_rad + offset_rad``, rad, per ``bin_s`` bin:
+        how disturbed the compass is (nan when no sample is valid).
+    scale_error : float
+        Fitted scale-factor error of the gyroscope heading (0.01: it over-reads turns by 1 %).
+    bias_radps : ndarray (n,)
+        Fitted residual yaw bias of the gyroscope at each sample, rad/s (positive clockwise), the
+        spline's slope with the sign turned.
+    """
+
+    offset_rad: np.ndarray
+    spread_rad: float
+    scale_error: float
+    bias_radps: np.ndarray
+
+
+def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_s: float = 30.0, sigma_rad: float = math.radians(10.0), bias_prior_radps: float = math.radians(0.5), bias_drift_radps2: float = math.radians(0.5) / 60.0, scale_prior: float = 0.01, bin_s: float = 1.0, iterations: int = 8, min_sigma_rad: float = math.radians(2.0)) -> CompassGyroOffset:
     """Slowly varying offset between the compass and the integrated gyroscope, fitted robustly.
 
     The compass minus the gyroscope heading is, for an undisturbed compass, a constant (the unknown
@@ -432,19 +464,14 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
 
     Returns
     -------
-    offset_rad : ndarray (n,)
-        Offset, rad, continuous: ``gyro_heading_rad + offset`` follows the undisturbed compass.
-        Zeros when no sample is valid.
-    scale_rad : float
-        Robust scale of the compass about ``gyro_heading_rad + offset``, rad, per ``bin_s`` bin: how
-        disturbed the compass is (nan when no sample is valid).
+    CompassGyroOffset
     """
     t = np.asarray(t_s, dtype=float)
     y = np.asarray(compass_rad, dtype=float) - np.asarray(gyro_heading_rad, dtype=float)
     ok = np.isfinite(y) if valid is None else (np.asarray(valid, dtype=bool) & np.isfinite(y))
     n = t.shape[0]
     if not ok.any():
-        return np.zeros(n), float("nan")
+        return CompassGyroOffset(np.zeros(n), float("nan"), 0.0, np.zeros(n))
     tv = t[ok]
     yv = np.unwrap(wrap_angle(y[ok]))
     t0 = float(t[0])
@@ -524,9 +551,13 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
                 w = np.ones_like(w)
     j, f = basis(t)
     out = c[j] * (1.0 - f) + c[j + 1] * f
+    bias = -np.diff(c[:m]) / h if m >= 2 else np.zeros(1)
+    bias_t = bias[np.minimum(j, bias.shape[0] - 1)]
+    scale = 0.0
     if fit_scale:
         out += c[m] * (g_all - g_ref)
-    return out, sigma
+        scale = float(-c[m])
+    return CompassGyroOffset(out, sigma, scale, bias_t)
 
 
 def _interp_rows(t_out, t, v):
@@ -695,17 +726,19 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         kal_used = kalman
         r_compass = kalman.compass_variance_rad2
         if valid.any():
-            offset, spread = compass_gyro_offset(
+            fit = compass_gyro_offset(
                 t, compass, gyro_heading, valid, knot_s=settings.offset_knot_s,
                 bias_prior_radps=settings.bias_prior_radps, bias_drift_radps2=settings.bias_drift_radps2,
+                scale_prior=settings.gyro_scale_prior,
             )
-            slope = np.diff(offset) / np.diff(t)
-            yaw_rate[1:] += slope
+            offset, spread = fit.offset_rad, fit.spread_rad
+            yaw_rate[1:] += np.diff(offset) / np.diff(t)
             notes.append(
-                f"gyroscope yaw bias corrected while walking from the compass (offset spline, knots every "
-                f"{settings.offset_knot_s:g} s): {math.degrees(-float(np.median(slope))):.3f} deg/s median, "
-                f"{math.degrees(float(np.max(np.abs(slope)))):.3f} deg/s largest; compass spread about the "
-                f"gyroscope-propagated heading {math.degrees(spread):.1f} deg"
+                f"gyroscope corrected while walking from the compass (offset spline, knots every "
+                f"{settings.offset_knot_s:g} s): yaw bias {math.degrees(float(np.median(fit.bias_radps))):.3f} deg/s median, "
+                f"{math.degrees(float(np.max(np.abs(fit.bias_radps)))):.3f} deg/s largest, scale error "
+                f"{100 * fit.scale_error:+.2f} %; compass spread about the gyroscope-propagated heading "
+                f"{math.degrees(spread):.1f} deg"
             )
             if spread ** 2 > r_compass:
                 r_compass = spread ** 2
