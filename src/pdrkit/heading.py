@@ -725,6 +725,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
             valid = valid & ~turning
         kal_used = kalman
         r_compass = kalman.compass_variance_rad2
+        init_heading, init_var = 0.0, kalman.initial_variance_rad2
         if valid.any():
             fit = compass_gyro_offset(
                 t, compass, gyro_heading, valid, knot_s=settings.offset_knot_s,
@@ -740,6 +741,12 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                 f"{100 * fit.scale_error:+.2f} %; compass spread about the gyroscope-propagated heading "
                 f"{math.degrees(spread):.1f} deg"
             )
+            if math.isfinite(spread) and math.isinf(init_var):
+                # Start from the robust fit rather than from the first accepted (noisy) compass sample.
+                init_heading, init_var = float(gyro_heading[0] + offset[0]), spread**2
+                notes.append(
+                    f"initial heading from the compass-gyroscope offset fit, standard deviation {math.degrees(spread):.1f} deg"
+                )
             if spread ** 2 > r_compass:
                 r_compass = spread ** 2
                 notes.append(f"compass variance raised to its measured spread, ({math.degrees(spread):.1f} deg)^2")
@@ -757,9 +764,9 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
             why = f"compass errors are correlated over {settings.compass_correlation_s:g} s ({scale:.0f} grid samples)"
         if scale > 1.0:
             notes.append(f"compass variance per sample scaled by {scale:.2f}: {why}")
-        kal_used = replace(kalman, compass_variance_rad2=r_compass * scale)
-        fused = fuse_heading(t, yaw_rate, compass, settings=kal_used, valid=valid)
-        if valid.any():
+        kal_used = replace(kalman, compass_variance_rad2=r_compass * scale, initial_variance_rad2=init_var)
+        fused = fuse_heading(t, yaw_rate, compass, settings=kal_used, valid=valid, initial_heading_rad=init_heading)
+        if valid.any() and math.isinf(init_var):
             i0 = int(np.argmax(valid))
             if i0 > 0:  # before the first accepted compass sample the filter only integrated the gyro
                 fused[:i0] = fused[i0] - (gyro_heading[i0] - gyro_heading[:i0])
