@@ -12,6 +12,7 @@ import pdrkit
 from pdrkit.errors import PdrkitError
 from pdrkit.simulate import simulate_walk
 from pdrkit.step_length import (METHODS, StepLengthProfile, fit_profile, integrated_distance, load_profile,
+                                peak_to_trough,
                                 step_lengths)
 from pdrkit.steps import detect_steps
 
@@ -52,7 +53,7 @@ def test_fixed_fit_is_least_squares():
 
 
 def test_weinberg_recovers_simulated_gain():
-    # The simulator's steps follow Weinberg's law with K = 0.45; a fit on one walk predicts another
+    # The simulator's steps follow Weinberg's law (the default K); a fit on one walk predicts another
     # walk of a different step length within 4 % (band-pass attenuation and jitter).
     a = simulate_walk(duration_s=60, seed=2, step_length_m=0.65)
     b = simulate_walk(duration_s=60, seed=3, step_length_m=0.80)
@@ -99,3 +100,65 @@ def test_every_method_gives_positive_lengths():
     st = detect_steps(*_walk())
     for m in METHODS:
         assert np.all(step_lengths(st, method=m) > 0)
+
+
+def _sinusoid_steps(rate_hz, f_hz=1.9, amp_pp=6.0, duration_s=40.0, phase=0.3):
+    """A StepDetection on a pure band-passed cycle ``amp_pp/2 cos(2 pi f t + phase)`` sampled at
+    ``rate_hz``, with each step's toe at the grid maximum and heel at the grid minimum before it."""
+    from pdrkit.steps import StepDetection
+
+    t = np.arange(int(duration_s * rate_hz)) / rate_hz
+    x = 0.5 * amp_pp * np.cos(2 * np.pi * f_hz * t + phase)
+    cyc = np.floor((2 * np.pi * f_hz * t + phase) / (2 * np.pi) + 0.5).astype(int)  # cycle of each sample
+    toe, heel = [], []
+    for c in range(cyc[0] + 2, cyc[-1] - 1):  # whole cycles away from the ends
+        i = np.flatnonzero(cyc == c)
+        toe.append(i[np.argmax(x[i])])
+        j = np.flatnonzero((t > t[toe[-1]] - 1 / f_hz) & (t < t[toe[-1]]))
+        heel.append(j[np.argmin(x[j])])
+    toe, heel = np.array(toe), np.array(heel)
+    dur = np.full(toe.size, 1 / f_hz)
+    return StepDetection(t[toe], t[toe], t[heel], dur, x[toe], x[toe] - x[heel], f_hz, t, x, x, toe, heel, rate_hz)
+
+
+@pytest.mark.parametrize("rate_hz", [10.3, 20.0, 50.0])
+def test_peak_to_trough_is_refined_between_samples(rate_hz):
+    # Exact truth: the cycle's peak-to-trough is 6 m/s^2 whatever the rate.  On the grid the
+    # extremes fall up to half a sample off: at 10.3 Hz (5.4 samples a cycle) that loses several
+    # percent; the band-limited interpolation recovers it to 0.5 % (the polyphase filter's ripple).
+    st = _sinusoid_steps(rate_hz)
+    refined = peak_to_trough(st)
+    assert np.all(refined >= st.amplitude_mps2)  # never below the grid's own extremes
+    assert np.max(np.abs(refined - 6.0)) / 6.0 < 0.005
+    if rate_hz < 15:
+        assert np.mean(6.0 - st.amplitude_mps2) / 6.0 > 0.03
+
+
+def test_weinberg_step_length_does_not_depend_on_the_sampling_rate():
+    # The same simulated walk (same steps and lengths; only the sampling differs) at 100 Hz and 10 Hz:
+    # the median Weinberg step length agrees within 0.8 % (measured 0.1-0.6 % over six seeds; on the
+    # grid amplitude alone the 10 Hz walk came out 1.3-2.2 % short).  Median step, not distance,
+    # because the two pedometer runs may differ by a step.
+    p = StepLengthProfile()
+    for seed in range(3):
+        hi = simulate_walk(duration_s=60, seed=seed, rate_hz=100)
+        lo = simulate_walk(duration_s=60, seed=seed, rate_hz=10)
+        assert np.array_equal(lo.step_length_m, hi.step_length_m)
+        l_hi = np.median(step_lengths(detect_steps(hi.t_s, hi.acc_mps2), p, method="weinberg"))
+        l_lo = np.median(step_lengths(detect_steps(lo.t_s, lo.acc_mps2), p, method="weinberg"))
+        assert abs(l_lo / l_hi - 1) < 0.008
+
+
+def test_defaults_are_a_cross_source_fit_not_the_seed_walkers():
+    # The default Weinberg gain is fitted on 22 walks of 6 sources (see StepLengthProfile), below the
+    # seed walker's own 0.445: the seed walks come out short with the defaults (they are one walker
+    # among many), and a fit on them alone recovers their gain.
+    st = [(detect_steps(*_acc(rel)), truth(rel)["distance_m"]) for rel in SEED_WALKS]
+    own = fit_profile(st)
+    assert 0.43 < own.weinberg_k < 0.46
+    assert StepLengthProfile().weinberg_k < own.weinberg_k
+
+
+def _acc(rel):
+    acc = pdrkit.read(corpus_path(rel)).accelerometer
+    return acc.t_s, acc.values

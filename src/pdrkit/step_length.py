@@ -17,7 +17,9 @@ Estimators (``method`` names used in profiles, ``steps.csv`` and ``summary.json`
     as the seed did.  (The report's Equations 1-2 attach alpha to duration; the project brief attaches
     alpha to acceleration.  We follow the brief; the seed's constants alpha 1.3, beta 0.8 are kept.)
 ``weinberg``
-    ``L_i = K * (a_max - a_min) ** (1/4)`` (Weinberg 2002), the band-passed peak-to-trough amplitude.
+    ``L_i = K * (a_max - a_min) ** (1/4)`` (Weinberg 2002), the band-passed peak-to-trough amplitude,
+    its extremes refined between samples (:func:`peak_to_trough`) so that a gain carries across
+    sampling rates.
 ``kim``
     ``L_i = K * mean(|a|) ** (1/3)`` over the step (Kim et al. 2004), the mean absolute band-passed
     magnitude.
@@ -50,6 +52,7 @@ __all__ = [
     "METHODS",
     "StepLengthProfile",
     "step_features",
+    "peak_to_trough",
     "step_lengths",
     "pendulum_heights",
     "integrated_distance",
@@ -64,6 +67,20 @@ METHODS = ("fixed", "adaptive", "weinberg", "kim", "cadence", "pendulum")
 @dataclass(frozen=True)
 class StepLengthProfile:
     """Step-length parameters of a person (and phone placement).
+
+    The defaults are what an uncalibrated user gets.  The gains of ``fixed``, ``weinberg``, ``kim``,
+    ``cadence`` and ``pendulum`` are the least-squares fit (:func:`fit_profile`) on the 22 walks of
+    known distance in the dev corpus, 2286 steps from 6 sources (people, phones, buildings): IPIN 2023
+    ``getsensordata`` 8 walks (1043 steps), ``ms-indoor-2020`` 7 (418), ``tyrex`` 2 (280, motion
+    capture), ``ipin2019-xml`` 1 (242), ``hcu-hamburg`` 1 (222), ``seed`` 3 (81); 15 of the 22
+    distances are straight segments between waypoints, so slightly short of the walked path.  These
+    are the walks ``pdrkit evaluate`` cross-validates (``step_length_cv.md``): a profile fitted on
+    the other sources predicts a held-out source's walks with Weinberg at 8.7 % median absolute
+    error, so expect about that from the defaults.  (Until 2026-12 the gains were fitted on the three
+    seed walks alone, one walker: Weinberg 0.45, which overestimated the other sources by about
+    10 %.)  The ``adaptive`` constants are the seed report's (alpha 1.3, beta 0.8, mean step 0.46 m,
+    shoe 0.30 m, the walk's own means as references), kept so that the seed's algorithm 2 is
+    reproduced.
 
     Parameters
     ----------
@@ -83,8 +100,7 @@ class StepLengthProfile:
     cadence_c0_m, cadence_c1_m_per_hz : float
         ``cadence`` intercept (m) and slope (m per Hz).
     pendulum_k : float
-        ``pendulum`` gain (dimensionless; 1 is the bare geometric model; the default 1.24 is the fit
-        on the three seed walks, 1.241, as the Weinberg default is).
+        ``pendulum`` gain (dimensionless; 1 is the bare geometric model).
     leg_length_m : float
         ``pendulum`` leg length ``l``, m.  Only ``K * sqrt(l)`` is identifiable from distances (the
         vertical excursion is small against the leg), so a calibration fits ``K`` and keeps ``l``.
@@ -94,18 +110,18 @@ class StepLengthProfile:
         Recordings a calibration used.
     """
 
-    fixed_length_m: float = 0.70
+    fixed_length_m: float = 0.54
     mean_step_m: float = 0.46
     shoe_m: float = 0.30
     alpha: float = 1.3
     beta: float = 0.8
     accel_ref_mps2: float | None = None
     duration_ref_s: float | None = None
-    weinberg_k: float = 0.45
-    kim_k: float = 0.55
-    cadence_c0_m: float = 0.25
-    cadence_c1_m_per_hz: float = 0.23
-    pendulum_k: float = 1.24
+    weinberg_k: float = 0.405
+    kim_k: float = 0.538
+    cadence_c0_m: float = 0.194
+    cadence_c1_m_per_hz: float = 0.211
+    pendulum_k: float = 1.16
     leg_length_m: float = 0.90
     default_method: str = "weinberg"
     fitted_on: tuple = field(default_factory=tuple)
@@ -159,8 +175,61 @@ class StepFeatures:
     mean_abs_mps2: np.ndarray
 
 
+#: Rate to which :func:`peak_to_trough` interpolates the band-passed signal, Hz.
+INTERPOLATION_RATE_HZ = 200.0
+
+
+def peak_to_trough(steps: StepDetection, *, rate_hz: float = INTERPOLATION_RATE_HZ) -> np.ndarray:
+    """Peak-to-trough amplitude of each step, refined between samples, m/s^2, shape (n_steps,).
+
+    ``steps.amplitude_mps2`` is the toe-strike peak minus the heel-strike trough **on the sampling
+    grid**, and a sampled extremum is never higher than the true one: at 10 Hz a 2 Hz step cycle has
+    5 samples, the peak and the trough each fall up to half a sample away, and the amplitude comes
+    out about 15 % low (4 % in ``amplitude ** (1/4)``, hence in a Weinberg distance), against about
+    1 % at 50 Hz.  A gain fitted at one rate then misestimates walks at another.  The band-passed
+    signal is band-limited (its upper edge is below the Nyquist frequency), so it is interpolated
+    exactly enough by polyphase resampling (:func:`scipy.signal.resample_poly`) to at least
+    ``rate_hz``; the peak is the maximum of the interpolated signal within one grid sample of the
+    grid peak, the trough the minimum within one grid sample of the grid trough.  Decimating
+    seven 50-100 Hz corpus walks to 10 Hz (every 5th or 10th sample, all phases) lowers
+    ``mean(amplitude ** (1/4))`` by 3.4 % on the grid and by 1.6 % refined; at 50 Hz the two differ
+    by 0.1 %.
+
+    Parameters
+    ----------
+    steps : StepDetection
+    rate_hz : float
+        Interpolation rate, Hz; grids at or above it are used as they are.
+    """
+    n = steps.count
+    if n == 0:
+        return np.zeros(0)
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise PdrkitError(f"'rate_hz' must be a positive rate in Hz; got {rate_hz!r}")
+    x = np.asarray(steps.signal_mps2, float)
+    toe = np.asarray(steps.toe_idx, int)
+    heel = np.asarray(steps.heel_idx, int)
+    up = int(np.ceil(rate_hz / steps.rate_hz - 1e-9))
+    if up <= 1 or x.size < 4:
+        return np.maximum(x[toe] - x[heel], 1e-6)
+    from scipy import signal
+
+    y = signal.resample_poly(x, up, 1)
+    k = np.arange(-up, up + 1)
+
+    def around(idx):
+        return y[np.clip(idx[:, None] * up + k[None, :], 0, y.size - 1)]
+
+    # Never below the grid's own extremes (the interpolation passes through the samples only
+    # approximately near the ends of the signal).
+    peak = np.maximum(around(toe).max(axis=1), x[toe])
+    trough = np.minimum(around(heel).min(axis=1), x[heel])
+    return np.maximum(peak - trough, 1e-6)
+
+
 def step_features(steps: StepDetection) -> StepFeatures:
-    """Duration, peak-to-trough amplitude and mean absolute band-passed magnitude of each step."""
+    """Duration, peak-to-trough amplitude (:func:`peak_to_trough`, refined between samples) and mean
+    absolute band-passed magnitude of each step."""
     n = steps.count
     if n == 0:
         z = np.zeros(0)
@@ -171,7 +240,7 @@ def step_features(steps: StepDetection) -> StepFeatures:
     lo = np.clip(steps.toe_idx - half, 0, len(x))
     hi = np.clip(steps.toe_idx + half, 0, len(x))
     mean_abs = (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
-    return StepFeatures(steps.duration_s.copy(), np.maximum(steps.amplitude_mps2, 1e-6), mean_abs)
+    return StepFeatures(steps.duration_s.copy(), peak_to_trough(steps), mean_abs)
 
 
 def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None, *, method: str | None = None) -> np.ndarray:
