@@ -21,8 +21,8 @@ Variants, on the three seed walks (``seed/capstonewalk_12steps_8.2m.mat``, ``cap
     adaptive model with alpha 1.3 (acceleration), beta 0.8 (duration), 0.46 m, 0.30 m shoe and the
     walk's own means; double integration of the 3-axis acceleration on the real time stamps.
 ``pdrkit default``
-    :class:`pdrkit.step_length.StepLengthProfile` defaults (fixed 0.70 m; Weinberg K fitted on these
-    same three walks, so in-sample here).
+    :class:`pdrkit.step_length.StepLengthProfile` defaults (gains fitted on the 22 walks of known
+    distance of the dev corpus, these three among them).
 ``pdrkit leave-one-out``
     A profile fitted (:func:`pdrkit.step_length.fit_profile`) on the other two walks.
 """
@@ -195,6 +195,8 @@ def _cell(est, true):
 
 def render(tables: list[WalkTable]) -> str:
     """The seed tables as markdown (without the date line, so it can be compared verbatim)."""
+    from .step_length import StepLengthProfile
+
     lines = []
     head = "| Dataset | Filename | True Distance (m) | Steps: true / seed / pdrkit |"
 
@@ -218,7 +220,7 @@ def render(tables: list[WalkTable]) -> str:
         ("Published", lambda w: _cell(pub[w.rel][0], w.true_m)),
         ("Seed re-run (0.76 m)", lambda w: _cell(w.seed["alg1_m"], w.true_m)),
         ("Seed 0.76 m, pdrkit steps", lambda w: _cell(w.seed_constants["fixed"], w.true_m)),
-        ("pdrkit default (0.70 m)", lambda w: _cell(w.default["fixed"], w.true_m)),
+        (f"pdrkit default ({StepLengthProfile().fixed_length_m:.2f} m)", lambda w: _cell(w.default["fixed"], w.true_m)),
         ("pdrkit leave-one-out", lambda w: _cell(w.loo["fixed"], w.true_m)),
     ])
     table("Table 2: Algorithm 2 (adaptive step length). Estimated distance, m (signed error)", [

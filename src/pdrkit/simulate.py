@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import PdrkitError
+from .step_length import StepLengthProfile
 
 __all__ = ["WalkSettings", "SimulatedWalk", "simulate_walk", "write_simulation"]
 
@@ -46,7 +47,7 @@ class WalkSettings:
     cadence_hz: float = 1.85
     step_length_m: float = 0.70
     step_length_jitter_m: float = 0.04
-    weinberg_k: float = 0.45
+    weinberg_k: float = StepLengthProfile.weinberg_k  # the library's default gain: a default run recovers the truth
     leg_s: float = 15.0
     turn_deg: float = 90.0
     turn_duration_s: float = 1.6
