@@ -77,10 +77,16 @@ class StepLengthProfile:
     are the walks ``pdrkit evaluate`` cross-validates (``step_length_cv.md``): a profile fitted on
     the other sources predicts a held-out source's walks with Weinberg at 8.7 % median absolute
     error, so expect about that from the defaults.  (Until 2026-12 the gains were fitted on the three
-    seed walks alone, one walker: Weinberg 0.45, which overestimated the other sources by about
-    10 %.)  The ``adaptive`` constants are the seed report's (alpha 1.3, beta 0.8, mean step 0.46 m,
-    shoe 0.30 m, the walk's own means as references), kept so that the seed's algorithm 2 is
-    reproduced.
+    seed walks alone, one walker: Weinberg 0.45, which overestimated the other sources' 19 walks by
+    11 %, median.)  One walker's gain can still vary by 20 % between walks: the three seed walks
+    want 0.445, the same walker's outdoor ``fieldwalk3.mat`` (10 Hz like two of them, the phone held
+    flat in all) about 0.37 against its GPS speed integral, with twice the acceleration amplitude for
+    steps of about the same length.  No feature tried explains that (cadence, a rate-robust or RMS
+    amplitude, the pendulum height), and a calibration on the three seed walks predicts fieldwalk3
+    20 % long: distance from acceleration is good to about 10 % across walks, not 3 %.  The
+    ``adaptive`` constants are the
+    seed report's (alpha 1.3, beta 0.8, mean step 0.46 m, shoe 0.30 m, the walk's own means as
+    references), kept so that the seed's algorithm 2 is reproduced.
 
     Parameters
     ----------
