@@ -221,6 +221,9 @@ class Recording:
             }
         if self.reference:
             out["reference"] = {k: _describe(v) for k, v in self.reference.items()}
+        notes = self.metadata.get("notes")
+        if notes:
+            out["notes"] = [str(n) for n in notes]
         return out
 
 

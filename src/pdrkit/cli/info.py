@@ -33,4 +33,6 @@ def main(args) -> int:
         print(f"  gps: {g['fixes']} fixes{acc}")
     for k, v in info.get("reference", {}).items():
         print(f"  reference {k}: {v}")
+    for note in info.get("notes", []):
+        print(f"  note: {note}")
     return 0
