@@ -191,8 +191,8 @@ def peak_to_trough(steps: StepDetection, *, rate_hz: float = INTERPOLATION_RATE_
     ``steps.amplitude_mps2`` is the toe-strike peak minus the heel-strike trough **on the sampling
     grid**, and a sampled extremum is never higher than the true one: at 10 Hz a 2 Hz step cycle has
     5 samples, the peak and the trough each fall up to half a sample away, and the amplitude comes
-    out about 15 % low (4 % in ``amplitude ** (1/4)``, hence in a Weinberg distance), against about
-    1 % at 50 Hz.  A gain fitted at one rate then misestimates walks at another.  The band-passed
+    out about 10 % low (3-4 % in ``amplitude ** (1/4)``, hence in a Weinberg distance), against
+    0.1 % at 50 Hz.  A gain fitted at one rate then misestimates walks at another.  The band-passed
     signal is band-limited (its upper edge is below the Nyquist frequency), so it is interpolated
     exactly enough by polyphase resampling (:func:`scipy.signal.resample_poly`) to at least
     ``rate_hz``; the peak is the maximum of the interpolated signal within one grid sample of the
