@@ -90,12 +90,13 @@ class HeadingSettings:
         slowly varying offset (:func:`compass_gyro_offset`), and samples off that offset by more than
         this are magnetically disturbed even when their field magnitude and dip look right.  inf: off.
     offset_knot_s : float
-        Knot spacing of that offset (a linear spline), s: the time scale of gyroscope bias changes.
+        Knot spacing of that offset (a linear spline), s: the finest time scale of gyroscope bias changes
+        it can follow (the priors below do not depend on it).
     bias_prior_radps : float
-        Prior standard deviation of the gyroscope yaw bias left after the still-period estimate, rad/s
-        (the offset's slope is the bias; it is corrected while walking, not only while still).
-    bias_drift_radps2 : float
-        Prior standard deviation of the rate of change of that bias, rad/s per second.
+        Prior root mean square of the gyroscope's yaw bias left after the still-period estimate, rad/s (the offset's slope is the bias; it is corrected while walking, not only while still).
+    bias_walk_radps_per_sqrt_s : float
+        Random-walk intensity of that bias, rad/s per square-root second: over ``T`` seconds the bias
+        changes by this x sqrt(T) (default 0.5 deg/s per minute).
     gyro_scale_prior : float
         Prior standard deviation of the gyroscope's scale-factor error, a fraction (0: not fitted).
     compass_correlation_s : float
@@ -122,7 +123,7 @@ class HeadingSettings:
     consistency_gate_rad: float = math.radians(15.0)
     offset_knot_s: float = 30.0
     bias_prior_radps: float = math.radians(0.5)
-    bias_drift_radps2: float = math.radians(0.5) / 60.0
+    bias_walk_radps_per_sqrt_s: float = math.radians(0.5) / math.sqrt(60.0)
     gyro_scale_prior: float = 0.01
     compass_correlation_s: float = 1.0
     kalman: HeadingKalmanSettings = field(default_factory=HeadingKalmanSettings)
@@ -130,7 +131,7 @@ class HeadingSettings:
     self_calibrate: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps", "turn_window_s", "max_upright_rad", "offset_knot_s", "bias_prior_radps", "bias_drift_radps2"):
+        for name in ("gravity_cutoff_hz", "still_rate_radps", "still_min_duration_s", "field_tolerance", "dip_tolerance_rad", "max_compass_rate_radps", "turn_window_s", "max_upright_rad", "offset_knot_s", "bias_prior_radps", "bias_walk_radps_per_sqrt_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
@@ -423,7 +424,7 @@ class CompassGyroOffset:
     bias_radps: np.ndarray
 
 
-def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_s: float = 30.0, sigma_rad: float = math.radians(10.0), bias_prior_radps: float = math.radians(0.5), bias_drift_radps2: float = math.radians(0.5) / 60.0, scale_prior: float = 0.01, bin_s: float = 1.0, iterations: int = 8, min_sigma_rad: float = math.radians(2.0)) -> CompassGyroOffset:
+def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_s: float = 30.0, sigma_rad: float = math.radians(10.0), bias_prior_radps: float = math.radians(0.5), bias_walk_radps_per_sqrt_s: float = math.radians(0.5) / math.sqrt(60.0), scale_prior: float = 0.01, bin_s: float = 1.0, iterations: int = 8, min_sigma_rad: float = math.radians(2.0)) -> CompassGyroOffset:
     """Slowly varying offset between the compass and the integrated gyroscope, fitted robustly.
 
     The compass minus the gyroscope heading is, for an undisturbed compass, a constant (the unknown
@@ -447,9 +448,11 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
         (1.4826 x their median absolute value, at least ``min_sigma_rad``) at every pass.  Residuals
         beyond 4.7 of these are ignored.
     bias_prior_radps : float
-        Prior standard deviation of the bias (the slope), rad/s.
-    bias_drift_radps2 : float
-        Prior standard deviation of the bias' rate of change, rad/s^2.
+        Prior root mean square of the bias (the slope) over the recording, rad/s.
+    bias_walk_radps_per_sqrt_s : float
+        Random-walk intensity of the bias, rad/s per sqrt(s): the slope changes between neighbouring
+        knot intervals with standard deviation ``bias_walk_radps_per_sqrt_s * sqrt(knot_s)``, so the
+        fit does not depend on the knot spacing beyond its resolution.
     scale_prior : float
         Prior standard deviation of the gyroscope's scale-factor error (a fraction; 0: not fitted).
         The offset then also holds ``-error x gyro_heading_rad``: a gyroscope that over-reads turns
@@ -502,10 +505,12 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
     pen_line = np.zeros((k, k))  # D1' D1: the bias prior
     pen_bend = np.zeros((k, k))  # D2' D2: the bias-change prior
     if m >= 2:
-        D1 = (eye[1:] - eye[:-1]) / (h * bias_prior_radps)
+        # The bias' root mean square over the recording ~ bias_prior_radps: each interval's slope
+        # weighted by its share of the recording (knot-invariant).
+        D1 = (eye[1:] - eye[:-1]) / (h * bias_prior_radps * math.sqrt(m - 1))
         pen_line[:m, :m] = D1.T @ D1
     if m >= 3:
-        D2 = (eye[2:] - 2.0 * eye[1:-1] + eye[:-2]) / (h * h * bias_drift_radps2)
+        D2 = (eye[2:] - 2.0 * eye[1:-1] + eye[:-2]) / (h * math.sqrt(h) * bias_walk_radps_per_sqrt_s)
         pen_bend[:m, :m] = D2.T @ D2
     if fit_scale:
         pen_line[m, m] = 1.0 / scale_prior**2
@@ -729,7 +734,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         if valid.any():
             fit = compass_gyro_offset(
                 t, compass, gyro_heading, valid, knot_s=settings.offset_knot_s,
-                bias_prior_radps=settings.bias_prior_radps, bias_drift_radps2=settings.bias_drift_radps2,
+                bias_prior_radps=settings.bias_prior_radps, bias_walk_radps_per_sqrt_s=settings.bias_walk_radps_per_sqrt_s,
                 scale_prior=settings.gyro_scale_prior,
             )
             offset, spread = fit.offset_rad, fit.spread_rad
