@@ -101,6 +101,15 @@ class TestCompassGyroOffset:
         # Per 1 s bin the 5 deg noise averages to 0.7 deg, under the 2 deg floor; the patch is not counted.
         assert math.degrees(spread) < 3.0
 
+    def test_knot_spacing_sets_resolution_not_the_answer(self):
+        # The priors are per unit time, so halving or doubling the knot spacing barely moves the fit.
+        t, truth, gyro, compass = self._series()
+        patch = (t > 100) & (t < 160)
+        compass = wrap_angle(compass + np.where(patch, np.radians(40.0), 0.0))
+        fits = [compass_gyro_offset(t, compass, gyro, knot_s=k).offset_rad for k in (15.0, 30.0, 60.0)]
+        for f in fits[1:]:
+            assert np.max(np.abs(np.degrees(f - fits[0]))) < 1.0  # 1 deg: against a 40 deg patch
+
     def test_scale_factor_error(self):
         # Turns alternate (+180, -180 deg every 30 s) so the scale error is not confused with a bias.
         rng = np.random.default_rng(1)
