@@ -460,8 +460,9 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
     bin_s : float
         The residual is averaged in bins of this many seconds before the fit.
     iterations : int
-        Reweighting passes: the first half fit a straight line (Huber, then Tukey's biweight weights),
-        the second half the spline, starting from the line's weights (Tukey).
+        Reweighting passes: the first half fit a straight line, the second half the spline.  Two
+        schedules are run (Tukey's biweight from a quarter or from half of the passes, Huber before)
+        and the fit with the lower Tukey objective (robust misfit plus the priors) is kept.
     min_sigma_rad : float
         Floor of the re-estimated scale, rad.
 
@@ -520,15 +521,12 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
         out = c[j] * a0 + c[j + 1] * a1
         return out + c[m] * gb if fit_scale else out
 
-    w = np.ones(tb.shape[0])
-    c = np.zeros(k)
-    sigma = float(sigma_rad)
     diag_idx = np.arange(m)
-    for it in range(iterations):
+    tukey_c = 4.685
+
+    def solve(w, sigma, stiffness):
         wd = w / (sigma * sigma)
-        N = pen_line + (1e8 if it < iterations // 2 else 1.0) * pen_bend
-        # First passes: a stiff spline (a straight line, plus the scale term), so that a long
-        # disturbance is rejected before the spline may bend towards it (graduated non-convexity).
+        N = pen_line + stiffness * pen_bend
         N[diag_idx, diag_idx] += np.bincount(j, wd * a0 * a0, m) + np.bincount(j + 1, wd * a1 * a1, m)
         off = np.bincount(j, wd * a0 * a1, m - 1) if m >= 2 else np.zeros(0)
         N[diag_idx[:-1], diag_idx[1:]] += off
@@ -542,18 +540,43 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
             N[m, m] += float(np.sum(wd * gb * gb))
             rhs[m] = float(np.sum(wd * gb * yb))
         try:
-            c = np.linalg.solve(N, rhs)
+            return np.linalg.solve(N, rhs)
         except np.linalg.LinAlgError:
-            c = np.linalg.lstsq(N, rhs, rcond=None)[0]
+            return np.linalg.lstsq(N, rhs, rcond=None)[0]
+
+    def reweight(c, huber):
         res = np.abs(yb - model(c))
         sigma = max(float(min_sigma_rad), 1.4826 * float(np.median(res)))
         r = res / min(sigma, float(sigma_rad))
-        if it < iterations // 4:
+        if huber:
             w = np.minimum(1.0, 1.5 / np.maximum(r, 1e-12))
         else:
-            w = np.where(r < 4.685, (1.0 - (r / 4.685) ** 2) ** 2, 0.0)
+            w = np.where(r < tukey_c, (1.0 - (r / tukey_c) ** 2) ** 2, 0.0)
             if not np.any(w > 0):
                 w = np.ones_like(w)
+        return w, sigma
+
+    def run(huber_passes):
+        # First half of the passes: a stiff spline (a straight line, plus the scale term), so that a
+        # long disturbance can be rejected before the spline may bend towards it (graduated
+        # non-convexity); then the spline.  Huber weights for the first ``huber_passes``, then Tukey.
+        w, sigma, c = np.ones(tb.shape[0]), float(sigma_rad), np.zeros(k)
+        for it in range(iterations):
+            c = solve(w, sigma, 1e8 if it < iterations // 2 else 1.0)
+            w, sigma = reweight(c, it < huber_passes)
+        return c, sigma
+
+    def objective(c, scale):
+        u = np.abs(yb - model(c)) / scale
+        rho = np.where(u < tukey_c, (tukey_c**2 / 3.0) * (1.0 - (1.0 - (u / tukey_c) ** 2) ** 3), tukey_c**2 / 3.0)
+        return float(np.sum(rho)) + float(c @ ((pen_line + pen_bend) @ c))
+
+    # Two schedules reach different local minima of the robust fit: rejecting early (from the line:
+    # right for long step-like disturbances) or late (from the Huber spline: right when the bias
+    # changes within the recording).  Keep the one with the lower Tukey objective.
+    candidates = [run(iterations // 4), run(iterations // 2)]
+    scale = min(float(sigma_rad), min(sg for _, sg in candidates))
+    c, sigma = min(candidates, key=lambda cs: objective(cs[0], scale))
     j, f = basis(t)
     out = c[j] * (1.0 - f) + c[j + 1] * f
     bias = -np.diff(c[:m]) / h if m >= 2 else np.zeros(1)
