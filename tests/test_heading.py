@@ -331,9 +331,10 @@ class TestNevaTableTurns:
                 "heading_test.mat",
                 marks=pytest.mark.xfail(
                     strict=True,
-                    reason="indoor field: after the last turn the compass is 18 deg off the gyroscope, but its "
-                    "magnitude and dip (-61 deg, the recording's median; the World Magnetic Model says -69) "
-                    "pass the checks, so the fused heading follows it (last turn 203 deg, gyroscope 189)",
+                    reason="indoor field: the compass turns 139-253 deg for the gyroscope's 91-189 (a heading-"
+                    "dependent distortion the calibration does not remove); magnitude and dip pass the checks, and "
+                    "the gyroscope consistency gate (15 deg) passes most of it, so the last turn is 194 deg, gyroscope "
+                    "189 (was 203 before the gate)",
                 ),
             ),
         ],

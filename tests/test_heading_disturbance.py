@@ -13,7 +13,7 @@ import pytest
 
 from pdrkit.errors import PdrkitError
 from pdrkit.fusion import wrap_angle
-from pdrkit.heading import HeadingSettings, compass_gyro_offset, estimate_heading
+from pdrkit.heading import CompassGyroOffset, HeadingSettings, compass_gyro_offset, estimate_heading
 from pdrkit.recording import build_recording
 from pdrkit.simulate import simulate_walk
 
@@ -165,3 +165,13 @@ class TestUprightPhone:
         est = estimate_heading(rec, declination_deg=w.settings.declination_deg)
         assert bool(est.compass_valid.mean() > 0.5) is used  # turns and the field checks take some
         assert any("device y axis" in n for n in est.notes) is not used
+
+
+def test_estimate_exposes_the_offset_fit():
+    est, _, _ = _walk_and_estimate(())
+    assert isinstance(est.offset_fit, CompassGyroOffset)
+    assert est.offset_fit.offset_rad.shape == est.t_s.shape
+    summ = est.summary()
+    # The simulator's gyroscope has no scale error; the fit's prior is 1 %.
+    assert abs(summ["gyro_scale_error_pct"]) < 0.5
+    assert 0 < summ["compass_spread_deg"] < 10.0

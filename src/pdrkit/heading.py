@@ -178,6 +178,9 @@ class HeadingEstimate:
         Calibration applied to the magnetometer.
     kalman : HeadingKalmanSettings or None
         Filter settings used (R already scaled to the grid rate).
+    offset_fit : CompassGyroOffset or None
+        The robust compass-gyroscope fit (compass spread, gyroscope scale error and yaw bias while
+        walking); None without both sensors.
     """
 
     t_s: np.ndarray
@@ -193,6 +196,7 @@ class HeadingEstimate:
     gyro_bias_radps: np.ndarray | None = None
     mag_calibration: MagneticCalibration | None = None
     kalman: HeadingKalmanSettings | None = None
+    offset_fit: "CompassGyroOffset | None" = None
 
     def series(self, which: str = "fused") -> np.ndarray:
         """The unwrapped heading array named ``which`` (fused, magnetometer, gyroscope, orientation)."""
@@ -244,6 +248,10 @@ class HeadingEstimate:
             out["gyro_bias_radps"] = [round(float(v), 6) for v in self.gyro_bias_radps]
         if self.mag_calibration is not None:
             out["mag_calibration"] = self.mag_calibration.to_dict()
+        if self.offset_fit is not None and np.isfinite(self.offset_fit.spread_rad):
+            out["compass_spread_deg"] = round(math.degrees(self.offset_fit.spread_rad), 2)
+            out["gyro_scale_error_pct"] = round(100.0 * self.offset_fit.scale_error, 3)
+            out["gyro_walking_bias_median_degps"] = round(math.degrees(float(np.median(self.offset_fit.bias_radps))), 4)
         if self.kalman is not None:
             out["kalman"] = self.kalman.to_dict()
         out["skipped"] = list(self.skipped)
@@ -717,6 +725,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
 
     # --- magnetometer
     compass = valid = None
+    fit = None
     cal = None
     if mag is not None:
         up_mag = None
@@ -830,6 +839,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         gyro_bias_radps=bias,
         mag_calibration=cal,
         kalman=kal_used,
+        offset_fit=fit,
     )
 
 
