@@ -175,3 +175,20 @@ def test_estimate_exposes_the_offset_fit():
     # The simulator's gyroscope has no scale error; the fit's prior is 1 %.
     assert abs(summ["gyro_scale_error_pct"]) < 0.5
     assert 0 < summ["compass_spread_deg"] < 10.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(compass_rad=np.zeros(4)), "'compass_rad' must have shape"),
+        (dict(valid=np.ones(3, bool)), "'valid' must have shape"),
+        (dict(knot_s=0.0), "'knot_s'"),
+        (dict(scale_prior=-0.01), "'scale_prior'"),
+        (dict(iterations=1), "'iterations'"),
+    ],
+)
+def test_offset_fit_validates_its_arguments(kwargs, match):
+    args = dict(t_s=np.arange(5.0), compass_rad=np.zeros(5), gyro_heading_rad=np.zeros(5))
+    args.update(kwargs)
+    with pytest.raises(PdrkitError, match=match):
+        compass_gyro_offset(**args)

@@ -479,6 +479,18 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
     CompassGyroOffset
     """
     t = np.asarray(t_s, dtype=float)
+    if t.ndim != 1 or t.shape[0] == 0:
+        raise PdrkitError(f"'t_s' must be a non-empty 1-D array; got shape {t.shape}")
+    for name, a in (("compass_rad", compass_rad), ("gyro_heading_rad", gyro_heading_rad)) + ((("valid", valid),) if valid is not None else ()):
+        if np.shape(a) != t.shape:
+            raise PdrkitError(f"'{name}' must have shape {t.shape} like 't_s'; got {np.shape(a)}")
+    for name, v in (("knot_s", knot_s), ("sigma_rad", sigma_rad), ("bias_prior_radps", bias_prior_radps), ("bias_walk_radps_per_sqrt_s", bias_walk_radps_per_sqrt_s), ("bin_s", bin_s), ("min_sigma_rad", min_sigma_rad)):
+        if not (math.isfinite(v) and v > 0):
+            raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
+    if not (math.isfinite(scale_prior) and scale_prior >= 0):
+        raise PdrkitError(f"'scale_prior' must be a fraction >= 0; got {scale_prior!r}")
+    if int(iterations) != iterations or iterations < 2:
+        raise PdrkitError(f"'iterations' must be an integer >= 2; got {iterations!r}")
     y = np.asarray(compass_rad, dtype=float) - np.asarray(gyro_heading_rad, dtype=float)
     ok = np.isfinite(y) if valid is None else (np.asarray(valid, dtype=bool) & np.isfinite(y))
     n = t.shape[0]
