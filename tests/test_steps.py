@@ -90,3 +90,46 @@ def test_bad_shapes_name_the_parameter():
         detect_steps(np.arange(10.0), np.zeros((10, 2)))
     with pytest.raises(PdrkitError, match="t_s"):
         detect_steps(np.zeros((10, 2)), np.zeros((10, 3)))
+
+
+def _with_handling(w, rng, *, tail_s=10.0, amp_mps2=(0.4, 1.6), gap_s=(0.25, 1.0)):
+    """The walk with a still tail appended, and weak irregular jolts (lifting, settling the phone or
+    bag) in the still head and tail: raised-cosine pulses of 0.15 s along the phone's gravity."""
+    dt = 1.0 / w.settings.rate_hz
+    n_tail = int(tail_s / dt)
+    t = np.r_[w.t_s, w.t_s[-1] + dt * np.arange(1, n_tail + 1)]
+    still = w.acc_mps2[: int(w.settings.still_s / dt)]
+    acc = np.r_[w.acc_mps2, np.resize(still, (n_tail, 3))]
+    up = still.mean(axis=0) / np.linalg.norm(still.mean(axis=0))
+    spans = [(0.5, w.settings.still_s - 1.5), (w.t_s[-1] + 1.5, t[-1] - 0.5)]
+    for t0, t1 in spans:
+        tj = t0
+        while tj < t1:
+            pulse = np.abs(t - tj) < 0.075
+            shape = 0.5 + 0.5 * np.cos(np.pi * (t[pulse] - tj) / 0.075)
+            acc[pulse] += (rng.uniform(*amp_mps2) * rng.choice([-1, 1]) * shape)[:, None] * up
+            tj += rng.uniform(*gap_s)
+    return t, acc
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_handling_before_and_after_a_walk_is_not_counted(seed):
+    # 10 s of weak, irregular jolts before and after a brisk walk (the Oxford bag recording's
+    # pattern): at most one step off the walk's truth.  Counting bouts by rhythm alone added
+    # 0 to 17 steps on these seeds.
+    rng = np.random.default_rng(seed)
+    w = simulate_walk(duration_s=70, still_s=10, rate_hz=100, seed=seed, pause_s=0)
+    t, acc = _with_handling(w, rng)
+    assert abs(detect_steps(t, acc).count - w.step_t_s.size) <= 1
+
+
+def test_a_gentle_steady_walk_next_to_a_brisk_one_is_kept():
+    # The handling rule drops weak bouts only when they are also irregular: a steady walk at a
+    # quarter of the amplitude (step length 0.5 m instead of 0.7 m: (0.5/0.7)^4 = 0.26) still counts.
+    brisk = simulate_walk(duration_s=40, still_s=4, rate_hz=100, seed=7, pause_s=0)
+    gentle = simulate_walk(duration_s=40, still_s=4, rate_hz=100, seed=8, pause_s=0, step_length_m=0.5,
+                           step_length_jitter_m=0.0)
+    t = np.r_[brisk.t_s, brisk.t_s[-1] + 0.01 + gentle.t_s]
+    acc = np.r_[brisk.acc_mps2, gentle.acc_mps2]
+    truth = brisk.step_t_s.size + gentle.step_t_s.size
+    assert abs(detect_steps(t, acc).count - truth) <= 2

@@ -60,6 +60,11 @@ class StepSettings:
         (walking keeps the phone's mean attitude; waving it to calibrate the magnetometer does not).
     edge_gap_range : tuple of float
         ... and must lie this many step periods from the bout.
+    weak_bout_fraction, weak_bout_max_cv : float
+        A bout whose typical prominence is under ``weak_bout_fraction`` of the recording's strongest
+        bout must be steadier than the general rule: step-interval coefficient of variation at most
+        ``weak_bout_max_cv`` (handling a phone or a bag before and after a walk is weak and
+        irregular, ~0.3; gentle walks in hand and pocket stay under 0.2).
     max_rate_hz : float
         The magnitude is resampled to at most this rate (higher rates carry no gait information).
     """
@@ -80,6 +85,8 @@ class StepSettings:
     edge_prominence: float = 0.2
     max_tilt_rate_degps: float = 35.0
     edge_gap_range: tuple = (0.6, 1.6)
+    weak_bout_fraction: float = 0.3
+    weak_bout_max_cv: float = 0.2
     max_rate_hz: float = 100.0
 
 
@@ -274,6 +281,8 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     peaks = _rhythmic(cand[strong], period * s.max_gap_factor, s.min_sequence, s.max_interval_cv)
     if peaks.size == 0:
         return nothing(f0, filt)
+    peaks = _drop_weak_irregular_bouts(peaks, cand, prom, period * s.max_gap_factor,
+                                       s.weak_bout_fraction, s.weak_bout_max_cv)
     peaks = _extend_bouts(peaks, cand, prom, period, s)
 
     # Heel strike: the lowest point between the previous toe strike (or half a period back) and this one.
@@ -357,15 +366,25 @@ def _steady_attitude(grid, t_s, acc_mps2, rate, max_rate_degps):
     return mean_rate <= max_rate_degps
 
 
-def _drop_weak_bouts(peaks, cand, prom, max_gap, fraction):
-    """Drop bouts whose typical prominence is under ``fraction`` of the strongest bout's (fidgeting
-    with the phone before or after a walk)."""
+def _drop_weak_irregular_bouts(peaks, cand, prom, max_gap, fraction, max_cv):
+    """Drop bouts that are both weak (typical prominence under ``fraction`` of the strongest bout's)
+    and irregular (step-interval coefficient of variation over ``max_cv``): handling the phone, or
+    lifting a bag, before and after a walk.  A weak but steady bout (a gentle walk next to a brisk
+    one) is kept."""
     if peaks.size == 0:
         return peaks
     bouts = _bouts(peaks, max_gap)
-    level = [np.median(prom[np.searchsorted(cand, b)]) for b in bouts]
-    top = max(level)
-    kept = [b for b, lv in zip(bouts, level) if lv >= fraction * top]
+    if len(bouts) < 2:
+        return peaks
+    level = np.array([np.median(prom[np.searchsorted(cand, b)]) for b in bouts])
+    top = level.max()
+    kept = []
+    for b, lv in zip(bouts, level):
+        d = np.diff(b)
+        cv = np.std(d) / np.mean(d) if d.size >= 2 else 0.0
+        if lv < fraction * top and cv > max_cv:
+            continue
+        kept.append(b)
     return np.concatenate(kept) if kept else peaks[:0]
 
 
