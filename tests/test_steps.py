@@ -133,3 +133,37 @@ def test_a_gentle_steady_walk_next_to_a_brisk_one_is_kept():
     acc = np.r_[brisk.acc_mps2, gentle.acc_mps2]
     truth = brisk.step_t_s.size + gentle.step_t_s.size
     assert abs(detect_steps(t, acc).count - truth) <= 2
+
+
+# Fast paths, each proven equal to the plain numpy/scipy formulation it replaces.
+
+@pytest.mark.parametrize("n, w", [(1000, 64), (1001, 200), (5000, 7), (100, 100), (50, 3)])
+def test_moving_mean_equals_convolution(n, w):
+    from pdrkit.steps import _moving_mean
+
+    x = np.random.default_rng(n).standard_normal(n).cumsum()
+    np.testing.assert_allclose(_moving_mean(x, w), np.convolve(x, np.ones(w) / w, mode="same"), atol=1e-10)
+
+
+@pytest.mark.parametrize("n, nperseg, rate", [(1000, 64, 50.0), (4001, 800, 100.0), (300, 65, 13.0)])
+def test_welch_equals_scipy(n, nperseg, rate):
+    from scipy import signal
+
+    from pdrkit.steps import _welch
+
+    x = np.random.default_rng(nperseg).standard_normal(n).cumsum()
+    f, p = _welch(x, rate, nperseg)
+    f_ref, p_ref = signal.welch(x, fs=rate, nperseg=nperseg, detrend="linear")
+    np.testing.assert_allclose(f, f_ref)
+    np.testing.assert_allclose(p, p_ref, rtol=1e-9, atol=1e-12 * p_ref.max())
+
+
+def test_segment_argmin_equals_loop():
+    from pdrkit.steps import _segment_argmin
+
+    rng = np.random.default_rng(1)
+    x = np.round(rng.standard_normal(2000), 1)  # rounded: ties, where the first minimum must win
+    stops = np.sort(rng.choice(np.arange(5, 2000), 150, replace=False))
+    starts = np.maximum(stops - rng.integers(0, 40, stops.size), 0)
+    loop = [a + int(np.argmin(x[a : b + 1])) for a, b in zip(starts, stops)]
+    np.testing.assert_array_equal(_segment_argmin(x, starts, stops), loop)

@@ -183,13 +183,11 @@ def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepS
     of another strong peak (the stride frequency seen with a swinging phone), the step frequency is
     the higher one.
     """
-    from scipy import signal
-
     x = np.asarray(x, float)
     if x.size < int(2 * rate_hz):
         return float("nan")
     nper = int(min(x.size, max(8 * rate_hz, 64)))
-    f, p = signal.welch(x - x.mean(), fs=rate_hz, nperseg=nper, detrend="linear")
+    f, p = _welch(x - x.mean(), rate_hz, nper)
     band = (f >= settings.min_step_hz) & (f <= min(settings.max_step_hz, 0.45 * rate_hz))
     if not np.any(band):
         return float("nan")
@@ -206,12 +204,49 @@ def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepS
     return f0
 
 
+def _moving_mean(x, w: int):
+    """Mean over ``w`` samples centred as ``np.convolve(x, np.ones(w) / w, mode="same")`` (zeros
+    beyond the ends), by cumulative sums: O(n) whatever the window."""
+    x = np.asarray(x, float)
+    n = x.shape[0]
+    c = np.zeros(n + 1)
+    np.cumsum(x, out=c[1:])
+    i = np.arange(n)
+    lo = np.clip(i - w // 2, 0, n)
+    hi = np.clip(i + (w - 1) // 2 + 1, 0, n)
+    return (c[hi] - c[lo]) / w
+
+
 def _moving_std(x, w: int):
     w = max(int(w), 3)
-    k = np.ones(w) / w
-    m = np.convolve(x, k, mode="same")
-    m2 = np.convolve(x * x, k, mode="same")
+    x = np.asarray(x, float)
+    shift = np.median(x) if x.size else 0.0  # centring keeps the cumulative sums well conditioned
+    xc = x - shift
+    m = _moving_mean(xc, w)
+    m2 = _moving_mean(xc * xc, w)
     return np.sqrt(np.maximum(m2 - m * m, 0.0))
+
+
+def _welch(x, rate_hz: float, nperseg: int):
+    """Welch's power spectral density as ``scipy.signal.welch(x, fs=rate_hz, nperseg=nperseg,
+    detrend="linear")`` (Hann window, half overlap, density scaling), with the per-segment linear
+    detrend done for all segments at once."""
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy.signal import get_window
+
+    step = nperseg - nperseg // 2
+    seg = sliding_window_view(x, nperseg)[::step]
+    tc = np.arange(nperseg) - 0.5 * (nperseg - 1)
+    slope = seg @ tc / np.dot(tc, tc)
+    seg = seg - seg.mean(axis=1, keepdims=True) - slope[:, None] * tc
+    win = get_window("hann", nperseg)
+    spec = np.abs(np.fft.rfft(seg * win, axis=1)) ** 2
+    p = spec.mean(axis=0) / (rate_hz * np.dot(win, win))
+    if nperseg % 2 == 0:
+        p[1:-1] *= 2.0
+    else:
+        p[1:] *= 2.0
+    return np.fft.rfftfreq(nperseg, 1.0 / rate_hz), p
 
 
 def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> StepDetection:
@@ -291,7 +326,7 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     starts[0] = max(peaks[0] - int(rate / f0), 0)
     gap = peaks - starts > rate / f0 * s.max_gap_factor
     starts[gap] = np.maximum(peaks[gap] - int(rate / f0), 0)
-    heel = np.array([a + int(np.argmin(filt[a : b + 1])) for a, b in zip(starts, peaks)], dtype=int)
+    heel = _segment_argmin(filt, starts, peaks)
 
     toe_t = grid[peaks]
     dur = np.empty_like(toe_t)
@@ -315,6 +350,18 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
         heel_idx=heel,
         rate_hz=rate,
     )
+
+
+def _segment_argmin(x, starts, stops):
+    """Index of the (first) minimum of ``x[a : b + 1]`` for each pair of ``starts``, ``stops``."""
+    lengths = stops - starts + 1
+    first = np.zeros(lengths.size, dtype=int)
+    np.cumsum(lengths[:-1], out=first[1:])
+    idx = np.repeat(starts - first, lengths) + np.arange(int(lengths.sum()))
+    vals = x[idx]
+    seg_min = np.minimum.reduceat(vals, first)
+    at_min = np.flatnonzero(vals == np.repeat(seg_min, lengths))
+    return idx[at_min[np.searchsorted(at_min, first)]]
 
 
 def _local_reference(prom: np.ndarray, k: int) -> np.ndarray:
@@ -362,7 +409,7 @@ def _steady_attitude(grid, t_s, acc_mps2, rate, max_rate_degps):
     cosang = np.clip(np.einsum("ij,ij->i", u[1:], u[:-1]), -1.0, 1.0)
     rate_degps = np.rad2deg(np.arccos(cosang)) * rate
     w = max(int(2 * rate), 1)
-    mean_rate = np.convolve(np.r_[rate_degps, rate_degps[-1:]], np.ones(w) / w, mode="same")
+    mean_rate = _moving_mean(np.r_[rate_degps, rate_degps[-1:]], w)
     return mean_rate <= max_rate_degps
 
 
@@ -395,10 +442,9 @@ def _extend_bouts(peaks, cand, prom, period, s: "StepSettings") -> np.ndarray:
     gait; a candidate peak just outside a bout, one plausible step period away and at least
     ``edge_prominence`` of the bout's edge steps, is counted (one per end).
     """
-    index = {int(c): i for i, c in enumerate(cand)}
     out = [peaks]
     for r in _bouts(peaks, period * s.max_gap_factor):
-        i0, i1 = index[int(r[0])], index[int(r[-1])]
+        i0, i1 = np.searchsorted(cand, (r[0], r[-1]))
         ref_first, ref_last = prom[i0], prom[i1]
         for j, edge, ref in ((i0 - 1, r[0], ref_first), (i1 + 1, r[-1], ref_last)):
             if 0 <= j < cand.size:
