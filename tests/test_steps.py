@@ -167,3 +167,58 @@ def test_segment_argmin_equals_loop():
     starts = np.maximum(stops - rng.integers(0, 40, stops.size), 0)
     loop = [a + int(np.argmin(x[a : b + 1])) for a, b in zip(starts, stops)]
     np.testing.assert_array_equal(_segment_argmin(x, starts, stops), loop)
+
+
+def _linear(w):
+    """Linear acceleration of a simulated walk: the specific force minus its 0.3 Hz low-pass (the
+    gravity estimate a phone's sensor fusion provides)."""
+    from scipy import signal
+
+    sos = signal.butter(2, 0.3 / (0.5 * w.settings.rate_hz), output="sos")
+    return w.acc_mps2 - signal.sosfiltfilt(sos, w.acc_mps2, axis=0)
+
+
+@pytest.mark.parametrize("rate", [20.0, 100.0])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_linear_acceleration_walk_counts(rate, seed):
+    # Without gravity the magnitude would count each step twice (|sin| peaks twice a cycle); along
+    # the principal axis at most one step off over ~150, at 20 and 100 Hz, with a pause.
+    from pdrkit.steps import detect_steps_linear
+
+    w = simulate_walk(duration_s=90, rate_hz=rate, seed=seed, cadence_hz=1.6 + 0.2 * seed)
+    d = detect_steps_linear(w.t_s, _linear(w))
+    assert abs(d.count - w.step_t_s.size) <= 1
+
+
+def test_linear_acceleration_count_ignores_device_orientation():
+    from scipy.spatial.transform import Rotation
+
+    from pdrkit.steps import detect_steps_linear
+
+    w = simulate_walk(duration_s=60, rate_hz=50, seed=3)
+    lin = _linear(w)
+    counts = {detect_steps_linear(w.t_s, lin @ Rotation.random(random_state=k).as_matrix().T).count
+              for k in range(4)}
+    assert max(counts) - min(counts) <= 1 and abs(min(counts) - w.step_t_s.size) <= 1
+
+
+def test_linear_acceleration_still_phone_and_bad_input():
+    from pdrkit.steps import detect_steps_linear
+
+    t = np.arange(0, 60, 0.01)
+    lin = 0.03 * np.random.default_rng(5).standard_normal((t.size, 3))
+    assert detect_steps_linear(t, lin).count == 0
+    with pytest.raises(PdrkitError, match="lin_mps2"):
+        detect_steps_linear(t, lin[:, :2])
+    with pytest.raises(PdrkitError, match="axis_window_s"):
+        detect_steps_linear(t, lin, axis_window_s=0.0)
+
+
+def test_linear_only_recording_steps_match_gps_distance():
+    # sannatikk-walk holds linear acceleration and GPS only.  The GPS speed integrates to 379 m;
+    # a walking step is 0.55-0.9 m, so the count must lie within 379/0.9 .. 379/0.55 = 421 .. 689
+    # (counting each step twice would give ~1090, strides ~270).
+    rec = pdrkit.read(corpus_path("phyphox/sannatikk-walk"))
+    assert rec.accelerometer is None
+    res = pdrkit.run(rec)
+    assert 421 <= res.steps.count <= 689

@@ -16,7 +16,7 @@ import numpy as np
 from .errors import PdrkitError
 from .recording import Recording
 from .step_length import METHODS, StepLengthProfile, integrated_distance, step_lengths
-from .steps import StepDetection, StepSettings, detect_steps
+from .steps import StepDetection, StepSettings, detect_steps, detect_steps_linear
 
 __all__ = ["RunResult", "run", "write_outputs"]
 
@@ -105,17 +105,25 @@ def run(
     res = RunResult(recording=rec, profile=profile or StepLengthProfile())
     tick = time.perf_counter()
     acc = rec.accelerometer
-    if acc is None:
-        res.skipped.append("steps: the recording has no gravity-inclusive accelerometer stream")
+    lin = rec.get("linear_acceleration") if acc is None else None
+    if acc is None and lin is None:
+        res.skipped.append("steps: the recording has no accelerometer stream")
         res.skipped.append("distance: needs steps")
-    elif len(acc) < 16:
-        res.skipped.append(f"steps: only {len(acc)} accelerometer samples")
+    elif len(acc if acc is not None else lin) < 16:
+        res.skipped.append(f"steps: only {len(acc if acc is not None else lin)} accelerometer samples")
     else:
-        res.steps = detect_steps(acc.t_s, acc.values, settings=step_settings)
+        if acc is not None:
+            res.steps = detect_steps(acc.t_s, acc.values, settings=step_settings)
+        else:
+            res.steps = detect_steps_linear(lin.t_s, lin.values, settings=step_settings)
+            res.notes.append("steps: from linear acceleration (no gravity-inclusive accelerometer)")
         res.timings_s["steps"] = time.perf_counter() - tick
         tick = time.perf_counter()
         res.lengths_m = {m: step_lengths(res.steps, res.profile, method=m) for m in METHODS}
-        res.integrated_t_s, res.integrated_m = integrated_distance(acc.t_s, acc.values)
+        if acc is not None:
+            res.integrated_t_s, res.integrated_m = integrated_distance(acc.t_s, acc.values)
+        else:
+            res.skipped.append("integrated distance: needs gravity-inclusive acceleration")
         res.timings_s["distance"] = time.perf_counter() - tick
     tick = time.perf_counter()
     _heading_stage(res, heading_options or {})

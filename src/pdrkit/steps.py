@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import PdrkitError
 
-__all__ = ["StepSettings", "StepDetection", "detect_steps", "dominant_step_frequency"]
+__all__ = ["StepSettings", "StepDetection", "detect_steps", "detect_steps_linear", "dominant_step_frequency"]
 
 GRAVITY_MPS2 = 9.80665
 
@@ -141,13 +141,13 @@ class StepDetection:
         return self.count
 
 
-def _validate(t_s, acc_mps2):
+def _validate(t_s, acc_mps2, name: str = "acc_mps2"):
     t = np.asarray(t_s, dtype=float)
     a = np.asarray(acc_mps2, dtype=float)
     if t.ndim != 1:
         raise PdrkitError(f"'t_s' must be a 1-D array of times in seconds; got shape {t.shape}")
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] != t.shape[0]:
-        raise PdrkitError(f"'acc_mps2' must have shape (n, 3) with n = len(t_s) = {t.shape[0]}; got {a.shape}")
+        raise PdrkitError(f"'{name}' must have shape (n, 3) with n = len(t_s) = {t.shape[0]}; got {a.shape}")
     ok = np.isfinite(t) & np.all(np.isfinite(a), axis=1)
     t, a = t[ok], a[ok]
     if t.shape[0] < 4 or not np.all(np.diff(t) >= 0):
@@ -165,13 +165,7 @@ def resample_magnitude(t_s, acc_mps2, *, max_rate_hz: float = 100.0):
     rate_hz : float
     """
     t, a = _validate(t_s, acc_mps2)
-    dt = np.diff(t)
-    dt = dt[dt > 0]
-    if dt.size == 0:
-        raise PdrkitError("'t_s' spans no time")
-    rate = min(1.0 / float(np.median(dt)), max_rate_hz)
-    n = int(np.floor((t[-1] - t[0]) * rate)) + 1
-    grid = t[0] + np.arange(n) / rate
+    grid, rate = _uniform_grid(t, max_rate_hz)
     mag = np.sqrt(np.einsum("ij,ij->i", a, a))
     return grid, np.interp(grid, t, mag), rate
 
@@ -272,11 +266,91 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     >>> pdrkit.detect_steps(rec.accelerometer.t_s, rec.accelerometer.values).count  # doctest: +SKIP
     12
     """
+    s = settings or StepSettings()
+    t, a = _validate(t_s, acc_mps2)
+    grid, rate = _uniform_grid(t, s.max_rate_hz)
+    mag = np.interp(grid, t, np.sqrt(np.einsum("ij,ij->i", a, a)))
+    raw = mag - np.median(mag)
+    return _detect(grid, raw, rate, s, lambda: _steady_attitude(grid, t, a, rate, s.max_tilt_rate_degps))
+
+
+def detect_steps_linear(t_s, lin_mps2, *, settings: StepSettings | None = None,
+                        axis_window_s: float = 4.0) -> StepDetection:
+    """Detect steps in linear acceleration (gravity removed), for recordings that hold no
+    gravity-inclusive accelerometer (phyphox "Linear Acceleration", "Acceleration without g").
+
+    Without gravity the vertical is unknown, and the magnitude of a zero-mean oscillation peaks
+    twice per cycle; instead the signal is the acceleration along the gait's principal axis (the
+    direction of largest variance of the jerk over ``axis_window_s``, followed as the phone turns),
+    signed so
+    that its sharp peaks (heel strikes) are positive, then counted by the same rules as
+    :func:`detect_steps`.  The tilt test of :func:`detect_steps` needs gravity and is not applied.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Sample times, s.
+    lin_mps2 : array_like, shape (n, 3)
+        Linear acceleration (specific force minus gravity), m/s^2, device axes.
+    settings : StepSettings, optional
+    axis_window_s : float
+        Window over which the principal axis is estimated, s.
+
+    Returns
+    -------
+    StepDetection
+        ``raw_mps2`` is the acceleration along the principal axis.
+    """
+    if not (np.isfinite(axis_window_s) and axis_window_s > 0):
+        raise PdrkitError(f"'axis_window_s' must be a positive number of seconds; got {axis_window_s!r}")
+    s = settings or StepSettings()
+    t, a = _validate(t_s, lin_mps2, name="lin_mps2")
+    grid, rate = _uniform_grid(t, s.max_rate_hz)
+    g = np.column_stack([np.interp(grid, t, a[:, i]) for i in range(3)])
+    # The axis of the jerk, not of the acceleration: differencing weights each frequency by f, so the
+    # step-frequency bounce wins over a pocketed thigh's stride-frequency swing.
+    u = _principal_axis(np.gradient(g, axis=0), max(int(axis_window_s * rate), 3), max(int(0.25 * rate), 1))
+    x = np.einsum("ij,ij->i", g, u)
+    x = x - np.median(x)
+    if np.mean(x ** 3) < 0:
+        x = -x
+    return _detect(grid, x, rate, s, None)
+
+
+def _principal_axis(g, w: int, hop: int):
+    """Unit direction of largest variance of ``g`` (n, 3) over a moving window of ``w`` samples,
+    evaluated every ``hop`` samples, kept sign-continuous, interpolated to every sample."""
+    n = g.shape[0]
+    at = np.r_[np.arange(0, n, hop), n - 1] if (n - 1) % hop else np.arange(0, n, hop)
+    m = np.column_stack([_moving_mean(g[:, i], w)[at] for i in range(3)])
+    cov = np.empty((at.size, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            c = _moving_mean(g[:, i] * g[:, j], w)[at] - m[:, i] * m[:, j]
+            cov[:, i, j] = cov[:, j, i] = c
+    v = np.linalg.eigh(cov)[1][:, :, -1]
+    flips = np.sign(np.einsum("ij,ij->i", v[1:], v[:-1]))
+    flips[flips == 0] = 1
+    v[1:] *= np.cumprod(flips)[:, None]
+    u = np.column_stack([np.interp(np.arange(n), at, v[:, i]) for i in range(3)])
+    return u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+
+
+def _uniform_grid(t, max_rate_hz: float):
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    if dt.size == 0:
+        raise PdrkitError("'t_s' spans no time")
+    rate = min(1.0 / float(np.median(dt)), max_rate_hz)
+    n = int(np.floor((t[-1] - t[0]) * rate)) + 1
+    return t[0] + np.arange(n) / rate, rate
+
+
+def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
+    """Steps in ``raw`` (gait signal on the uniform ``grid``, m/s^2); ``steady_fn()`` gives the
+    steady-attitude mask, or None to skip that test."""
     from scipy import signal
 
-    s = settings or StepSettings()
-    grid, mag, rate = resample_magnitude(t_s, acc_mps2, max_rate_hz=s.max_rate_hz)
-    raw = mag - np.median(mag)
     active = _moving_std(raw, s.activity_window_s * rate) > s.activity_threshold_mps2
     empty = np.array([], dtype=float)
     none_idx = np.array([], dtype=int)
@@ -287,8 +361,8 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
 
     if active.sum() < 2 * rate:
         return nothing()
-    steady = _steady_attitude(grid, t_s, acc_mps2, rate, s.max_tilt_rate_degps)
-    active &= steady
+    if steady_fn is not None:
+        active &= steady_fn()
     if active.sum() < 2 * rate:
         return nothing()
     envelope = np.maximum(_moving_std(raw, 2.0 * rate), s.activity_threshold_mps2)
@@ -394,13 +468,12 @@ def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: floa
     return np.concatenate(kept) if kept else peaks[:0]
 
 
-def _steady_attitude(grid, t_s, acc_mps2, rate, max_rate_degps):
+def _steady_attitude(grid, t, a, rate, max_rate_degps):
     """True where the phone's tilt (direction of the low-passed specific force) turns slower than
     ``max_rate_degps`` on average over 2 s.  Walking with a phone in hand, pocket or bag keeps its
     mean attitude; waving it about (a magnetometer calibration figure-eight) does not."""
     from scipy import signal
 
-    t, a = _validate(t_s, acc_mps2)
     g = np.column_stack([np.interp(grid, t, a[:, i]) for i in range(3)])
     wn = min(0.5 / (0.5 * rate), 0.99)
     sos = signal.butter(2, wn, output="sos")
