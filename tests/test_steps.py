@@ -222,3 +222,23 @@ def test_linear_only_recording_steps_match_gps_distance():
     assert rec.accelerometer is None
     res = pdrkit.run(rec)
     assert 421 <= res.steps.count <= 689
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gentle_first_step_counts_but_an_early_jolt_does_not(seed):
+    # A weak bump one step period (or 1.2) before the walk's first step is the gentle first step
+    # from rest and is counted; the same bump 0.7 periods before it (faster than the gait: the
+    # phone jolting as the walker sets off) is not.
+    w = simulate_walk(duration_s=40, still_s=6, rate_hz=100, seed=seed, pause_s=0)
+    period = 1 / w.settings.cadence_hz
+    up = w.acc_mps2[:300].mean(axis=0)
+    up /= np.linalg.norm(up)
+    base = detect_steps(w.t_s, w.acc_mps2).count
+
+    def with_bump(lead):
+        x = (w.t_s - (w.step_t_s[0] - lead * period)) / (0.25 * period)
+        return detect_steps(w.t_s, w.acc_mps2 + (2.0 * np.exp(-0.5 * x**2))[:, None] * up).count
+
+    assert with_bump(0.7) == base
+    assert with_bump(1.0) == base + 1
+    assert with_bump(1.2) == base + 1

@@ -55,11 +55,12 @@ class StepSettings:
         each side (so a gentle stretch of a walk is judged against itself).
     edge_prominence : float
         A bout's first/last step may be this weak relative to its neighbours (see ``_extend_bouts``).
+    edge_gap_range : tuple of float
+        ... and must lie this many step periods from the bout (a step from rest, or coming to a
+        stop, is no quicker than the gait: a peak closer than 0.85 periods is a jolt of the phone).
     max_tilt_rate_degps : float
         Steps count only where the phone's tilt changes slower than this on average over 2 s, deg/s
         (walking keeps the phone's mean attitude; waving it to calibrate the magnetometer does not).
-    edge_gap_range : tuple of float
-        ... and must lie this many step periods from the bout.
     weak_bout_fraction, weak_bout_max_cv : float
         A bout whose typical prominence is under ``weak_bout_fraction`` of the recording's strongest
         bout must be steadier than the general rule: step-interval coefficient of variation at most
@@ -84,7 +85,7 @@ class StepSettings:
     reference_neighbours: int = 8
     edge_prominence: float = 0.2
     max_tilt_rate_degps: float = 35.0
-    edge_gap_range: tuple = (0.6, 1.6)
+    edge_gap_range: tuple = (0.85, 1.6)
     weak_bout_fraction: float = 0.3
     weak_bout_max_cv: float = 0.2
     max_rate_hz: float = 100.0
