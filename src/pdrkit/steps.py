@@ -5,7 +5,12 @@ onto a uniform grid (by time, never by assumed rate), band-passed around the dom
 frequency, and each step is a peak of the filtered signal (the toe strike, push-off) preceded by a
 trough (the heel strike).  Peaks must be prominent relative to the walking amplitude, spaced by a
 plausible step period, and part of a sequence of rhythmic steps, so a still phone or a single jolt
-gives no steps.
+gives no steps.  Steps count only while the phone's tilt is steady; a bout that is both much weaker
+than the recording's walking and irregular (handling the phone or a bag before and after a walk) is
+dropped; each bout may gain one gentler first and last step, no quicker than the gait.
+
+:func:`detect_steps_linear` applies the same rules to linear acceleration (no gravity), along the
+gait's principal axis.
 """
 
 from __future__ import annotations
@@ -174,9 +179,10 @@ def resample_magnitude(t_s, acc_mps2, *, max_rate_hz: float = 100.0):
 def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepSettings()) -> float:
     """Dominant step frequency of a gait signal, Hz, or nan when none stands out.
 
-    Uses Welch's spectrum of the signal over its active part.  When the strongest peak sits at half
-    of another strong peak (the stride frequency seen with a swinging phone), the step frequency is
-    the higher one.
+    The strongest peak of Welch's spectrum within ``[min_step_hz, max_step_hz]`` (and under 0.45
+    of the rate), refined by a parabola through the log-power of its neighbouring bins.  The caller
+    passes the envelope-normalised magnitude over its active part, so a loud stretch of handling
+    does not outweigh a long gentle walk.
     """
     x = np.asarray(x, float)
     if x.size < int(2 * rate_hz):
