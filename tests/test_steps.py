@@ -279,3 +279,18 @@ def test_sensor_logger_and_phyphox_walks_within_5_percent(rel):
     # like a miscount).
     n_true = truth(rel)["steps"]
     assert abs(count(rel) - n_true) <= 0.05 * n_true
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("where", ["start", "end"])
+def test_walking_on_while_the_phone_is_turned_counts(seed, where):
+    # The phone turned 150 degrees over 3 s (50 deg/s, over the tilt test's 35) in the first or
+    # last 3 s of a walk: the rhythm goes on, so the steps there count (without the continuation
+    # through the tilt, 5 were lost).  At most one step off the untilted count.
+    from scipy.spatial.transform import Rotation
+
+    w = simulate_walk(duration_s=40, still_s=5, rate_hz=100, seed=seed, pause_s=0)
+    t0 = 5.0 if where == "start" else w.t_s[-1] - 3.5
+    angle = np.deg2rad(150) * np.clip((w.t_s - t0) / 3.0, 0, 1)
+    acc = Rotation.from_rotvec(angle[:, None] * np.array([1.0, 0.0, 0.0])).apply(w.acc_mps2)
+    assert abs(detect_steps(w.t_s, acc).count - detect_steps(w.t_s, w.acc_mps2).count) <= 1

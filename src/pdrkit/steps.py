@@ -66,6 +66,10 @@ class StepSettings:
     max_tilt_rate_degps : float
         Steps count only where the phone's tilt changes slower than this on average over 2 s, deg/s
         (walking keeps the phone's mean attitude; waving it to calibrate the magnetometer does not).
+    tilt_rhythm_tolerance, tilt_min_run : float, int
+        Where the tilt test fails next to a bout, strong peaks still count while they keep the
+        bout's rhythm (each within this fraction of its median step interval of the last), if at
+        least ``tilt_min_run`` of them follow on: walking on while putting the phone away.
     weak_bout_fraction, weak_bout_max_cv : float
         A bout whose typical prominence is under ``weak_bout_fraction`` of the recording's strongest
         bout must be steadier than the general rule: step-interval coefficient of variation at most
@@ -91,6 +95,8 @@ class StepSettings:
     edge_prominence: float = 0.2
     max_tilt_rate_degps: float = 35.0
     edge_gap_range: tuple = (0.85, 1.6)
+    tilt_rhythm_tolerance: float = 0.25
+    tilt_min_run: int = 2
     weak_bout_fraction: float = 0.3
     weak_bout_max_cv: float = 0.2
     max_rate_hz: float = 100.0
@@ -368,6 +374,7 @@ def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
 
     if active.sum() < 2 * rate:
         return nothing()
+    moving = active.copy()
     if steady_fn is not None:
         active &= steady_fn()
     if active.sum() < 2 * rate:
@@ -389,6 +396,14 @@ def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
     cand, props = signal.find_peaks(filt, distance=min_dist, prominence=s.min_prominence_mps2)
     prom = props["prominences"]
     keep = active[cand]
+    tilting = moving[cand] & ~keep
+    if np.any(tilting):
+        ref_all = _local_reference(prom[moving[cand]], s.reference_neighbours)
+        strong_all = np.zeros(cand.size, bool)
+        strong_all[moving[cand]] = prom[moving[cand]] >= s.relative_prominence * ref_all
+        tilting_strong = cand[tilting & strong_all]
+    else:
+        tilting_strong = cand[:0]
     cand, prom = cand[keep], prom[keep]
     if cand.size == 0:
         return nothing(f0, filt)
@@ -400,6 +415,7 @@ def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
     peaks = _drop_weak_irregular_bouts(peaks, cand, prom, period * s.max_gap_factor,
                                        s.weak_bout_fraction, s.weak_bout_max_cv)
     peaks = _extend_bouts(peaks, cand, prom, period, s)
+    peaks = _extend_through_tilt(peaks, tilting_strong, period, s)
 
     # Heel strike: the lowest point between the previous toe strike (or half a period back) and this one.
     starts = np.empty_like(peaks)
@@ -513,6 +529,39 @@ def _drop_weak_irregular_bouts(peaks, cand, prom, max_gap, fraction, max_cv):
             continue
         kept.append(b)
     return np.concatenate(kept) if kept else peaks[:0]
+
+
+def _extend_through_tilt(peaks, tilting, period, s: "StepSettings") -> np.ndarray:
+    """Continue each bout into a stretch where the phone's tilt was changing (put into a pocket while
+    setting off, taken out while stopping) while the bout's rhythm goes on.
+
+    ``tilting`` are the strong candidates where the tilt test failed.  Walking outward from each
+    end of a bout, consecutive candidates count while each lies within ``tilt_rhythm_tolerance`` of
+    the bout's median step interval from the last, and only when at least ``tilt_min_run`` follow
+    on (one alone may be a jolt).
+    """
+    if tilting.size == 0 or peaks.size == 0:
+        return peaks
+    bouts = _bouts(peaks, period * s.max_gap_factor)
+    added = []
+    for k, r in enumerate(bouts):
+        step = float(np.median(np.diff(r))) if r.size >= 3 else period
+        lo, hi = (1 - s.tilt_rhythm_tolerance) * step, (1 + s.tilt_rhythm_tolerance) * step
+        before = bouts[k - 1][-1] if k > 0 else -1
+        after = bouts[k + 1][0] if k + 1 < len(bouts) else np.iinfo(np.int64).max
+        for pool, edge in ((tilting[(tilting > before) & (tilting < r[0])][::-1], r[0]),
+                           (tilting[(tilting > r[-1]) & (tilting < after)], r[-1])):
+            run = []
+            for c in pool:
+                if not lo <= abs(int(c) - int(edge)) <= hi:
+                    break
+                run.append(c)
+                edge = c
+            if len(run) >= s.tilt_min_run:
+                added.extend(run)
+    if not added:
+        return peaks
+    return np.unique(np.r_[peaks, np.asarray(added, dtype=peaks.dtype)])
 
 
 def _extend_bouts(peaks, cand, prom, period, s: "StepSettings") -> np.ndarray:
