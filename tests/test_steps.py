@@ -294,3 +294,18 @@ def test_walking_on_while_the_phone_is_turned_counts(seed, where):
     angle = np.deg2rad(150) * np.clip((w.t_s - t0) / 3.0, 0, 1)
     acc = Rotation.from_rotvec(angle[:, None] * np.array([1.0, 0.0, 0.0])).apply(w.acc_mps2)
     assert abs(detect_steps(w.t_s, acc).count - detect_steps(w.t_s, w.acc_mps2).count) <= 1
+
+
+def test_rhythm_test_tolerates_a_few_doubled_intervals_but_not_handling():
+    from pdrkit.steps import _rhythmic
+
+    # Every third interval doubled (a weak step missed): coefficient of variation 0.354, over the
+    # 0.35 bound, but the typical interval is steady (robust CV 0): the bout is walking.
+    walk = np.cumsum(np.tile([50, 50, 100], 8))
+    assert np.std(np.diff(walk)) / np.mean(np.diff(walk)) > 0.35
+    np.testing.assert_array_equal(_rhythmic(walk, 260, 5, 0.35, 0.15), walk)
+    assert _rhythmic(walk, 260, 5, 0.35, -1.0).size == 0  # the plain rule alone rejects it
+    # Handling: intervals uniform over 0.5-2 times the typical one (CV ~0.36, robust CV ~0.5).
+    rng = np.random.default_rng(0)
+    jolts = np.cumsum(rng.uniform(25, 100, 40)).astype(int)
+    assert _rhythmic(jolts, 260, 5, 0.35, 0.15).size == 0

@@ -54,7 +54,10 @@ class StepSettings:
         Fewest consecutive steps that count as walking.
     max_interval_cv : float
         A bout's step intervals must have a coefficient of variation at most this (walking is
-        rhythmic; handling a phone is not).
+        rhythmic; handling a phone is not) ...
+    max_interval_robust_cv : float
+        ... or a robust one (1.4826 MAD / median) at most this: a walk where a few intervals are
+        doubled (a weak step missed, a brief hesitation) is still rhythmic.
     reference_neighbours : int
         A candidate's prominence is compared with the 80th percentile over this many candidates on
         each side (so a gentle stretch of a walk is judged against itself).
@@ -91,6 +94,7 @@ class StepSettings:
     max_gap_factor: float = 2.5
     min_sequence: int = 5
     max_interval_cv: float = 0.35
+    max_interval_robust_cv: float = 0.15
     reference_neighbours: int = 8
     edge_prominence: float = 0.2
     max_tilt_rate_degps: float = 35.0
@@ -409,7 +413,8 @@ def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
         return nothing(f0, filt)
     strong = prom >= s.relative_prominence * _local_reference(prom, s.reference_neighbours)
     period = rate / f0
-    peaks = _rhythmic(cand[strong], period * s.max_gap_factor, s.min_sequence, s.max_interval_cv)
+    peaks = _rhythmic(cand[strong], period * s.max_gap_factor, s.min_sequence, s.max_interval_cv,
+                      s.max_interval_robust_cv)
     if peaks.size == 0:
         return nothing(f0, filt)
     peaks = _drop_weak_irregular_bouts(peaks, cand, prom, period * s.max_gap_factor,
@@ -475,9 +480,11 @@ def _bouts(peaks: np.ndarray, max_gap: float) -> list[np.ndarray]:
     return np.split(peaks, np.flatnonzero(np.diff(peaks) > max_gap) + 1)
 
 
-def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: float) -> np.ndarray:
+def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: float,
+              max_robust_cv: float = 0.0) -> np.ndarray:
     """Keep peaks in bouts of at least ``min_sequence`` steps, gaps under ``max_gap`` samples, and
-    step intervals regular enough (coefficient of variation at most ``max_cv``)."""
+    step intervals regular enough: coefficient of variation at most ``max_cv``, or robust
+    coefficient of variation (1.4826 MAD / median) at most ``max_robust_cv``."""
     if peaks.size == 0:
         return peaks
     kept = []
@@ -486,7 +493,9 @@ def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: floa
             continue
         d = np.diff(r)
         if d.size >= 2 and np.std(d) > max_cv * np.mean(d):
-            continue
+            med = np.median(d)
+            if 1.4826 * np.median(np.abs(d - med)) > max_robust_cv * med:
+                continue
         kept.append(r)
     return np.concatenate(kept) if kept else peaks[:0]
 
