@@ -74,8 +74,8 @@ class StepSettings:
         bout's rhythm (each within this fraction of its median step interval of the last), if at
         least ``tilt_min_run`` of them follow on: walking on while putting the phone away.
     weak_bout_fraction, weak_bout_max_cv : float
-        A bout whose typical prominence is under ``weak_bout_fraction`` of the recording's strongest
-        bout must be steadier than the general rule: step-interval coefficient of variation at most
+        A bout whose typical prominence is under ``weak_bout_fraction`` of the recording's typical
+        step must be steadier than the general rule: step-interval coefficient of variation at most
         ``weak_bout_max_cv`` (handling a phone or a bag before and after a walk is weak and
         irregular, ~0.3; gentle walks in hand and pocket stay under 0.2).
     max_rate_hz : float
@@ -519,8 +519,9 @@ def _steady_attitude(grid, t, a, rate, max_rate_degps):
 
 
 def _drop_weak_irregular_bouts(peaks, cand, prom, max_gap, fraction, max_cv):
-    """Drop bouts that are both weak (typical prominence under ``fraction`` of the strongest bout's)
-    and irregular (step-interval coefficient of variation over ``max_cv``): handling the phone, or
+    """Drop bouts that are both weak (typical prominence under ``fraction`` of the recording's
+    typical step, the median over all bouts' steps, so a short strong bout, a magnetometer
+    calibration say, does not set the scale) and irregular (step-interval coefficient of variation over ``max_cv``): handling the phone, or
     lifting a bag, before and after a walk.  A weak but steady bout (a gentle walk next to a brisk
     one) is kept."""
     if peaks.size == 0:
@@ -529,7 +530,7 @@ def _drop_weak_irregular_bouts(peaks, cand, prom, max_gap, fraction, max_cv):
     if len(bouts) < 2:
         return peaks
     level = np.array([np.median(prom[np.searchsorted(cand, b)]) for b in bouts])
-    top = level.max()
+    top = np.median(prom[np.searchsorted(cand, peaks)])
     kept = []
     for b, lv in zip(bouts, level):
         d = np.diff(b)
