@@ -299,9 +299,18 @@ def detect_steps_linear(t_s, lin_mps2, *, settings: StepSettings | None = None,
     Without gravity the vertical is unknown, and the magnitude of a zero-mean oscillation peaks
     twice per cycle; instead the signal is the acceleration along the gait's principal axis (the
     direction of largest variance of the jerk over ``axis_window_s``, followed as the phone turns),
-    signed so
-    that its sharp peaks (heel strikes) are positive, then counted by the same rules as
-    :func:`detect_steps`.  The tilt test of :func:`detect_steps` needs gravity and is not applied.
+    signed so that its sharp peaks (heel strikes) are positive, then counted by the same rules as
+    :func:`detect_steps`.  The tilt test of :func:`detect_steps` needs gravity and is not applied,
+    so handling the phone next to a walk is more easily counted (Sensor Logger's own linear
+    acceleration of a pocket walk: 35 steps of 27, against 28 from the accelerometer).
+
+    Examples
+    --------
+    >>> import pdrkit
+    >>> rec = pdrkit.read("phyphox/sannatikk-walk")  # doctest: +SKIP
+    >>> lin = rec.get("linear_acceleration")  # doctest: +SKIP
+    >>> pdrkit.steps.detect_steps_linear(lin.t_s, lin.values).count  # doctest: +SKIP
+    544
 
     Parameters
     ----------
