@@ -322,3 +322,13 @@ def test_rhythm_test_tolerates_a_few_doubled_intervals_but_not_handling():
     rng = np.random.default_rng(0)
     jolts = np.cumsum(rng.uniform(25, 100, 40)).astype(int)
     assert _rhythmic(jolts, 260, 5, 0.35, 0.15).size == 0
+
+
+@pytest.mark.parametrize("rel", OXFORD_FOOT_SWITCH[:3])
+def test_oxford_walks_decimated_to_25_hz(rel):
+    # The phone's 100 Hz kept one sample in four (no anti-alias filter, as a cheap phone's 25 Hz
+    # stream): the count stays within 1 % of the foot switch (measured: 327, 325, 361).
+    acc = pdrkit.read(corpus_path(rel)).accelerometer
+    step = int(round(acc.rate_hz / 25.0))
+    n_true = truth(rel)["steps"]
+    assert abs(detect_steps(acc.t_s[::step], acc.values[::step]).count - n_true) <= 0.01 * n_true
