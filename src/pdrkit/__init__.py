@@ -23,6 +23,7 @@ _LAZY = {
     "read": "io",
     "detect_steps": "steps",
     "StepDetection": "steps",
+    "detect_steps_linear": "steps",
     "step_lengths": "step_length",
     "StepLengthProfile": "step_length",
     "integrated_distance": "step_length",
