@@ -23,9 +23,9 @@ def _python_rows(x, d, eol):
     return "".join(",".join("" if v != v else f % v for v in row) + eol for row in x.tolist()).encode()
 
 
-def _awkward_table(rng, m=300, c=6):
-    """Floats over 19 decades with NaN, +-0, +-inf, huge values and exact decimal ties."""
-    x = rng.normal(size=(m, c)) * 10.0 ** rng.integers(-8, 11, size=(m, c))
+def _awkward_table(rng, m=300, c=6, top=11):
+    """Floats from 1e-8 to 10^top with NaN, +-0, +-inf and exact decimal ties."""
+    x = rng.normal(size=(m, c)) * 10.0 ** rng.integers(-8, top, size=(m, c))
     for val, p in ((np.nan, 0.1), (0.0, 0.02), (-0.0, 0.02), (np.inf, 0.01), (-np.inf, 0.01)):
         x[rng.random((m, c)) < p] = val
     k = rng.random((m, c)) < 0.03
@@ -37,12 +37,13 @@ def _awkward_table(rng, m=300, c=6):
 
 @pytest.mark.parametrize("decimals", range(10))
 @pytest.mark.parametrize("eol", ["\n", "\r\n"])
-def test_format_rows_equals_python_formatting(decimals, eol):
+@pytest.mark.parametrize("top", [3, 11])  # integer parts under 10^7 (16-byte slots) or up to 10^11
+def test_format_rows_equals_python_formatting(decimals, eol, top):
     rng = np.random.default_rng(decimals)
     for _ in range(5):
-        x = _awkward_table(rng)
+        x = _awkward_table(rng, top=top)
         k = rng.random(x.shape) < 0.02
-        x[k] = (rng.integers(0, 10**9, size=k.sum()) + 0.5) / 10**decimals  # halves at this precision
+        x[k] = (rng.integers(0, 10**6, size=k.sum()) + 0.5) / 10**decimals  # halves at this precision
         assert format_rows(x, decimals, eol=eol) == _python_rows(x, decimals, eol)
 
 

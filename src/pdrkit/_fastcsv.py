@@ -1,11 +1,13 @@
 """Fast CSV text for float tables: ``'%.<d>f'`` cells, empty cells for NaN, formatted by numpy.
 
 The bytes are exactly those of ``pandas.DataFrame.to_csv(float_format='%.6f', index=False)`` on an
-all-float frame (and of Python's ``'%.6f' % value`` cell by cell), at about ten times the speed:
-each cell is rounded as an integer number of 10^-d units and its digits come from a lookup table.
-A cell whose exact decimal rounding cannot be decided from the float product (within rounding error
-of a half unit, about one cell in ten million), or that is infinite or of magnitude 1e9 or more,
-puts its row through Python's formatting instead.
+all-float frame (and of Python's ``'%.6f' % value`` cell by cell), about twenty times faster: each
+cell is rounded to an integer number of 10^-d units, its digits come from a lookup table of
+three-digit groups, and the cells are packed into fixed-width slots whose unused bytes are dropped
+in one pass.  A cell whose exact decimal rounding cannot be decided from the float product (it lies
+within rounding error of a half unit: about one cell in ten million), that is infinite, or whose
+magnitude is 1e9 or more (or whose scaled value exceeds 2^51), puts its row through Python's
+formatting instead.
 """
 
 from __future__ import annotations
@@ -18,6 +20,9 @@ import numpy as np
 __all__ = ["format_rows", "write_csv", "frame_to_csv"]
 
 _LUT3 = np.frombuffer("".join(f"{i:03d}" for i in range(1000)).encode(), dtype=np.uint8).reshape(1000, 3)
+_LUT3_U64 = (_LUT3[:, 0].astype(np.uint64) | (_LUT3[:, 1].astype(np.uint64) << np.uint64(8))
+             | (_LUT3[:, 2].astype(np.uint64) << np.uint64(16)))
+_POS16 = np.arange(16, dtype=np.int8)
 _MAX_ABS = 1e9
 #: Relative bound on the rounding error of ``|x| * 10**d`` (2^-52, with a margin over the 2^-53 needed).
 _REL_ERR = 2.3e-16
@@ -25,6 +30,13 @@ _REL_ERR = 2.3e-16
 
 def _python_row(row: np.ndarray, fmt: str, eol: str) -> bytes:
     return (",".join("" if v != v else fmt % v for v in row.tolist()) + eol).encode()
+
+
+def _divmod1000(v):
+    """``(v // 1000, v % 1000)`` for non-negative integer-valued floats below 2^52 (exact: the true
+    quotient is an integer or at least 0.001 away from one, far above its rounding error)."""
+    q = np.floor(v / 1000.0)
+    return q, v - q * 1000.0
 
 
 def format_rows(x, decimals: int = 6, *, eol: str = os.linesep) -> bytes:
@@ -64,22 +76,94 @@ def format_rows(x, decimals: int = 6, *, eol: str = os.linesep) -> bytes:
     y = a * unit
     with np.errstate(invalid="ignore"):
         frac = y - np.floor(y)
-        fast = (a < _MAX_ABS) & (np.abs(frac - 0.5) > _REL_ERR * y)
-    slow_rows = np.flatnonzero(np.any(~fast & ~nan, axis=1))
-    r = np.rint(np.where(fast, y, 0.0)).astype(np.int64)
-    ipart = r // (10**d)
-    fpart = r - ipart * (10**d)
-    imax = int(ipart.max())
-    groups = 1 + int(imax >= 10**3) + int(imax >= 10**6) + int(imax >= 10**9)
-    ndig = np.ones((m, c), np.int8)
-    p = 10
+        fast = (a < _MAX_ABS) & (y < 2.0**51) & (np.abs(frac - 0.5) > _REL_ERR * y)
+    slow = ~(fast | nan)
+    slow_rows = np.flatnonzero(slow.any(axis=1)) if slow.any() else np.empty(0, np.intp)
+    r = np.rint(np.where(fast, y, 0.0))  # integer-valued, < 2^51: float arithmetic below is exact
+    ipart = np.floor(r / unit)
+    fpart = r - ipart * unit
+    imax = float(ipart.max())
+    neg = np.signbit(x) & fast
+    if d <= 6 and imax < 1e7 and eolb.size == 1:
+        buf, mask = _slots16(ipart, fpart, fast, neg, d, int(eolb[0]))
+    else:
+        buf, mask = _slots_general(ipart, fpart, fast, neg, d, eolb, imax)
+    if slow_rows.size == 0:
+        return buf[mask].tobytes()
+    parts, r0 = [], 0
+    for k in slow_rows.tolist():
+        parts.append(buf[r0:k][mask[r0:k]].tobytes())
+        parts.append(_python_row(x[k], fmt, eol))
+        r0 = k + 1
+    parts.append(buf[r0:][mask[r0:]].tobytes())
+    return b"".join(parts)
+
+
+def _ndigits(ipart, imax):
+    nd = np.ones(ipart.shape, np.int8)
+    p = 10.0
     while p <= imax:
-        ndig += ipart >= p
-        p *= 10
-    wi = 3 * groups + 1  # a sign position, then 3*groups digit positions, right-aligned
-    fg = -(-d // 3)  # 3-digit groups of the fraction
-    ws = max(1, eolb.size)
-    width = wi + (1 + d if d else 0) + ws
+        nd += ipart >= p
+        p *= 10.0
+    return nd
+
+
+_SIGN_SET = np.array([0] + [0x2D << (8 * (7 - k)) for k in range(1, 8)], dtype=np.uint64)
+_SIGN_CLEAR = np.array([~np.uint64(0)] + [~np.uint64(0xFF << (8 * (7 - k))) for k in range(1, 8)], dtype=np.uint64)
+_MASKS: dict = {}
+
+
+def _mask_table(d: int) -> np.ndarray:
+    """Row ``code`` = kept bytes of a 16-byte slot: code 0 an empty cell, code ``1 + s`` a number
+    starting at byte ``s``."""
+    t = _MASKS.get(d)
+    if t is None:
+        pos = np.arange(16)
+        end = 10 + d if d else 9
+        t = np.stack([(pos >= 8) & (pos < 9)] + [(pos >= s) & (pos < end) for s in range(9)])
+        _MASKS[d] = t
+    return t
+
+
+def _slots16(ipart, fpart, fast, neg, d, eol):
+    """Cells in 16-byte slots built as two little-endian 64-bit words (integer part < 10^7, at most
+    6 decimals, one-byte line end): bytes 0-7 the sign and digits right-aligned, bytes 8-15 the
+    point, the decimals and the separator.  Returns the (m, c, 16) bytes and the mask to keep."""
+    m, c = ipart.shape
+    u64 = np.uint64
+    q, g0 = _divmod1000(ipart)
+    g2, g1 = _divmod1000(q)
+    words = np.empty((m, c, 2), np.uint64)
+    w = _LUT3_U64[g0.astype(np.intp)] << u64(40)
+    w |= _LUT3_U64[g1.astype(np.intp)] << u64(16)
+    w |= (g2.astype(np.uint64) + u64(48)) << u64(8)
+    nd = _ndigits(ipart, 1e6).astype(np.intp)
+    # The sign's byte replaces the leading '0' just before the first digit (byte 7 - nd).
+    words[:, :, 0] = np.where(neg, (w & _SIGN_CLEAR[nd]) | _SIGN_SET[nd], w)
+    sep = np.full(c, ord(","), np.uint64)
+    sep[-1] = eol
+    if d:
+        hi, lo = _divmod1000(fpart * float(10 ** (6 - d)))
+        w = u64(0x2E) | (_LUT3_U64[hi.astype(np.intp)] << u64(8)) | (_LUT3_U64[lo.astype(np.intp)] << u64(32))
+        if d < 6:
+            w &= u64((1 << (8 * (1 + d))) - 1)
+        w |= sep << u64(8 * (1 + d))
+        words[:, :, 1] = np.where(fast, w, sep)
+    else:
+        words[:, :, 1] = sep
+    # Kept bytes: [8 - nd - neg, 10 + d) for a number (no point when d = 0), [8, 9) for an empty cell.
+    code = np.where(fast, 9 - nd - neg, 0)
+    mask = _mask_table(d)[code].reshape(m, c, 16)
+    return words.view(np.uint8).reshape(m, c, 16), mask
+
+
+def _slots_general(ipart, fpart, fast, neg, d, eolb, imax):
+    """Cells in byte slots: a sign position and the digits right-aligned, the point, ``d`` decimals,
+    the separator (or the line end).  Returns the (m, c, width) bytes and the mask to keep."""
+    m, c = ipart.shape
+    groups = 1 + int(imax >= 1e3) + int(imax >= 1e6) + int(imax >= 1e9)
+    wi = 3 * groups + 1
+    width = wi + (1 + d if d else 0) + max(1, eolb.size)
     buf = np.empty((m, c, width), np.uint8)
     mask = np.zeros((m, c, width), bool)
     if d:
@@ -87,20 +171,17 @@ def format_rows(x, decimals: int = 6, *, eol: str = os.linesep) -> bytes:
         # integer digits and the point overwrite below.
         fend = wi + 1 + d
         rest = fpart
-        for g in range(fg):
-            q = rest // 1000
+        for g in range(-(-d // 3)):
+            rest, grp = _divmod1000(rest)
             start = fend - 3 * (g + 1)
-            buf[:, :, start : start + 3] = _LUT3[rest - q * 1000]
-            rest = q
+            buf[:, :, start : start + 3] = _LUT3[grp.astype(np.intp)]
     rest = ipart
     for g in range(groups):
-        q = rest // 1000
+        rest, grp = _divmod1000(rest)
         start = wi - 3 * (g + 1)
-        buf[:, :, start : start + 3] = _LUT3[rest - q * 1000]
-        rest = q
-    sign_at = (wi - 1 - ndig).astype(np.intp)
-    mask[:, :, :wi] = np.arange(wi, dtype=np.int8) > sign_at[:, :, None].astype(np.int8)
-    neg = np.signbit(x) & fast
+        buf[:, :, start : start + 3] = _LUT3[grp.astype(np.intp)]
+    sign_at = (wi - 1 - _ndigits(ipart, imax)).astype(np.int8)
+    mask[:, :, :wi] = np.arange(wi, dtype=np.int8) > sign_at[:, :, None]
     ri, ci = np.nonzero(neg)
     buf[ri, ci, sign_at[neg]] = ord("-")
     mask[ri, ci, sign_at[neg]] = True
@@ -114,15 +195,7 @@ def format_rows(x, decimals: int = 6, *, eol: str = os.linesep) -> bytes:
     mask[:, :-1, num_end] = True
     buf[:, -1, num_end : num_end + eolb.size] = eolb
     mask[:, -1, num_end : num_end + eolb.size] = True
-    if slow_rows.size == 0:
-        return buf[mask].tobytes()
-    parts, r0 = [], 0
-    for k in slow_rows.tolist():
-        parts.append(buf[r0:k][mask[r0:k]].tobytes())
-        parts.append(_python_row(x[k], fmt, eol))
-        r0 = k + 1
-    parts.append(buf[r0:][mask[r0:]].tobytes())
-    return b"".join(parts)
+    return buf, mask
 
 
 def write_csv(path, names, n_rows: int, block, *, decimals: int = 6, eol: str = os.linesep,

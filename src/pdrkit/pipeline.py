@@ -209,7 +209,9 @@ def _write_steps_csv(res: RunResult, path: Path) -> Path:
         if res.heading is not None:
             h = res.heading.at(s.t_s)
             cols["heading_deg"] = np.mod(np.rad2deg(h), 360.0)
-    pd.DataFrame(cols).to_csv(path, index=False, float_format="%.4f")
+    from ._fastcsv import frame_to_csv  # byte-identical to DataFrame.to_csv, ~10x faster
+
+    frame_to_csv(pd.DataFrame(cols), path, float_format="%.4f")
     return path
 
 
