@@ -99,8 +99,8 @@ def machine() -> dict:
         pass
     try:
         with open("/proc/meminfo") as fh:
-            info["memory"] = fh.readline().split(":")[1].strip()
-    except OSError:
+            info["memory"] = f"{int(fh.readline().split()[1]) / 1024**2:.0f} GB"
+    except (OSError, ValueError, IndexError):
         pass
     code = ("import json, importlib.metadata as m\n"
             "out = {}\n"
@@ -221,26 +221,29 @@ def worker_stages(csv: str) -> dict:
 
 
 def _fusion_inputs(rec):
-    """Yaw rate (rad/s, clockwise positive) and tilt-compensated compass heading (rad) on the gyro's
-    time base, computed the plain way (gravity = 1 s moving mean of the accelerometer; hard iron =
-    mean of the magnetometer).  Only the speed of the fusion is measured with these."""
+    """The arguments the pipeline passes to ``fuse_heading`` (captured from ``estimate_heading``), and
+    the raw gyroscope, accelerometer and magnetometer samples on the gyroscope's times for the peers."""
     import numpy as np
 
+    import pdrkit.heading as heading
+
+    captured = {}
+    fuse = heading.fuse_heading
+
+    def spy(*args, **kwargs):
+        captured["args"], captured["kwargs"] = args, kwargs
+        return fuse(*args, **kwargs)
+
+    heading.fuse_heading = spy
+    try:
+        heading.estimate_heading(rec)
+    finally:
+        heading.fuse_heading = fuse
     g, a, m = rec.gyroscope, rec.accelerometer, rec.magnetometer
     t = g.t_s
     acc = np.column_stack([np.interp(t, a.t_s, a.values[:, i]) for i in range(3)])
     mag = np.column_stack([np.interp(t, m.t_s, m.values[:, i]) for i in range(3)])
-    w = max(int(round(1.0 * g.rate_hz)), 1)
-    k = np.ones(w) / w
-    up = np.column_stack([np.convolve(acc[:, i], k, mode="same") for i in range(3)])
-    up /= np.linalg.norm(up, axis=1, keepdims=True)
-    yaw_rate = -np.einsum("ij,ij->i", g.values, up)
-    b = mag - mag.mean(axis=0)
-    east = np.cross(b, up)
-    east /= np.linalg.norm(east, axis=1, keepdims=True)
-    north = np.cross(up, east)
-    compass = np.arctan2(east[:, 1], north[:, 1])  # heading of the device y axis (top edge)
-    return t, yaw_rate, compass, g.values, acc, mag
+    return captured, t, g.values, acc, mag
 
 
 def _timeit(f, repeat):
@@ -253,34 +256,44 @@ def _timeit(f, repeat):
 
 
 def worker_fusion(csv: str, repeat: str, ahrs_max_samples: str, loop_max_samples: str) -> dict:
-    """Heading fusion alone and the peers on the same samples."""
+    """Heading fusion alone (on the pipeline's own inputs) and the peers on the same samples."""
     import numpy as np
 
     from pdrkit.io import read
 
-    repeat, ahrs_max, loop_max = int(repeat), int(ahrs_max_samples), int(loop_max_samples)
+    repeat, ahrs_max, loop_max = max(int(repeat), 5), int(ahrs_max_samples), int(loop_max_samples)
     rec = read(csv)
-    t, u, y, gyr, acc, mag = _fusion_inputs(rec)
+    captured, t, gyr, acc, mag = _fusion_inputs(rec)
     n = t.size
     out = {"samples": n}
-    try:
-        from pdrkit.fusion import HeadingKalman, fuse_heading
-    except ImportError as e:
-        out["fusion"] = {"error": f"pdrkit.fusion not available ({e})"}
+    from pdrkit.fusion import HeadingKalman, fuse_heading
+
+    if "args" not in captured:
+        out["fusion"] = {"error": "the pipeline did not call fuse_heading on this recording"}
     else:
-        times, theta = _timeit(lambda: fuse_heading(t, u, y), repeat)
-        out["fusion"] = {"first_s": times[0], "median_s": statistics.median(times), "times_s": times,
-                         "msamples_per_s": n / statistics.median(times) / 1e6}
-        if n <= loop_max:
+        ft, fu, fy = captured["args"][:3]
+        kw = captured["kwargs"]
+        first, theta = _timeit(lambda: fuse_heading(ft, fu, fy, **kw), 1)
+        times, _ = _timeit(lambda: fuse_heading(ft, fu, fy, **kw), repeat)
+        all_valid = {k: v for k, v in kw.items() if k != "valid"}
+        times_all, _ = _timeit(lambda: fuse_heading(ft, fu, fy, **all_valid), repeat)
+        valid = kw.get("valid")
+        out["fusion"] = {"first_s": first[0], "median_s": statistics.median(times), "times_s": times,
+                         "msamples_per_s": ft.size / statistics.median(times) / 1e6,
+                         "accepted_fraction": None if valid is None else float(np.mean(valid)),
+                         "all_accepted_median_s": statistics.median(times_all),
+                         "all_accepted_msamples_per_s": ft.size / statistics.median(times_all) / 1e6}
+        if ft.size <= loop_max:
+            w = np.ones(ft.size) if valid is None else np.asarray(valid, dtype=float)
+
             def loop():
-                kf = HeadingKalman()
-                tl, ul, yl = t.tolist(), u.tolist(), y.tolist()
-                res = np.empty(n)
-                prev = tl[0]
-                for i in range(n):
-                    res[i] = kf.update(ul[i], tl[i] - prev if i else 0.0, yl[i])
-                    prev = tl[i]
+                kf = HeadingKalman(kw.get("settings"))
+                tl, ul, yl, wl = ft.tolist(), fu.tolist(), fy.tolist(), w.tolist()
+                res = np.empty(len(tl))
+                for i in range(len(tl)):
+                    res[i] = kf.update(ul[i], tl[i] - tl[i - 1] if i else 0.0, yl[i], wl[i])
                 return res
+
             lt, ref = _timeit(loop, 1)
             out["fusion"]["streaming_loop_s"] = lt[0]
             out["fusion"]["max_abs_diff_rad"] = float(np.max(np.abs(ref - theta)))
@@ -308,7 +321,7 @@ def worker_fusion(csv: str, repeat: str, ahrs_max_samples: str, loop_max_samples
                     q[i] = ahrs.quaternion.wxyz
             return q
 
-        times, _ = _timeit(imu_loop, 1 if n > 1_000_000 else repeat)
+        times, _ = _timeit(imu_loop, 1 if n > 1_000_000 else 3)
         out["imufusion"] = {"version": getattr(imufusion, "__version__", None), "median_s": statistics.median(times),
                             "times_s": times, "msamples_per_s": n / statistics.median(times) / 1e6}
     try:
@@ -339,7 +352,9 @@ def report(res: dict) -> str:
     lines.append(f"Machine: {m.get('Model name', '?')}, {m.get('cpus')} cores ({m.get('CPU(s)', '?')} CPUs, "
                  f"{m.get('Thread(s) per core', '?')} thread per core), {m.get('memory', '?')} RAM; "
                  f"{m.get('platform')}; Python {m.get('python')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}, "
-                 f"pandas {v.get('pandas')}, imufusion {v.get('imufusion')}, ahrs {v.get('ahrs')}.")
+                 f"pandas {v.get('pandas')}, imufusion {v.get('imufusion')}, ahrs {v.get('ahrs')}. Load average "
+                 f"(1 min) {res['loadavg_start'][0]:.2f} at the start, {res['loadavg_end'][0]:.2f} at the end (the machine "
+                 "is shared: other work inflates the times).")
     lines.append("")
     lines.append("### `pdrkit run REC --out DIR --no-figures` (subprocess, whole command)")
     lines.append("")
@@ -385,35 +400,44 @@ def report(res: dict) -> str:
     lines.append("")
     lines.append("### Heading fusion alone, and the peers on the same samples")
     lines.append("")
-    lines.append("| recording | samples | `fuse_heading` (s) | M samples/s | `HeadingKalman.update` loop (s) | "
-                 "imufusion loop (s) | imufusion M samples/s | ahrs Madgwick (s) | fusion / imufusion |")
-    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    lines.append("| recording | samples | `fuse_heading` (s) | M samples/s | all compass accepted: M samples/s | "
+                 "`HeadingKalman.update` loop (s) | imufusion loop (s) | imufusion M samples/s | ahrs Madgwick (s) | "
+                 "`fuse_heading` / imufusion |")
+    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for s in res["sizes"]:
         fu = s["fusion"]
         if "error" in fu:
             lines.append(f"| {s['label']} | error: {fu['error']} |")
             continue
         f, im, ah = fu.get("fusion", {}), fu.get("imufusion", {}), fu.get("ahrs", {})
-        fcell = _f(f.get("median_s"), 4) if "error" not in f else f["error"]
-        ratio = (im["median_s"] / f["median_s"]) if "median_s" in f and "median_s" in im else None
+        if "error" in f:
+            lines.append(f"| {s['label']} | {fu['samples']:,} | {f['error']} |")
+            continue
+        ratio = (im["median_s"] / f["median_s"]) if "median_s" in im else None
         if "error" in ah:
             acell = ah["error"]
         elif ah.get("extrapolated"):
-            acell = f"~{ah['estimated_s']:.0f} (extrapolated from {ah['samples_timed']:,} samples)"
+            acell = f"~{ah['estimated_s']:.0f} (extrapolated from {ah['samples_timed']:,} samples: {ah['seconds_timed']:.1f} s)"
         else:
             acell = _f(ah.get("seconds_timed"), 1)
-        lines.append(f"| {s['label']} | {fu['samples']:,} | {fcell} | {_f(f.get('msamples_per_s'), 1)} | "
-                     f"{_f(f.get('streaming_loop_s'), 2)} | {_f(im.get('median_s'), 2)} | {_f(im.get('msamples_per_s'), 2)} | "
-                     f"{acell} | {('%.0fx' % ratio) if ratio else '-'} |")
+        lines.append(f"| {s['label']} | {fu['samples']:,} | {_f(f.get('median_s'), 4)} | {_f(f.get('msamples_per_s'), 1)} | "
+                     f"{_f(f.get('all_accepted_msamples_per_s'), 1)} | {_f(f.get('streaming_loop_s'), 2)} | "
+                     f"{_f(im.get('median_s'), 2)} | {_f(im.get('msamples_per_s'), 2)} | {acell} | "
+                     f"{('%.0fx' % ratio) if ratio else '-'} |")
     lines.append("")
-    diffs = [s["fusion"].get("fusion", {}).get("max_abs_diff_rad") for s in res["sizes"] if "fusion" in s["fusion"]]
-    diffs = [d for d in diffs if d is not None]
+    fus = [s["fusion"].get("fusion", {}) for s in res["sizes"] if "fusion" in s["fusion"]]
+    diffs = [f.get("max_abs_diff_rad") for f in fus if f.get("max_abs_diff_rad") is not None]
+    acc = [f.get("accepted_fraction") for f in fus if f.get("accepted_fraction") is not None]
     if diffs:
-        lines.append(f"Batch vs streaming filter on the same inputs: max |difference| {max(diffs):.1e} rad.")
-    lines.append("`fuse_heading` time is the median of warm calls (first call included in the JSON); inputs (yaw rate "
-                 "about gravity, tilt-compensated compass) are computed once beforehand and not timed. imufusion: "
-                 "`Ahrs.update(gyr_dps, acc_g, mag)` + `get_quaternion()` per sample in a Python loop. ahrs: "
-                 "`Madgwick(gyr=, acc=, mag=, frequency=)` (its constructor loops over the samples in Python).")
+        lines.append(f"Batch `fuse_heading` vs the streaming `HeadingKalman.update` loop on the same inputs: max |difference| "
+                     f"{max(diffs):.1e} rad.")
+    lines.append("`fuse_heading` runs on the exact arguments the pipeline passes it (captured from `estimate_heading`: "
+                 "yaw rate, compass heading, compass weights"
+                 + (f", {100 * min(acc):.0f}-{100 * max(acc):.0f} % of compass samples accepted" if acc else "")
+                 + "); time = median of warm calls (the first call is in the JSON); \"all compass accepted\" drops "
+                 "the weights. imufusion: `Ahrs.update(gyr_dps, acc_g, mag)` + `get_quaternion()` per sample in a "
+                 "Python loop (median of 3; 1 run on 10 h). ahrs: `Madgwick(gyr=, acc=, mag=, frequency=)`, whose "
+                 "constructor loops over the samples in Python; timed once.")
     lines.append("")
     lines.append("### Start-up")
     lines.append("")
@@ -475,6 +499,7 @@ def main(argv=None) -> int:
     cmd = "python benchmarks/run.py " + " ".join(argv if argv is not None else sys.argv[1:])
     res = {"date": dt.datetime.now().astimezone().isoformat(timespec="seconds"), "command": cmd.strip(),
            "repeat": args.repeat, "repeat_long": args.repeat_long, "machine": machine(), "sizes": []}
+    res["loadavg_start"] = os.getloadavg()
     log("start-up ...")
     res["startup"] = bench_startup()
     ahrs_max = int(_duration(args.ahrs_max) * RATE_HZ)
@@ -494,6 +519,7 @@ def main(argv=None) -> int:
         entry["fusion"] = bench_worker("fusion", csv, [rep, ahrs_max, loop_max])
         entry["recording"]["path"] = str(csv)
         res["sizes"].append(entry)
+    res["loadavg_end"] = os.getloadavg()
     out = args.json or (args.cache / "results.json")
     out.write_text(json.dumps(res, indent=1, default=str))
     text = report(res)
