@@ -358,18 +358,19 @@ def report(res: dict) -> str:
     lines.append("")
     lines.append("### `pdrkit run REC --out DIR --no-figures` (subprocess, whole command)")
     lines.append("")
-    lines.append(f"Wall time is the median of {res['repeat']} runs (10 h: {res['repeat_long']}); peak memory is the "
-                 "process's maximum resident set (`ru_maxrss`). Targets for 1 h: <= 3 s and <= 600 MB "
-                 "(aim 1 s, 300 MB); 10 h about ten times that.")
+    lines.append(f"Wall time: median and fastest of {res['repeat']} runs (10 h: {res['repeat_long']}; the fastest is the "
+                 "least disturbed by other work on the machine); peak memory is the process's maximum resident set "
+                 "(`ru_maxrss`). Targets for 1 h: <= 3 s and <= 600 MB (aim 1 s, 300 MB); 10 h about ten times that.")
     lines.append("")
-    lines.append("| recording | samples/sensor | CSV | simulate (s) | run wall (s) | peak RSS (MB) | steps |")
-    lines.append("|---|---:|---:|---:|---:|---:|---:|")
+    lines.append("| recording | samples/sensor | CSV | simulate (s) | run wall, median (s) | fastest (s) | peak RSS (MB) | steps |")
+    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|")
     for s in res["sizes"]:
         c = s["cli"]
         gen = s["recording"].get("generated")
         lines.append(f"| {s['label']} | {int(s['duration_s'] * RATE_HZ):,} | {s['recording']['bytes'] / 1e6:.1f} MB | "
                      f"{_f(gen['wall_s']) if gen else 'cached'} | "
-                     f"{_f(c.get('wall_s')) if 'error' not in c else 'error: ' + c['error']} | {_f(c.get('rss_mb'), 0)} | "
+                     f"{_f(c.get('wall_s')) if 'error' not in c else 'error: ' + c['error']} | "
+                     f"{_f(min(c['walls_s'])) if 'walls_s' in c else '-'} | {_f(c.get('rss_mb'), 0)} | "
                      f"{c.get('steps', '-')} |")
     lines.append("")
     lines.append("### Stages (fresh worker process, in-process timers)")
