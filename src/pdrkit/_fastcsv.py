@@ -1,7 +1,7 @@
 """Fast CSV text for float tables: ``'%.<d>f'`` cells, empty cells for NaN, formatted by numpy.
 
 The bytes are exactly those of ``pandas.DataFrame.to_csv(float_format='%.6f', index=False)`` on an
-all-float frame (and of Python's ``'%.6f' % value`` cell by cell), about twenty times faster: each
+all-float frame (and of Python's ``'%.6f' % value`` cell by cell), 10-20 times faster: each
 cell is rounded to an integer number of 10^-d units, its digits come from a lookup table of
 three-digit groups, and the cells are packed into fixed-width slots whose unused bytes are dropped
 in one pass.  A cell whose exact decimal rounding cannot be decided from the float product (it lies
