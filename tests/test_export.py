@@ -127,3 +127,13 @@ class TestGpx:
     def test_bad_tracks(self, tmp_path):
         with pytest.raises(PdrkitError, match="tracks"):
             write_gpx(tmp_path / "t.gpx", {}, *ORIGIN)
+
+
+def test_vectorised_gpx_times_equal_the_scalar_formatter():
+    # The GPX writer formats all point times at once; it must match _iso to the character.
+    from pdrkit.export import _iso, _iso_many
+
+    t = np.random.default_rng(0).uniform(0, 50_000, 3000)
+    for start in (dt.datetime(2023, 5, 7, 18, 54, 4, 123456),
+                  dt.datetime(2023, 5, 7, 18, 54, 4, tzinfo=dt.timezone(dt.timedelta(hours=10)))):
+        assert _iso_many(start, t) == [_iso(start, x) for x in t]

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Mapping
 
@@ -139,6 +138,19 @@ def _iso(start_time: _dt.datetime, t_s: float) -> str:
     return t.strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3]
 
 
+def _iso_many(start_time: _dt.datetime, t_s) -> list:
+    """:func:`_iso` for many offsets at once (same rounding: to the microsecond, then truncated to ms)."""
+    if start_time.tzinfo is not None:
+        base_dt = start_time.astimezone(_dt.timezone.utc).replace(tzinfo=None)
+        suffix = "Z"
+    else:
+        base_dt, suffix = start_time, ""
+    base = np.datetime64(base_dt, "us")
+    us = np.round(np.asarray(t_s, dtype=float) * 1e6).astype(np.int64).astype("timedelta64[us]")
+    stamps = np.datetime_as_string(base + us, unit="ms")
+    return [x + suffix for x in stamps.tolist()]
+
+
 def write_gpx(
     path,
     tracks,
@@ -174,27 +186,29 @@ def write_gpx(
     tracks = _tracks(tracks)
     if start_time is not None and not isinstance(start_time, _dt.datetime):
         raise PdrkitError(f"'start_time' must be a datetime or None, got {type(start_time).__name__}")
-    ET.register_namespace("", GPX_NS)
-    q = lambda tag: f"{{{GPX_NS}}}{tag}"  # noqa: E731
-    root = ET.Element(q("gpx"), {"version": "1.1", "creator": creator})
-    meta = ET.SubElement(root, q("metadata"))
-    ET.SubElement(meta, q("name")).text = "pdrkit dead-reckoning track"
-    ET.SubElement(meta, q("desc")).text = (
-        f"Local east/north track converted about origin lat {lat0:.8f}, lon {lon0:.8f} (WGS-84)"
-    )
+    from xml.sax.saxutils import escape, quoteattr
+
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<gpx xmlns="{GPX_NS}" version="1.1" creator={quoteattr(creator)}>',
+        " <metadata>",
+        "  <name>pdrkit dead-reckoning track</name>",
+        f"  <desc>Local east/north track converted about origin lat {lat0:.8f}, lon {lon0:.8f} (WGS-84)</desc>",
+    ]
     if start_time is not None:
-        ET.SubElement(meta, q("time")).text = _iso(start_time, 0.0)
+        lines.append(f"  <time>{_iso(start_time, 0.0)}</time>")
+    lines.append(" </metadata>")
     for name, tr in tracks.items():
         lat, lon = _latlon(tr, lat0, lon0, alt0)
-        trk = ET.SubElement(root, q("trk"))
-        ET.SubElement(trk, q("name")).text = name
-        seg = ET.SubElement(trk, q("trkseg"))
-        for i in range(len(tr)):
-            pt = ET.SubElement(seg, q("trkpt"), {"lat": f"{lat[i]:.8f}", "lon": f"{lon[i]:.8f}"})
-            if start_time is not None:
-                ET.SubElement(pt, q("time")).text = _iso(start_time, tr.t_s[i])
-    tree = ET.ElementTree(root)
-    ET.indent(tree, space=" ")
+        lines += [" <trk>", f"  <name>{escape(str(name))}</name>", "  <trkseg>"]
+        if start_time is None:
+            lines += [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}" />' for a, b in zip(lat.tolist(), lon.tolist())]
+        else:
+            times = _iso_many(start_time, tr.t_s)
+            lines += [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}">\n    <time>{t}</time>\n   </trkpt>'
+                      for a, b, t in zip(lat.tolist(), lon.tolist(), times)]
+        lines += ["  </trkseg>", " </trk>"]
+    lines.append("</gpx>")
     path = Path(path)
-    tree.write(path, encoding="UTF-8", xml_declaration=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
