@@ -530,10 +530,11 @@ def turn_errors(est_deg, truth_deg, *, gap_penalty_deg: float = 90.0) -> dict:
 # Heading against GPS course
 
 
-def leg_heading_errors(heading_t_s, heading_rad, gps: GpsFixes, **leg_options) -> dict:
+def leg_heading_errors(heading_t_s, heading_rad, gps: GpsFixes, *, legs=None, **leg_options) -> dict:
     """Heading error per straight leg against the GPS course.
 
-    Legs come from :func:`pdrkit.geo.gps_course_legs` (``leg_options`` are passed to it).  For each
+    Legs come from :func:`pdrkit.geo.gps_course_legs` (``leg_options`` are passed to it), or are
+    given as ``legs`` (a list of ``GpsLeg``) when several headings are scored against the same fixes.  For each
     leg the error is the circular mean of the estimated heading at the leg's GPS fix times minus the
     leg's mean course, wrapped to [-180, 180) degrees.  GPS course is relative to **true** north, so
     pass a true heading (a magnetic heading carries the declination; a relative heading carries its
@@ -548,7 +549,8 @@ def leg_heading_errors(heading_t_s, heading_rad, gps: GpsFixes, **leg_options) -
     """
     from . import geo
 
-    legs = geo.gps_course_legs(gps, **leg_options)
+    if legs is None:
+        legs = geo.gps_course_legs(gps, **leg_options)
     errs = []
     # The heading at every fix, interpolated once (interp_heading is pointwise in its query times, so
     # this is the per-leg call's result; one unwrap of the series instead of one per leg).

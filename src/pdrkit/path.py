@@ -354,8 +354,9 @@ def build_tracks(res, *, sampling: str = "interval_mean") -> None:
     cmp = {"track": main, "heading_reference": getattr(h, "reference", None), **by_track[main]}
     cmp["by_track"] = by_track
     legs = {}
+    gps_legs = geo.gps_course_legs(gps)
     for name in tracks:
-        legs[name] = metrics.leg_heading_errors(h.t_s, getattr(h, f"{name}_rad"), gps)
+        legs[name] = metrics.leg_heading_errors(h.t_s, getattr(h, f"{name}_rad"), gps, legs=gps_legs)
     cmp["heading_vs_gps_course"] = legs
     cmp["definitions"] = "docs/metrics.md"
     res.gps_comparison = cmp

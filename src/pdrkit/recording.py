@@ -275,14 +275,14 @@ def build_recording(
         if v.ndim == 1:
             v = v[:, None]
         ok = np.isfinite(t) & np.all(np.isfinite(v), axis=1)
-        t, v = t[ok], v[ok]
-        order = np.argsort(t, kind="stable")
-        t, v = t[order], v[order]
-        if len(t) > 1:
+        if not ok.all():
+            t, v = t[ok], v[ok]
+        if len(t) > 1 and not np.all(np.diff(t) > 0):
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+            # Repeated times: keep the first sample only, so t_s is strictly increasing.
             keep = np.ones(len(t), bool)
-            keep[1:] = (np.diff(t) > 0) | np.any(np.diff(v, axis=0) != 0, axis=1)
-            # Same time, different values: keep the first only, so t_s is strictly increasing.
-            keep[1:] &= np.diff(t) > 0
+            keep[1:] = np.diff(t) > 0
             t, v = t[keep], v[keep]
         streams[name] = Stream(name, t - t0, v, STREAM_UNITS.get(name, ""))
     fixes = None
