@@ -5,7 +5,12 @@ onto a uniform grid (by time, never by assumed rate), band-passed around the dom
 frequency, and each step is a peak of the filtered signal (the toe strike, push-off) preceded by a
 trough (the heel strike).  Peaks must be prominent relative to the walking amplitude, spaced by a
 plausible step period, and part of a sequence of rhythmic steps, so a still phone or a single jolt
-gives no steps.
+gives no steps.  Steps count only while the phone's tilt is steady; a bout that is both much weaker
+than the recording's walking and irregular (handling the phone or a bag before and after a walk) is
+dropped; each bout may gain one gentler first and last step, no quicker than the gait.
+
+:func:`detect_steps_linear` applies the same rules to linear acceleration (no gravity), along the
+gait's principal axis.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import numpy as np
 
 from .errors import PdrkitError
 
-__all__ = ["StepSettings", "StepDetection", "detect_steps", "dominant_step_frequency"]
+__all__ = ["StepSettings", "StepDetection", "detect_steps", "detect_steps_linear", "dominant_step_frequency"]
 
 GRAVITY_MPS2 = 9.80665
 
@@ -49,17 +54,30 @@ class StepSettings:
         Fewest consecutive steps that count as walking.
     max_interval_cv : float
         A bout's step intervals must have a coefficient of variation at most this (walking is
-        rhythmic; handling a phone is not).
+        rhythmic; handling a phone is not) ...
+    max_interval_robust_cv : float
+        ... or a robust one (1.4826 MAD / median) at most this: a walk where a few intervals are
+        doubled (a weak step missed, a brief hesitation) is still rhythmic.
     reference_neighbours : int
         A candidate's prominence is compared with the 80th percentile over this many candidates on
         each side (so a gentle stretch of a walk is judged against itself).
     edge_prominence : float
         A bout's first/last step may be this weak relative to its neighbours (see ``_extend_bouts``).
+    edge_gap_range : tuple of float
+        ... and must lie this many step periods from the bout (a step from rest, or coming to a
+        stop, is no quicker than the gait: a peak closer than 0.85 periods is a jolt of the phone).
     max_tilt_rate_degps : float
         Steps count only where the phone's tilt changes slower than this on average over 2 s, deg/s
         (walking keeps the phone's mean attitude; waving it to calibrate the magnetometer does not).
-    edge_gap_range : tuple of float
-        ... and must lie this many step periods from the bout.
+    tilt_rhythm_tolerance, tilt_min_run : float, int
+        Where the tilt test fails next to a bout, strong peaks still count while they keep the
+        bout's rhythm (each within this fraction of its median step interval of the last), if at
+        least ``tilt_min_run`` of them follow on: walking on while putting the phone away.
+    weak_bout_fraction, weak_bout_max_cv : float
+        A bout whose typical prominence is under ``weak_bout_fraction`` of the recording's typical
+        step must be steadier than the general rule: step-interval coefficient of variation at most
+        ``weak_bout_max_cv`` (handling a phone or a bag before and after a walk is weak and
+        irregular, ~0.3; gentle walks in hand and pocket stay under 0.2).
     max_rate_hz : float
         The magnitude is resampled to at most this rate (higher rates carry no gait information).
     """
@@ -76,10 +94,15 @@ class StepSettings:
     max_gap_factor: float = 2.5
     min_sequence: int = 5
     max_interval_cv: float = 0.35
+    max_interval_robust_cv: float = 0.15
     reference_neighbours: int = 8
     edge_prominence: float = 0.2
     max_tilt_rate_degps: float = 35.0
-    edge_gap_range: tuple = (0.6, 1.6)
+    edge_gap_range: tuple = (0.85, 1.6)
+    tilt_rhythm_tolerance: float = 0.25
+    tilt_min_run: int = 2
+    weak_bout_fraction: float = 0.3
+    weak_bout_max_cv: float = 0.2
     max_rate_hz: float = 100.0
 
 
@@ -134,13 +157,13 @@ class StepDetection:
         return self.count
 
 
-def _validate(t_s, acc_mps2):
+def _validate(t_s, acc_mps2, name: str = "acc_mps2"):
     t = np.asarray(t_s, dtype=float)
     a = np.asarray(acc_mps2, dtype=float)
     if t.ndim != 1:
         raise PdrkitError(f"'t_s' must be a 1-D array of times in seconds; got shape {t.shape}")
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] != t.shape[0]:
-        raise PdrkitError(f"'acc_mps2' must have shape (n, 3) with n = len(t_s) = {t.shape[0]}; got {a.shape}")
+        raise PdrkitError(f"'{name}' must have shape (n, 3) with n = len(t_s) = {t.shape[0]}; got {a.shape}")
     ok = np.isfinite(t) & np.all(np.isfinite(a), axis=1)
     t, a = t[ok], a[ok]
     if t.shape[0] < 4 or not np.all(np.diff(t) >= 0):
@@ -158,13 +181,7 @@ def resample_magnitude(t_s, acc_mps2, *, max_rate_hz: float = 100.0):
     rate_hz : float
     """
     t, a = _validate(t_s, acc_mps2)
-    dt = np.diff(t)
-    dt = dt[dt > 0]
-    if dt.size == 0:
-        raise PdrkitError("'t_s' spans no time")
-    rate = min(1.0 / float(np.median(dt)), max_rate_hz)
-    n = int(np.floor((t[-1] - t[0]) * rate)) + 1
-    grid = t[0] + np.arange(n) / rate
+    grid, rate = _uniform_grid(t, max_rate_hz)
     mag = np.sqrt(np.einsum("ij,ij->i", a, a))
     return grid, np.interp(grid, t, mag), rate
 
@@ -172,17 +189,16 @@ def resample_magnitude(t_s, acc_mps2, *, max_rate_hz: float = 100.0):
 def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepSettings()) -> float:
     """Dominant step frequency of a gait signal, Hz, or nan when none stands out.
 
-    Uses Welch's spectrum of the signal over its active part.  When the strongest peak sits at half
-    of another strong peak (the stride frequency seen with a swinging phone), the step frequency is
-    the higher one.
+    The strongest peak of Welch's spectrum within ``[min_step_hz, max_step_hz]`` (and under 0.45
+    of the rate), refined by a parabola through the log-power of its neighbouring bins.  The caller
+    passes the envelope-normalised magnitude over its active part, so a loud stretch of handling
+    does not outweigh a long gentle walk.
     """
-    from scipy import signal
-
     x = np.asarray(x, float)
     if x.size < int(2 * rate_hz):
         return float("nan")
     nper = int(min(x.size, max(8 * rate_hz, 64)))
-    f, p = signal.welch(x - x.mean(), fs=rate_hz, nperseg=nper, detrend="linear")
+    f, p = _welch(x - x.mean(), rate_hz, nper)
     band = (f >= settings.min_step_hz) & (f <= min(settings.max_step_hz, 0.45 * rate_hz))
     if not np.any(band):
         return float("nan")
@@ -199,12 +215,49 @@ def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepS
     return f0
 
 
+def _moving_mean(x, w: int):
+    """Mean over ``w`` samples centred as ``np.convolve(x, np.ones(w) / w, mode="same")`` (zeros
+    beyond the ends), by cumulative sums: O(n) whatever the window."""
+    x = np.asarray(x, float)
+    n = x.shape[0]
+    c = np.zeros(n + 1)
+    np.cumsum(x, out=c[1:])
+    i = np.arange(n)
+    lo = np.clip(i - w // 2, 0, n)
+    hi = np.clip(i + (w - 1) // 2 + 1, 0, n)
+    return (c[hi] - c[lo]) / w
+
+
 def _moving_std(x, w: int):
     w = max(int(w), 3)
-    k = np.ones(w) / w
-    m = np.convolve(x, k, mode="same")
-    m2 = np.convolve(x * x, k, mode="same")
+    x = np.asarray(x, float)
+    shift = np.median(x) if x.size else 0.0  # centring keeps the cumulative sums well conditioned
+    xc = x - shift
+    m = _moving_mean(xc, w)
+    m2 = _moving_mean(xc * xc, w)
     return np.sqrt(np.maximum(m2 - m * m, 0.0))
+
+
+def _welch(x, rate_hz: float, nperseg: int):
+    """Welch's power spectral density as ``scipy.signal.welch(x, fs=rate_hz, nperseg=nperseg,
+    detrend="linear")`` (Hann window, half overlap, density scaling), with the per-segment linear
+    detrend done for all segments at once."""
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy.signal import get_window
+
+    step = nperseg - nperseg // 2
+    seg = sliding_window_view(x, nperseg)[::step]
+    tc = np.arange(nperseg) - 0.5 * (nperseg - 1)
+    slope = seg @ tc / np.dot(tc, tc)
+    seg = seg - seg.mean(axis=1, keepdims=True) - slope[:, None] * tc
+    win = get_window("hann", nperseg)
+    spec = np.abs(np.fft.rfft(seg * win, axis=1)) ** 2
+    p = spec.mean(axis=0) / (rate_hz * np.dot(win, win))
+    if nperseg % 2 == 0:
+        p[1:-1] *= 2.0
+    else:
+        p[1:] *= 2.0
+    return np.fft.rfftfreq(nperseg, 1.0 / rate_hz), p
 
 
 def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> StepDetection:
@@ -230,11 +283,100 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     >>> pdrkit.detect_steps(rec.accelerometer.t_s, rec.accelerometer.values).count  # doctest: +SKIP
     12
     """
+    s = settings or StepSettings()
+    t, a = _validate(t_s, acc_mps2)
+    grid, rate = _uniform_grid(t, s.max_rate_hz)
+    mag = np.interp(grid, t, np.sqrt(np.einsum("ij,ij->i", a, a)))
+    raw = mag - np.median(mag)
+    return _detect(grid, raw, rate, s, lambda: _steady_attitude(grid, t, a, rate, s.max_tilt_rate_degps))
+
+
+def detect_steps_linear(t_s, lin_mps2, *, settings: StepSettings | None = None,
+                        axis_window_s: float = 4.0) -> StepDetection:
+    """Detect steps in linear acceleration (gravity removed), for recordings that hold no
+    gravity-inclusive accelerometer (phyphox "Linear Acceleration", "Acceleration without g").
+
+    Without gravity the vertical is unknown, and the magnitude of a zero-mean oscillation peaks
+    twice per cycle; instead the signal is the acceleration along the gait's principal axis (the
+    direction of largest variance of the jerk over ``axis_window_s``, followed as the phone turns),
+    signed so that its sharp peaks (heel strikes) are positive, then counted by the same rules as
+    :func:`detect_steps`.  The tilt test of :func:`detect_steps` needs gravity and is not applied,
+    so handling the phone next to a walk is more easily counted (Sensor Logger's own linear
+    acceleration of a pocket walk: 35 steps of 27, against 28 from the accelerometer).
+
+    Examples
+    --------
+    >>> import pdrkit
+    >>> rec = pdrkit.read("phyphox/sannatikk-walk")  # doctest: +SKIP
+    >>> lin = rec.get("linear_acceleration")  # doctest: +SKIP
+    >>> pdrkit.steps.detect_steps_linear(lin.t_s, lin.values).count  # doctest: +SKIP
+    544
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Sample times, s.
+    lin_mps2 : array_like, shape (n, 3)
+        Linear acceleration (specific force minus gravity), m/s^2, device axes.
+    settings : StepSettings, optional
+    axis_window_s : float
+        Window over which the principal axis is estimated, s.
+
+    Returns
+    -------
+    StepDetection
+        ``raw_mps2`` is the acceleration along the principal axis.
+    """
+    if not (np.isfinite(axis_window_s) and axis_window_s > 0):
+        raise PdrkitError(f"'axis_window_s' must be a positive number of seconds; got {axis_window_s!r}")
+    s = settings or StepSettings()
+    t, a = _validate(t_s, lin_mps2, name="lin_mps2")
+    grid, rate = _uniform_grid(t, s.max_rate_hz)
+    g = np.column_stack([np.interp(grid, t, a[:, i]) for i in range(3)])
+    # The axis of the jerk, not of the acceleration: differencing weights each frequency by f, so the
+    # step-frequency bounce wins over a pocketed thigh's stride-frequency swing.
+    u = _principal_axis(np.gradient(g, axis=0), max(int(axis_window_s * rate), 3), max(int(0.25 * rate), 1))
+    x = np.einsum("ij,ij->i", g, u)
+    x = x - np.median(x)
+    if np.mean(x ** 3) < 0:
+        x = -x
+    return _detect(grid, x, rate, s, None)
+
+
+def _principal_axis(g, w: int, hop: int):
+    """Unit direction of largest variance of ``g`` (n, 3) over a moving window of ``w`` samples,
+    evaluated every ``hop`` samples, kept sign-continuous, interpolated to every sample."""
+    n = g.shape[0]
+    at = np.r_[np.arange(0, n, hop), n - 1] if (n - 1) % hop else np.arange(0, n, hop)
+    m = np.column_stack([_moving_mean(g[:, i], w)[at] for i in range(3)])
+    cov = np.empty((at.size, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            c = _moving_mean(g[:, i] * g[:, j], w)[at] - m[:, i] * m[:, j]
+            cov[:, i, j] = cov[:, j, i] = c
+    v = np.linalg.eigh(cov)[1][:, :, -1]
+    flips = np.sign(np.einsum("ij,ij->i", v[1:], v[:-1]))
+    flips[flips == 0] = 1
+    v[1:] *= np.cumprod(flips)[:, None]
+    u = np.column_stack([np.interp(np.arange(n), at, v[:, i]) for i in range(3)])
+    return u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+
+
+def _uniform_grid(t, max_rate_hz: float):
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    if dt.size == 0:
+        raise PdrkitError("'t_s' spans no time")
+    rate = min(1.0 / float(np.median(dt)), max_rate_hz)
+    n = int(np.floor((t[-1] - t[0]) * rate)) + 1
+    return t[0] + np.arange(n) / rate, rate
+
+
+def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
+    """Steps in ``raw`` (gait signal on the uniform ``grid``, m/s^2); ``steady_fn()`` gives the
+    steady-attitude mask, or None to skip that test."""
     from scipy import signal
 
-    s = settings or StepSettings()
-    grid, mag, rate = resample_magnitude(t_s, acc_mps2, max_rate_hz=s.max_rate_hz)
-    raw = mag - np.median(mag)
     active = _moving_std(raw, s.activity_window_s * rate) > s.activity_threshold_mps2
     empty = np.array([], dtype=float)
     none_idx = np.array([], dtype=int)
@@ -245,8 +387,9 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
 
     if active.sum() < 2 * rate:
         return nothing()
-    steady = _steady_attitude(grid, t_s, acc_mps2, rate, s.max_tilt_rate_degps)
-    active &= steady
+    moving = active.copy()
+    if steady_fn is not None:
+        active &= steady_fn()
     if active.sum() < 2 * rate:
         return nothing()
     envelope = np.maximum(_moving_std(raw, 2.0 * rate), s.activity_threshold_mps2)
@@ -266,15 +409,27 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     cand, props = signal.find_peaks(filt, distance=min_dist, prominence=s.min_prominence_mps2)
     prom = props["prominences"]
     keep = active[cand]
+    tilting = moving[cand] & ~keep
+    if np.any(tilting):
+        ref_all = _local_reference(prom[moving[cand]], s.reference_neighbours)
+        strong_all = np.zeros(cand.size, bool)
+        strong_all[moving[cand]] = prom[moving[cand]] >= s.relative_prominence * ref_all
+        tilting_strong = cand[tilting & strong_all]
+    else:
+        tilting_strong = cand[:0]
     cand, prom = cand[keep], prom[keep]
     if cand.size == 0:
         return nothing(f0, filt)
     strong = prom >= s.relative_prominence * _local_reference(prom, s.reference_neighbours)
     period = rate / f0
-    peaks = _rhythmic(cand[strong], period * s.max_gap_factor, s.min_sequence, s.max_interval_cv)
+    peaks = _rhythmic(cand[strong], period * s.max_gap_factor, s.min_sequence, s.max_interval_cv,
+                      s.max_interval_robust_cv)
     if peaks.size == 0:
         return nothing(f0, filt)
+    peaks = _drop_weak_irregular_bouts(peaks, cand, prom, period * s.max_gap_factor,
+                                       s.weak_bout_fraction, s.weak_bout_max_cv)
     peaks = _extend_bouts(peaks, cand, prom, period, s)
+    peaks = _extend_through_tilt(peaks, tilting_strong, period, s)
 
     # Heel strike: the lowest point between the previous toe strike (or half a period back) and this one.
     starts = np.empty_like(peaks)
@@ -282,7 +437,7 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     starts[0] = max(peaks[0] - int(rate / f0), 0)
     gap = peaks - starts > rate / f0 * s.max_gap_factor
     starts[gap] = np.maximum(peaks[gap] - int(rate / f0), 0)
-    heel = np.array([a + int(np.argmin(filt[a : b + 1])) for a, b in zip(starts, peaks)], dtype=int)
+    heel = _segment_argmin(filt, starts, peaks)
 
     toe_t = grid[peaks]
     dur = np.empty_like(toe_t)
@@ -308,6 +463,18 @@ def detect_steps(t_s, acc_mps2, *, settings: StepSettings | None = None) -> Step
     )
 
 
+def _segment_argmin(x, starts, stops):
+    """Index of the (first) minimum of ``x[a : b + 1]`` for each pair of ``starts``, ``stops``."""
+    lengths = stops - starts + 1
+    first = np.zeros(lengths.size, dtype=int)
+    np.cumsum(lengths[:-1], out=first[1:])
+    idx = np.repeat(starts - first, lengths) + np.arange(int(lengths.sum()))
+    vals = x[idx]
+    seg_min = np.minimum.reduceat(vals, first)
+    at_min = np.flatnonzero(vals == np.repeat(seg_min, lengths))
+    return idx[at_min[np.searchsorted(at_min, first)]]
+
+
 def _local_reference(prom: np.ndarray, k: int) -> np.ndarray:
     """80th percentile of the prominences of each candidate's ``k`` neighbours on each side."""
     from numpy.lib.stride_tricks import sliding_window_view
@@ -322,9 +489,11 @@ def _bouts(peaks: np.ndarray, max_gap: float) -> list[np.ndarray]:
     return np.split(peaks, np.flatnonzero(np.diff(peaks) > max_gap) + 1)
 
 
-def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: float) -> np.ndarray:
+def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: float,
+              max_robust_cv: float = 0.0) -> np.ndarray:
     """Keep peaks in bouts of at least ``min_sequence`` steps, gaps under ``max_gap`` samples, and
-    step intervals regular enough (coefficient of variation at most ``max_cv``)."""
+    step intervals regular enough: coefficient of variation at most ``max_cv``, or robust
+    coefficient of variation (1.4826 MAD / median) at most ``max_robust_cv``."""
     if peaks.size == 0:
         return peaks
     kept = []
@@ -333,18 +502,19 @@ def _rhythmic(peaks: np.ndarray, max_gap: float, min_sequence: int, max_cv: floa
             continue
         d = np.diff(r)
         if d.size >= 2 and np.std(d) > max_cv * np.mean(d):
-            continue
+            med = np.median(d)
+            if 1.4826 * np.median(np.abs(d - med)) > max_robust_cv * med:
+                continue
         kept.append(r)
     return np.concatenate(kept) if kept else peaks[:0]
 
 
-def _steady_attitude(grid, t_s, acc_mps2, rate, max_rate_degps):
+def _steady_attitude(grid, t, a, rate, max_rate_degps):
     """True where the phone's tilt (direction of the low-passed specific force) turns slower than
     ``max_rate_degps`` on average over 2 s.  Walking with a phone in hand, pocket or bag keeps its
     mean attitude; waving it about (a magnetometer calibration figure-eight) does not."""
     from scipy import signal
 
-    t, a = _validate(t_s, acc_mps2)
     g = np.column_stack([np.interp(grid, t, a[:, i]) for i in range(3)])
     wn = min(0.5 / (0.5 * rate), 0.99)
     sos = signal.butter(2, wn, output="sos")
@@ -353,20 +523,64 @@ def _steady_attitude(grid, t_s, acc_mps2, rate, max_rate_degps):
     cosang = np.clip(np.einsum("ij,ij->i", u[1:], u[:-1]), -1.0, 1.0)
     rate_degps = np.rad2deg(np.arccos(cosang)) * rate
     w = max(int(2 * rate), 1)
-    mean_rate = np.convolve(np.r_[rate_degps, rate_degps[-1:]], np.ones(w) / w, mode="same")
+    mean_rate = _moving_mean(np.r_[rate_degps, rate_degps[-1:]], w)
     return mean_rate <= max_rate_degps
 
 
-def _drop_weak_bouts(peaks, cand, prom, max_gap, fraction):
-    """Drop bouts whose typical prominence is under ``fraction`` of the strongest bout's (fidgeting
-    with the phone before or after a walk)."""
+def _drop_weak_irregular_bouts(peaks, cand, prom, max_gap, fraction, max_cv):
+    """Drop bouts that are both weak (typical prominence under ``fraction`` of the recording's
+    typical step, the median over all bouts' steps, so a short strong bout, a magnetometer
+    calibration say, does not set the scale) and irregular (step-interval coefficient of variation over ``max_cv``): handling the phone, or
+    lifting a bag, before and after a walk.  A weak but steady bout (a gentle walk next to a brisk
+    one) is kept."""
     if peaks.size == 0:
         return peaks
     bouts = _bouts(peaks, max_gap)
-    level = [np.median(prom[np.searchsorted(cand, b)]) for b in bouts]
-    top = max(level)
-    kept = [b for b, lv in zip(bouts, level) if lv >= fraction * top]
+    if len(bouts) < 2:
+        return peaks
+    level = np.array([np.median(prom[np.searchsorted(cand, b)]) for b in bouts])
+    top = np.median(prom[np.searchsorted(cand, peaks)])
+    kept = []
+    for b, lv in zip(bouts, level):
+        d = np.diff(b)
+        cv = np.std(d) / np.mean(d) if d.size >= 2 else 0.0
+        if lv < fraction * top and cv > max_cv:
+            continue
+        kept.append(b)
     return np.concatenate(kept) if kept else peaks[:0]
+
+
+def _extend_through_tilt(peaks, tilting, period, s: "StepSettings") -> np.ndarray:
+    """Continue each bout into a stretch where the phone's tilt was changing (put into a pocket while
+    setting off, taken out while stopping) while the bout's rhythm goes on.
+
+    ``tilting`` are the strong candidates where the tilt test failed.  Walking outward from each
+    end of a bout, consecutive candidates count while each lies within ``tilt_rhythm_tolerance`` of
+    the bout's median step interval from the last, and only when at least ``tilt_min_run`` follow
+    on (one alone may be a jolt).
+    """
+    if tilting.size == 0 or peaks.size == 0:
+        return peaks
+    bouts = _bouts(peaks, period * s.max_gap_factor)
+    added = []
+    for k, r in enumerate(bouts):
+        step = float(np.median(np.diff(r))) if r.size >= 3 else period
+        lo, hi = (1 - s.tilt_rhythm_tolerance) * step, (1 + s.tilt_rhythm_tolerance) * step
+        before = bouts[k - 1][-1] if k > 0 else -1
+        after = bouts[k + 1][0] if k + 1 < len(bouts) else np.iinfo(np.int64).max
+        for pool, edge in ((tilting[(tilting > before) & (tilting < r[0])][::-1], r[0]),
+                           (tilting[(tilting > r[-1]) & (tilting < after)], r[-1])):
+            run = []
+            for c in pool:
+                if not lo <= abs(int(c) - int(edge)) <= hi:
+                    break
+                run.append(c)
+                edge = c
+            if len(run) >= s.tilt_min_run:
+                added.extend(run)
+    if not added:
+        return peaks
+    return np.unique(np.r_[peaks, np.asarray(added, dtype=peaks.dtype)])
 
 
 def _extend_bouts(peaks, cand, prom, period, s: "StepSettings") -> np.ndarray:
@@ -376,10 +590,9 @@ def _extend_bouts(peaks, cand, prom, period, s: "StepSettings") -> np.ndarray:
     gait; a candidate peak just outside a bout, one plausible step period away and at least
     ``edge_prominence`` of the bout's edge steps, is counted (one per end).
     """
-    index = {int(c): i for i, c in enumerate(cand)}
     out = [peaks]
     for r in _bouts(peaks, period * s.max_gap_factor):
-        i0, i1 = index[int(r[0])], index[int(r[-1])]
+        i0, i1 = np.searchsorted(cand, (r[0], r[-1]))
         ref_first, ref_last = prom[i0], prom[i1]
         for j, edge, ref in ((i0 - 1, r[0], ref_first), (i1 + 1, r[-1], ref_last)):
             if 0 <= j < cand.size:
