@@ -29,14 +29,18 @@ def _corpus_dir() -> Path:
 CORPUS = _corpus_dir()
 
 
+def _missing(msg: str):
+    """Skip a test whose corpus data is absent; under CI=true that is a failure."""
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(msg)
+    pytest.skip(msg)
+
+
 def corpus_path(rel: str) -> Path:
     """Path of a corpus recording; skips (or fails under CI=true) when it is missing."""
     p = CORPUS / rel
     if not p.exists():
-        msg = f"corpus recording {rel} not found under {CORPUS} (set PDRKIT_CORPUS)"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
+        _missing(f"corpus recording {rel} not found under {CORPUS} (set PDRKIT_CORPUS)")
     return p
 
 
@@ -49,8 +53,5 @@ def truth(rel: str) -> dict:
 @pytest.fixture
 def corpus():
     if not CORPUS.is_dir():
-        msg = f"corpus folder {CORPUS} not found (set PDRKIT_CORPUS)"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
+        _missing(f"corpus folder {CORPUS} not found (set PDRKIT_CORPUS)")
     return CORPUS

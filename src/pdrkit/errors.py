@@ -20,3 +20,24 @@ class RecordingError(PdrkitError):
 
 class UnknownFormatError(RecordingError):
     """No reader recognises the file."""
+
+
+def read_json(path, what: str):
+    """Parse a JSON file; a missing or malformed file is a :class:`PdrkitError` naming it.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file is, for the message (``"truth sidecar"``, ``"profile"``).
+    """
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        return json.loads(p.read_text())
+    except FileNotFoundError as e:
+        raise PdrkitError(f"{p}: {what} not found") from e
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise PdrkitError(f"{p}: {what} is not valid JSON ({e})") from e

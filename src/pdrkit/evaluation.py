@@ -25,7 +25,6 @@ Metrics (definitions in ``docs/accuracy.md``; position metrics come from :mod:`p
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import sys
@@ -35,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import PdrkitError
+from .errors import PdrkitError, read_json
 
 __all__ = [
     "TRUTH_SUFFIX",
@@ -151,12 +150,7 @@ def find_recordings(corpus_dir) -> list[CorpusEntry]:
 def load_truth(path) -> dict:
     """Read a truth sidecar (any schema errors become :class:`PdrkitError` naming the file)."""
     p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError as e:
-        raise PdrkitError(f"{p}: truth sidecar not found") from e
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise PdrkitError(f"{p}: truth sidecar is not valid JSON ({e})") from e
+    d = read_json(p, "truth sidecar")
     if not isinstance(d, dict):
         raise PdrkitError(f"{p}: truth sidecar must be a JSON object")
     return d

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import PdrkitError
+from .errors import PdrkitError, read_json
 from .steps import StepDetection
 
 __all__ = [
@@ -154,12 +154,7 @@ class StepLengthProfile:
 def load_profile(path) -> StepLengthProfile:
     """Read a profile written by ``pdrkit calibrate`` (unknown keys are an error)."""
     p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError as e:
-        raise PdrkitError(f"{p}: profile file not found") from e
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise PdrkitError(f"{p}: not a JSON profile ({e})") from e
+    d = read_json(p, "profile")
     if not isinstance(d, dict) or d.get("schema") != "pdrkit-profile/1":
         raise PdrkitError(f"{p}: not a pdrkit profile (expected \"schema\": \"pdrkit-profile/1\")")
     d.pop("schema")

@@ -16,10 +16,9 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    import json
     from pathlib import Path
 
-    from ..errors import PdrkitError
+    from ..errors import PdrkitError, read_json
     from ..io import read
     from ..step_length import METHODS, fit_profile, step_lengths
     from ..steps import detect_steps
@@ -38,10 +37,8 @@ def main(args) -> int:
             side = Path(path + ".truth.json") if not path.endswith("/") else Path(path.rstrip("/") + ".truth.json")
             if not side.exists():
                 raise PdrkitError(f"{path}: no --distance given and no truth sidecar {side.name} with distance_m")
-            try:
-                dist = json.loads(side.read_text()).get("distance_m")
-            except json.JSONDecodeError as e:
-                raise PdrkitError(f"{side}: not valid JSON ({e})") from e
+            sidecar = read_json(side, "truth sidecar")
+            dist = sidecar.get("distance_m") if isinstance(sidecar, dict) else None
             if dist is None:
                 raise PdrkitError(f"{side}: has no distance_m; pass --distance")
         rec = read(path)
