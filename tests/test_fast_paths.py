@@ -229,3 +229,88 @@ def read_walk_gps(walk):
     g = walk.gps
     return GpsFixes.from_columns(g["t_s"], g["lat_deg"], g["lon_deg"], alt_m=g["alt_m"], speed_mps=g["speed_mps"],
                                  course_deg=g["course_deg"], accuracy_m=g["accuracy_m"])
+
+
+# ----------------------------------------------------------------------------------------------
+# fuse_heading's chunked solver (pdrkit.fusion._solve_state) against the streaming filter
+# ----------------------------------------------------------------------------------------------
+
+FUSION_SAME_RAD = 1e-9  # batch vs streaming: the same arithmetic, reordered; rounding only
+
+
+def _fusion_stream(t, rate, compass, settings, valid, initial=0.0):
+    from pdrkit.fusion import HeadingKalman
+
+    kf = HeadingKalman(settings, initial_heading_rad=initial)
+    tl, rl, cl, vl = t.tolist(), rate.tolist(), compass.tolist(), np.asarray(valid, float).tolist()
+    return np.array([kf.update(rl[k], tl[k] - tl[k - 1] if k else 0.0, cl[k], vl[k]) for k in range(len(tl))])
+
+
+def _fusion_walk(n, seed, *, wild=False):
+    """100 Hz walk with rejection runs like the pipeline's (runs of ~1000 accepted, ~100 rejected);
+    ``wild``: stretches of uniformly random compass (innovations beyond +-pi, the unwrapping must be fixed)."""
+    from pdrkit.fusion import wrap_angle
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 100.0
+    rate = np.repeat(rng.normal(0, 0.5, n // 200 + 1), 200)[:n]
+    truth = 2.0 + np.cumsum(rate) / 100.0
+    gyro = rate + 0.02 + rng.normal(0, 0.02, n)
+    compass = wrap_angle(truth + rng.normal(0, 0.1, n))
+    valid = np.ones(n, bool)
+    for k in range(500, n, 1100):
+        valid[k : k + int(rng.integers(50, 200))] = False
+    if wild:
+        for k in rng.integers(0, n, 12):
+            compass[k : k + 300] = rng.uniform(-np.pi, np.pi, len(compass[k : k + 300]))
+    compass[rng.integers(0, n, 30)] = np.nan
+    return t, gyro, compass, valid
+
+
+@pytest.mark.parametrize("chunk", [97, 8192])
+@pytest.mark.parametrize("wild", [False, True])
+@pytest.mark.parametrize(
+    "kal",
+    [
+        dict(process_noise_rad2ps=3.0e-4, compass_variance_rad2=3.0, initial_variance_rad2=1.2e-3),  # the pipeline's
+        dict(),  # defaults: infinite P0, steady state within a run
+        dict(process_noise_rad2ps=50.0, compass_variance_rad2=1e-6),  # gains near 1: cumulative products underflow
+    ],
+    ids=["pipeline", "default", "compass-trusted"],
+)
+def test_fuse_heading_chunks_equal_streaming(monkeypatch, chunk, wild, kal):
+    from pdrkit import fusion
+
+    monkeypatch.setattr(fusion, "_CHUNK", chunk)
+    s = fusion.HeadingKalmanSettings(**kal)
+    t, gyro, compass, valid = _fusion_walk(6000, 1, wild=wild)
+    out = fusion.fuse_heading(t, gyro, compass, settings=s, valid=valid, initial_heading_rad=0.5)
+    np.testing.assert_allclose(out, _fusion_stream(t, gyro, compass, s, valid, 0.5), rtol=0, atol=FUSION_SAME_RAD)
+
+
+def test_fuse_heading_exact_loop_after_too_many_fixes(monkeypatch):
+    """The fallback (exact per-sample loop after _MAX_FIXES unwrapping corrections) gives the same answer."""
+    from pdrkit import fusion
+
+    calls = []
+    loop = fusion._solve_loop
+    monkeypatch.setattr(fusion, "_MAX_FIXES", 2)
+    monkeypatch.setattr(fusion, "_solve_loop", lambda *a: calls.append(a[5]) or loop(*a))
+    s = fusion.HeadingKalmanSettings(process_noise_rad2ps=1.0, compass_variance_rad2=0.01)
+    t, gyro, compass, valid = _fusion_walk(5000, 2, wild=True)
+    out = fusion.fuse_heading(t, gyro, compass, settings=s, valid=valid)
+    assert calls, "the fallback was not reached"
+    np.testing.assert_allclose(out, _fusion_stream(t, gyro, compass, s, valid), rtol=0, atol=FUSION_SAME_RAD)
+
+
+def test_fuse_heading_unwrapping_fixes_are_exercised(monkeypatch):
+    """The wild walk really needs the re-wrapping step (else the tests above would not test it)."""
+    from pdrkit import fusion
+
+    n_fix = []
+    wa = fusion.wrap_angle
+    monkeypatch.setattr(fusion, "wrap_angle", lambda v: n_fix.append(1) or wa(v))
+    s = fusion.HeadingKalmanSettings(process_noise_rad2ps=1.0, compass_variance_rad2=0.01)
+    t, gyro, compass, valid = _fusion_walk(6000, 1, wild=True)
+    fusion.fuse_heading(t, gyro, compass, settings=s, valid=valid)
+    assert len(n_fix) >= 3

@@ -20,11 +20,13 @@ Two implementations give the same answer (to rounding, tested to 1e-9 rad):
 * :class:`HeadingKalman`: streaming, one ``update()`` per sample;
 * :func:`fuse_heading`: batch over arrays, exactly reformulated for numpy.  The covariance recursion
   does not depend on the data; on a uniform time grid with accept/reject weights it has a closed form
-  per run of accepted updates (a Moebius map with two fixed points).  Given the gains, the state
-  recursion is linear (``theta_k = a_k theta_{k-1} + c_k``) once the compass is unwrapped relative
-  to the prediction; that unwrapping is found by fixed-point iteration (usually one pass) and the
-  recurrence is solved in blocks with cumulative products.  Non-uniform ``dt`` or fractional weights
-  use an exact per-sample loop for the gains only.
+  per run of accepted updates (a Moebius map with two fixed points), evaluated for all runs at once
+  from one table of ``rho^j``.  Given the gains, the state recursion is linear
+  (``theta_k = a_k theta_{k-1} + c_k``) once the compass is unwrapped relative to the prediction; it
+  is solved in cache-sized chunks with cumulative products (``theta_k = Phi_k (theta_s + sum c_j /
+  Phi_j)``), and each chunk's unwrapping is checked against its solution and corrected where an
+  innovation falls outside (-pi, pi] (usually never).  Non-uniform ``dt`` or fractional weights use
+  an exact per-sample loop for the gains only.
 
 Defaults (:data:`DEFAULT_PROCESS_NOISE_RAD2PS`, :data:`DEFAULT_COMPASS_VARIANCE_RAD2`) are for a hand-held
 phone while walking, where the compass errors are dominated by tilt errors and local disturbances rather
@@ -286,12 +288,15 @@ def _gains(dt: np.ndarray, w: np.ndarray, s: HeadingKalmanSettings) -> np.ndarra
     """Kalman gains K_k (0 where the compass is rejected); data-independent."""
     n = dt.shape[0]
     q, R, p0 = s.process_noise_rad2ps, s.compass_variance_rad2, s.initial_variance_rad2
-    binary = bool(np.all((w == 0) | (w == 1)))
+    acc = w[1:] > 0
+    binary = bool(np.all(w[1:][acc] == 1.0)) and w[0] in (0.0, 1.0)
     uniform = True
     if n > 2:
         d = dt[1:]
-        med = float(np.median(d))
-        uniform = med > 0 and float(np.max(np.abs(d - med))) <= _UNIFORM_RTOL * med
+        # The mean step (not the median: a partial sort costs more than the rest of the filter).
+        med = float(np.mean(d)) if binary else 0.0
+        lo, hi = float(d.min()), float(d.max())
+        uniform = med > 0 and max(hi - med, med - lo) <= _UNIFORM_RTOL * med
     elif n == 2:
         med = float(dt[1])
     else:
@@ -307,11 +312,10 @@ def _gains(dt: np.ndarray, w: np.ndarray, s: HeadingKalmanSettings) -> np.ndarra
     else:
         p_prev = p0
     Q = q * med
-    acc = w[1:] > 0
     if not acc.any():
         return K
     # Runs of accepted updates among samples 1..n-1 (indices into the full arrays).
-    edges = np.diff(np.concatenate([[0], acc.view(np.int8), [0]]))
+    edges = np.diff(acc.view(np.int8), prepend=0, append=0)
     starts = np.flatnonzero(edges == 1) + 1
     ends = np.flatnonzero(edges == -1) + 1  # exclusive
     lengths = ends - starts
@@ -321,42 +325,47 @@ def _gains(dt: np.ndarray, w: np.ndarray, s: HeadingKalmanSettings) -> np.ndarra
     p1 = 2.0 * Q * R / (Q + sq)  # attracting fixed point (steady-state posterior variance)
     p2 = -0.5 * (Q + sq)  # repelling fixed point (negative)
     log_rho = math.log1p(-(2.0 * p1 + Q) / (R + Q + p1))
-    gap_prev_end = 0  # index of the last processed sample
+    k_ss = p1 / R
+    # Steps after which a run is at steady state to machine precision (|C| < 1 always).
+    conv = (math.log(1e-17) + math.log(p1 / (p1 - p2))) / log_rho
+    j_conv = int(math.ceil(conv)) + 1 if math.isfinite(conv) and conv > 0 else 1
+    # e_j = rho^j - 1 for j = 1..j_max, one table for every run.
+    j_max = min(int(lengths.max()), j_conv)
+    e_tab = np.expm1(np.arange(1, j_max + 1) * log_rho)
+    e_list = e_tab.tolist()
+    # The covariance entering each run chains through the previous runs (scalar work per run).
     n_runs = starts.shape[0]
-    one_minus_c = np.empty(n_runs)
-    c_run = np.empty(n_runs)
-    for i in range(n_runs):
-        s0, L = int(starts[i]), int(lengths[i])
+    g_run = np.empty(n_runs)
+    gap_prev_end = 0  # index of the last processed sample
+    for i, (s0, L) in enumerate(zip(starts.tolist(), lengths.tolist())):
         p_before = p_prev + Q * (s0 - 1 - gap_prev_end)  # prediction-only steps since the last sample done
         if math.isinf(p_before):
             c, omc = 1.0, 0.0
         else:
             c = (p_before - p1) / (p_before - p2)
             omc = (p1 - p2) / (p_before - p2)
-        c_run[i], one_minus_c[i] = c, omc
+        g_run[i] = omc / c if c != 0.0 else math.inf
         # posterior variance after L accepted updates
-        e = math.expm1(L * log_rho)
-        d = c * (1.0 + e)
-        one_minus_d = omc - c * e
-        p_prev = p1 + (p1 - p2) * d / one_minus_d
+        e = e_list[L - 1] if L <= j_max else math.expm1(L * log_rho)
+        p_prev = p1 + (p1 - p2) * (c * (1.0 + e)) / (omc - c * e)
         gap_prev_end = s0 + L - 1
-    k_ss = p1 / R
-    # Steps after which a run is at steady state to machine precision (|C| < 1 always).
-    conv = (math.log(1e-17) + math.log(p1 / (p1 - p2))) / log_rho
-    j_conv = int(math.ceil(conv)) + 1 if math.isfinite(conv) and conv > 0 else 1
+    # Per sample j = 1..L of each run (only the first j_conv; later ones are at steady state):
+    # P_j = p1 + (p1 - p2) c (1 + e_j) / (1 - c - c e_j), i.e. K_j = k_ss + A rho_j / (g - e_j)
+    # with rho_j = 1 + e_j, A = (p1 - p2) / R and g = (1 - c) / c per run.
     short = np.minimum(lengths, j_conv)
-    K[1:] = acc * k_ss
+    K[1:] = acc
+    K[1:] *= k_ss
     total = int(short.sum())
-    run_of = np.repeat(np.arange(n_runs), short)
     first = np.cumsum(short) - short
-    j = np.arange(total) - first[run_of] + 1
-    idx = starts[run_of] + j - 1
-    e = np.expm1(j * log_rho)
-    c = c_run[run_of]
-    d = c * (1.0 + e)
-    one_minus_d = one_minus_c[run_of] - c * e
-    P = p1 + (p1 - p2) * d / one_minus_d
-    K[idx] = P / R
+    j0 = np.arange(total) - np.repeat(first, short)  # j - 1
+    idx = j0 + np.repeat(starts, short)
+    den = np.repeat(g_run, short)
+    den -= e_tab[j0]
+    val = (e_tab + 1.0)[j0]
+    val /= den
+    val *= (p1 - p2) / R
+    val += k_ss
+    K[idx] = val
     return K
 
 
@@ -387,59 +396,149 @@ def _gains_loop(dt, w, q, R, p0) -> np.ndarray:
     return K
 
 
+#: Samples per chunk of the state solver: small enough that a chunk's temporaries stay in cache.
+_CHUNK = 8192
+#: Cumulative products below this (exp(-_LOG_FLOOR)) start a new block of the recurrence.
+_PHI_FLOOR = math.exp(-_LOG_FLOOR)
+#: At most this many unwrapping corrections before the exact per-sample loop takes over.
+_MAX_FIXES = 200
+
+
 def _solve_state(step, y, K, accepted, x_init) -> np.ndarray:
-    """theta_k = (1-K_k)(theta_{k-1} + step_k) + K_k z_k, z = compass unwrapped about the prediction."""
+    """theta_k = (1-K_k)(theta_{k-1} + step_k) + K_k z_k, z = compass unwrapped about the prediction.
+
+    Solved chunk by chunk (``_CHUNK`` samples, so the temporaries stay in cache).  In each chunk z
+    starts as the compass wrapped about the gyro dead reckoning from the previous chunk's last
+    heading; after solving, z is right where the innovation z - prior lies in (-pi, pi].  At the
+    first accepted sample where it does not, that sample and every later one in the chunk are
+    re-wrapped about the current prior and the chunk is solved again from there (each pass fixes at
+    least one sample; after ``_MAX_FIXES`` the exact per-sample loop finishes the job).
+    """
     n = step.shape[0]
-    a = 1.0 - K
-    ia = np.flatnonzero(accepted)
-    z = np.zeros(n)
-    if ia.size:
-        # First guess: compass relative to the gyro dead reckoning, unwrapped along the accepted samples.
-        gyro = np.cumsum(step)
-        gyro += x_init
-        g = gyro[ia]
-        off = y[ia] - g
-        d = wrap_angle(np.diff(off))
-        off[0] = wrap_angle(off[0])
-        np.cumsum(d, out=off[1:])
-        off[1:] += off[0]
-        z[ia] = g + off
-    start = 0
     x = np.empty(n)
+    if not accepted.any():
+        np.cumsum(step, out=x)
+        x += x_init
+        return x
+    all_accepted = bool(accepted.all())
+    a = 1.0 - K
     x_prev = x_init
-    all_accepted = ia.size == n
-    for _ in range(200):
-        c = K[start:] * z[start:]
-        c += a[start:] * step[start:]
-        x[start:] = _linear_recurrence(a[start:], c, x_prev)
-        if not ia.size:
-            return x
-        # The unwrapping is right where the innovation z - prior lies in (-pi, pi].
-        prior = np.empty(n - start)
-        prior[0] = x_prev
-        prior[1:] = x[start:-1]
-        prior += step[start:]
-        innov = z[start:] - prior
-        out_of_range = (innov > math.pi) | (innov <= -math.pi)
+    fixes = 0
+    pos = 0
+    buf = np.empty(min(_CHUNK, n))
+    while pos < n:
+        end = min(pos + _CHUNK, n)
+        m = end - pos
+        # First guess: wrapped about the gyro dead reckoning from the last solved heading.
+        gd = np.cumsum(step[pos:end])
+        gd += x_prev
+        z = y[pos:end] - gd
+        _wrap_fast(z)
+        z += gd
         if not all_accepted:
-            out_of_range &= accepted[start:]
-        bad = np.flatnonzero(out_of_range)
-        if bad.size == 0:
-            return x
-        b0 = int(bad[0])
-        idx = start + b0 + np.flatnonzero(accepted[start + b0 :])
-        pr = prior[idx - start]
-        z[idx] = pr + wrap_angle(y[idx] - pr)
-        start = start + b0
-        x_prev = x[start - 1] if start > 0 else x_init
-    # Pathological: fall back to the exact loop from the first unresolved sample.
-    th = x_prev
-    for k in range(start, n):
+            z[~accepted[pos:end]] = 0.0  # unused (K = 0), but keep nan out of the products
+        s = 0
+        skip = -1
+        while True:
+            c = z[s:] * K[pos + s : end]
+            c += a[pos + s : end] * step[pos + s : end]
+            _recurrence_chunk(a[pos + s : end], c, x_prev, x[pos + s : end])
+            # innovation z_k - (x_{k-1} + step_k)
+            innov = buf[: m - s]
+            innov[0] = z[s] - x_prev - step[pos + s]
+            np.subtract(z[s + 1 :], x[pos + s : end - 1], out=innov[1:])
+            innov[1:] -= step[pos + s + 1 : end]
+            np.abs(innov, out=innov)
+            cand = innov >= math.pi
+            if not all_accepted:
+                cand &= accepted[pos + s : end]
+            if skip == s:
+                cand[0] = False
+            if not cand.any():
+                break
+            # Exact test on the candidates: valid innovations are in (-pi, pi].
+            ci = np.flatnonzero(cand) + s
+            prior_c = x[pos + ci - 1] + step[pos + ci]
+            if ci[0] == 0:
+                prior_c[0] = x_prev + step[pos]
+            iv = z[ci] - prior_c
+            bad = ci[(iv > math.pi) | (iv <= -math.pi)]
+            if not bad.size:
+                break
+            b = int(bad[0])
+            if fixes >= _MAX_FIXES:
+                xb = float(x[pos + b - 1]) if pos + b > 0 else x_init
+                return _solve_loop(step, y, K, accepted, x, pos + b, xb)
+            fixes += 1
+            if b > 0:
+                x_prev = float(x[pos + b - 1])
+            # Re-wrap this sample and all later ones about the prior of the current solution.
+            pr = np.empty(m - b)
+            pr[0] = x_prev
+            pr[1:] = x[pos + b : end - 1]
+            pr += step[pos + b : end]
+            zz = y[pos + b : end] - pr
+            zz = wrap_angle(zz)
+            zz += pr
+            if not all_accepted:
+                zz[~accepted[pos + b : end]] = 0.0
+            z[b:] = zz
+            s = skip = b
+        x_prev = float(x[end - 1])
+        pos = end
+    return x
+
+
+def _wrap_fast(v: np.ndarray) -> None:
+    """In place: v - 2 pi round(v / 2 pi), in [-pi, pi] (a first guess; the solver checks the branch)."""
+    r = v * (1.0 / TWO_PI)
+    np.rint(r, out=r)
+    r *= TWO_PI
+    v -= r
+
+
+def _solve_loop(step, y, K, accepted, x, start, th):
+    """Pathological inputs: the exact per-sample loop from ``start`` (heading ``th`` before it)."""
+    for k in range(start, step.shape[0]):
         th = th + step[k]
         if accepted[k]:
             th = th + K[k] * float(wrap_angle(y[k] - th))
         x[k] = th
     return x
+
+
+def _recurrence_chunk(a: np.ndarray, c: np.ndarray, x_prev: float, out: np.ndarray) -> None:
+    """x_k = a_k x_{k-1} + c_k, a_k in [0, 1], on one chunk: x_k = Phi_k (x_s + sum_j c_j / Phi_j).
+
+    Phi is the cumulative product of a from the block start; a block ends before Phi would drop
+    below exp(-600) (so c / Phi stays finite).  If that happens within a short distance, the chunk
+    is handed to :func:`_linear_recurrence` (constant-coefficient runs as one IIR filter).
+    """
+    n = a.shape[0]
+    s = 0
+    while s < n:
+        xs = a[s] * x_prev + c[s]
+        out[s] = xs
+        if s + 1 < n:
+            phi = np.cumprod(a[s + 1 :])
+            if phi[-1] < _PHI_FLOOR:
+                m = int(np.searchsorted(phi[::-1], _PHI_FLOOR, side="left"))  # how many are below
+                e = n - m  # phi[: e - s - 1] >= floor
+                if e - s < 256:
+                    out[s:] = _linear_recurrence(a[s:], c[s:], x_prev)
+                    return
+                phi = phi[: e - s - 1]
+            else:
+                e = n
+            r = c[s + 1 : e] / phi
+            np.cumsum(r, out=r)
+            r += xs
+            r *= phi
+            out[s + 1 : e] = r
+            x_prev = float(out[e - 1])
+            s = e
+        else:
+            s = n
 
 
 #: Runs of constant coefficient at least this long are solved as one IIR filter (scipy.signal.lfilter).
