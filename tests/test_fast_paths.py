@@ -314,3 +314,44 @@ def test_fuse_heading_unwrapping_fixes_are_exercised(monkeypatch):
     t, gyro, compass, valid = _fusion_walk(6000, 1, wild=True)
     fusion.fuse_heading(t, gyro, compass, settings=s, valid=valid)
     assert len(n_fix) >= 3
+
+
+# ----------------------------------------------------------------------------------------------
+# estimate_heading: magnetometer self-calibration on a thinned subsample; one gravity low-pass
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def long_walk_recording(tmp_path_factory):
+    """15 simulated minutes at 100 Hz: 90,000 magnetometer samples, so the calibration is thinned (every 2nd)."""
+    walk = sim.simulate_walk(duration_s=900, rate_hz=100, seed=3)
+    return read(sim.write_simulation(walk, tmp_path_factory.mktemp("walk15")))
+
+
+def test_calibration_subsample_matches_full_fit(long_walk_recording, monkeypatch):
+    from pdrkit import heading
+    from pdrkit.fusion import wrap_angle
+
+    thin = heading.estimate_heading(long_walk_recording)
+    assert any("calibration fitted on 45000 evenly spaced samples (1 in 2)" in n for n in thin.notes)
+    monkeypatch.setattr(heading, "_CAL_MAX_SAMPLES", 10**9)
+    full = heading.estimate_heading(long_walk_recording)
+    assert not any("evenly spaced samples" in n for n in full.notes)
+    assert thin.mag_calibration.fit == full.mag_calibration.fit
+    # Offset: 0.05 uT moves a compass heading by at most 0.05 / H rad; with the horizontal field H >= 15 uT
+    # that is < 0.2 deg, far below the compass's own errors (several degrees while walking).
+    np.testing.assert_allclose(thin.mag_calibration.b, full.mag_calibration.b, rtol=0, atol=0.05)
+    np.testing.assert_allclose(thin.mag_calibration.A, full.mag_calibration.A, rtol=0, atol=2e-3)
+    # The fused heading then differs by well under that bound (0.2 deg).
+    d = np.degrees(np.abs(wrap_angle(thin.series("fused") - full.series("fused"))))
+    assert float(np.nanmax(d)) < 0.2
+
+
+def test_gravity_directions_once_equals_per_call(long_walk_recording):
+    from pdrkit.heading import _gravity_directions, gravity_direction
+
+    acc = long_walk_recording.accelerometer
+    t_other = acc.t_s[::3] + 0.004
+    outs = _gravity_directions(acc.t_s, acc.values, [acc.t_s, acc.t_s.copy(), t_other], 0.5)
+    for t_out, got in zip([acc.t_s, acc.t_s, t_other], outs):
+        np.testing.assert_array_equal(got, gravity_direction(acc.t_s, acc.values, t_out, cutoff_hz=0.5))
