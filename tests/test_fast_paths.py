@@ -355,3 +355,79 @@ def test_gravity_directions_once_equals_per_call(long_walk_recording):
     outs = _gravity_directions(acc.t_s, acc.values, [acc.t_s, acc.t_s.copy(), t_other], 0.5)
     for t_out, got in zip([acc.t_s, acc.t_s, t_other], outs):
         np.testing.assert_array_equal(got, gravity_direction(acc.t_s, acc.values, t_out, cutoff_hz=0.5))
+
+
+# ----------------------------------------------------------------------------------------------
+# Track exports: the fast CSV rows and GeoJSON rounding give the plain formulations' bytes
+# ----------------------------------------------------------------------------------------------
+
+
+def _awkward_track(rng, n=4000):
+    from pdrkit.path import Track
+
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.0, 1.5, n - 1))])
+    t[1:200] = np.round(t[1:200], 3) + 0.0005  # near-ties at 3 decimals
+    t = np.sort(t)
+    east = rng.normal(0, 300, n)
+    north = rng.normal(0, 300, n)
+    east[rng.random(n) < 0.02] = -0.0
+    north[rng.random(n) < 0.02] = -0.0004  # rounds to -0.000
+    return Track(t, east, north)
+
+
+def test_write_track_csv_equals_savetxt(tmp_path):
+    from pdrkit import export
+
+    rng = np.random.default_rng(5)
+    tr = _awkward_track(rng)
+    lat = -37.8 + rng.normal(0, 1e-3, len(tr))
+    lon = 144.96 + rng.normal(0, 1e-3, len(tr))
+    lat[:100] = np.round(lat[:100], 9) + 5e-9  # ties at 8 decimals
+    lon[100:150] = -180.0 + rng.uniform(0, 1e-5, 50)
+    for geo in (False, True):
+        path = export.write_track_csv(tmp_path / f"t{geo}.csv", tr, *((lat, lon) if geo else (None, None)))
+        cols = [tr.t_s, tr.east_m, tr.north_m] + ([lat, lon] if geo else [])
+        fmt = ["%.3f"] * 3 + (["%.8f"] * 2 if geo else [])
+        header = "t_s,east_m,north_m" + (",lat,lon" if geo else "")
+        ref = tmp_path / "ref.csv"
+        with ref.open("w", encoding="utf-8", newline="") as f:
+            np.savetxt(f, np.column_stack(cols), fmt=fmt, delimiter=",", header=header, comments="")
+        assert path.read_bytes() == ref.read_bytes()
+
+
+def test_round_half_even_equals_python_round():
+    from pdrkit.export import _round_half_even
+
+    rng = np.random.default_rng(6)
+    for d in (3, 8):
+        x = np.concatenate([
+            rng.uniform(-180, 180, 20000),
+            np.round(rng.uniform(-180, 180, 5000), d) + 0.5 * 10.0**-d,  # near-ties
+            rng.integers(-10**6, 10**6, 2000) / 1024.0,  # exact binary values, exact ties at some d
+            rng.normal(0, 1e-6, 1000),  # tiny (repr in exponent form), rounding to 0 or -0
+            [0.0, -0.0, 1e300, -1e300, np.inf, -np.inf, 2.0**52 + 0.5],
+        ])
+        got = _round_half_even(x, d)
+        want = [round(float(v), d) for v in x.tolist()]
+        assert [repr(v) for v in got.tolist()] == [repr(v) for v in want]
+
+
+def test_write_geojson_equals_plain_json(tmp_path):
+    import json
+
+    from pdrkit import export
+
+    rng = np.random.default_rng(7)
+    tracks = {"a": _awkward_track(rng), "b": _awkward_track(rng, 1)}
+    o = (-37.8, 144.96, 10.0)
+    got = export.write_geojson(tmp_path / "g.geojson", tracks, *o).read_text()
+    features = []
+    for name, tr in tracks.items():  # the plain formulation (round() per coordinate)
+        lat, lon = export._latlon(tr, *o)
+        coords = [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat)]
+        geometry = {"type": "LineString", "coordinates": coords} if len(coords) > 1 else {"type": "Point", "coordinates": coords[0]}
+        features.append({"type": "Feature", "geometry": geometry, "properties": {
+            "name": name, "points": len(tr), "path_length_m": round(tr.path_length_m, 3),
+            "t_start_s": round(float(tr.t_s[0]), 3), "t_end_s": round(float(tr.t_s[-1]), 3),
+            "t_s": [round(float(x), 3) for x in tr.t_s]}})
+    assert got == json.dumps({"type": "FeatureCollection", "features": features}, allow_nan=False)

@@ -77,9 +77,65 @@ def write_track_csv(path, track: Track, lat=None, lon=None) -> Path:
         fmt += [f"%.{_LATLON_DECIMALS}f"] * 2
         header += ",lat,lon"
     path = Path(path)
-    with path.open("w", encoding="utf-8", newline="") as f:
-        np.savetxt(f, np.column_stack(cols), fmt=fmt, delimiter=",", header=header, comments="")
+    table = np.column_stack(cols)
+    if np.isnan(table).any():  # savetxt writes 'nan'; the fast formatter would leave the cell empty
+        with path.open("w", encoding="utf-8", newline="") as f:
+            np.savetxt(f, table, fmt=fmt, delimiter=",", header=header, comments="")
+        return path
+    with path.open("wb") as f:
+        f.write((header + "\n").encode())
+        f.write(_mixed_rows(table[:, :3], 3, table[:, 3:], _LATLON_DECIMALS))
     return path
+
+
+def _mixed_rows(left: np.ndarray, d_left: int, right: np.ndarray, d_right: int) -> bytes:
+    """Rows ``'%.<d_left>f,...,%.<d_right>f,...\n'``: ``np.savetxt``'s bytes for finite tables, two decimals.
+
+    Both column groups are formatted by :func:`pdrkit._fastcsv.format_rows` and their rows interleaved
+    byte-wise (the left group's rows end in ``','``, the right group's in ``'\n'``).
+    """
+    from ._fastcsv import format_rows
+
+    if right.shape[1] == 0:
+        return format_rows(left, d_left, eol="\n")
+    a = np.frombuffer(format_rows(left, d_left, eol=","), np.uint8)
+    b = np.frombuffer(format_rows(right, d_right, eol="\n"), np.uint8)
+    m = left.shape[0]
+    if m == 0:
+        return b""
+    a_end = np.flatnonzero(a == ord(","))[left.shape[1] - 1 :: left.shape[1]] + 1  # exclusive row ends
+    b_end = np.flatnonzero(b == ord("\n")) + 1
+    la = np.diff(a_end, prepend=0)
+    lb = np.diff(b_end, prepend=0)
+    out_start = np.cumsum(la + lb) - (la + lb)
+    out = np.empty(a.size + b.size, np.uint8)
+    a_start = a_end - la
+    b_start = b_end - lb
+    out[np.repeat(out_start - a_start, la) + np.arange(a.size)] = a
+    out[np.repeat(out_start + la - b_start, lb) + np.arange(b.size)] = b
+    return out.tobytes()
+
+
+def _round_half_even(x, decimals: int) -> np.ndarray:
+    """``[round(float(v), decimals) for v in x]`` (Python's correctly rounded ``round``), vectorised.
+
+    ``rint(v * 10^d) / 10^d`` is the same double whenever the scaled value is not within its own
+    rounding error of a half unit (then the integer is the correctly rounded one, and the division
+    is correctly rounded); those few cells, and cells too large for the product to be exact enough,
+    use Python's ``round``.
+    """
+    v = np.asarray(x, dtype=float)
+    unit = float(10**decimals)
+    y = v * unit
+    with np.errstate(invalid="ignore"):
+        out = np.rint(y) / unit
+        a = np.abs(y)
+        frac = a - np.floor(a)
+        slow = ~((a < 2.0**51) & (np.abs(frac - 0.5) > 2.3e-16 * a))
+    if slow.any():
+        idx = np.flatnonzero(slow)
+        out[idx] = [round(float(t), decimals) for t in v[idx].tolist()]
+    return out
 
 
 def write_geojson(path, tracks, lat0: float, lon0: float, alt0: float | None = 0.0) -> Path:
@@ -107,7 +163,7 @@ def write_geojson(path, tracks, lat0: float, lon0: float, alt0: float | None = 0
     features = []
     for name, tr in tracks.items():
         lat, lon = _latlon(tr, lat0, lon0, alt0)
-        coords = [[round(float(a), _LATLON_DECIMALS), round(float(b), _LATLON_DECIMALS)] for a, b in zip(lon, lat)]
+        coords = np.column_stack([_round_half_even(lon, _LATLON_DECIMALS), _round_half_even(lat, _LATLON_DECIMALS)]).tolist()
         geometry = {"type": "LineString", "coordinates": coords} if len(coords) > 1 else {
             "type": "Point", "coordinates": coords[0]}
         features.append(
@@ -120,7 +176,7 @@ def write_geojson(path, tracks, lat0: float, lon0: float, alt0: float | None = 0
                     "path_length_m": round(tr.path_length_m, 3),
                     "t_start_s": round(float(tr.t_s[0]), 3),
                     "t_end_s": round(float(tr.t_s[-1]), 3),
-                    "t_s": [round(float(x), 3) for x in tr.t_s],
+                    "t_s": _round_half_even(tr.t_s, 3).tolist(),
                 },
             }
         )
