@@ -431,3 +431,29 @@ def test_write_geojson_equals_plain_json(tmp_path):
             "t_start_s": round(float(tr.t_s[0]), 3), "t_end_s": round(float(tr.t_s[-1]), 3),
             "t_s": [round(float(x), 3) for x in tr.t_s]}})
     assert got == json.dumps({"type": "FeatureCollection", "features": features}, allow_nan=False)
+
+
+def test_unwrap_shortcut_equals_numpy():
+    from pdrkit.path import _unwrap
+
+    rng = np.random.default_rng(8)
+    smooth = np.cumsum(rng.normal(0, 0.05, 5000))
+    jumpy = np.angle(np.exp(1j * smooth * 40))
+    with_nan = smooth.copy()
+    with_nan[100] = np.nan
+    edge = np.array([0.0, -0.0, np.pi - 1e-12, -1e-13, 3.0, 3.0 - np.pi, -0.0])
+    for p in (smooth, jumpy, with_nan, edge, smooth[:1], smooth[:0], -np.zeros(4)):
+        got, want = _unwrap(p), np.unwrap(p)
+        np.testing.assert_array_equal(got, want)
+        assert np.array_equal(np.signbit(got[np.isfinite(got)]), np.signbit(want[np.isfinite(want)]))
+
+
+def test_step_lengths_with_precomputed_features(long_walk_recording):
+    from pdrkit.step_length import METHODS, step_features, step_lengths
+    from pdrkit.steps import detect_steps
+
+    acc = long_walk_recording.accelerometer
+    steps = detect_steps(acc.t_s, acc.values)
+    f = step_features(steps)
+    for m in METHODS:
+        np.testing.assert_array_equal(step_lengths(steps, method=m, features=f), step_lengths(steps, method=m))

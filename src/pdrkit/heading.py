@@ -38,6 +38,7 @@ import numpy as np
 from .errors import PdrkitError, RecordingError
 from .fusion import HeadingKalmanSettings, fuse_heading, load_noise, wrap_angle
 from .magnetometer import MagneticCalibration, calibrate_magnetometer
+from .path import _unwrap
 
 __all__ = [
     "HeadingSettings",
@@ -847,10 +848,10 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         gyro_out = gyro_heading
         notes.append("no magnetometer: the heading is the integrated gyroscope, relative to the start (0)")
     else:
-        fused = _fill_rejected(t, np.unwrap(compass), valid)
+        fused = _fill_rejected(t, _unwrap(compass), valid)
         gyro_out = None
         notes.append("no gyroscope: the fused heading is the compass alone (disturbed samples interpolated)")
-    mag_out = None if compass is None else np.unwrap(compass)
+    mag_out = None if compass is None else _unwrap(compass)
 
     # --- the phone's own orientation
     ori_out = _orientation(rec, ori, t, reference, decl, notes, skipped)
@@ -992,7 +993,7 @@ def _orientation(rec, ori, t, reference, decl, notes, skipped):
     if ori is None or len(ori) < 2:
         skipped.append("orientation heading: no orientation stream")
         return None
-    az = np.interp(t, ori.t_s, np.unwrap(ori.values[:, 0]))
+    az = np.interp(t, ori.t_s, _unwrap(ori.values[:, 0]))
     ori_ref = rec.metadata.get("orientation_reference", "magnetic")
     if reference == "true" and ori_ref == "magnetic":
         az = az + math.radians(decl)

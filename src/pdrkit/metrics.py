@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import PdrkitError
-from .path import Track, interp_heading, wrap_angle
+from .path import Track, _unwrap, interp_heading, wrap_angle
 from .recording import GpsFixes
 
 __all__ = [
@@ -430,7 +430,7 @@ def turns_from_heading(
     dt = 1.0 / rate_hz
     grid = np.arange(t[0], t[-1] + 0.5 * dt, dt)
     w = max(int(round(smooth_s * rate_hz)), 1)
-    hs = _box_smooth(_box_smooth(np.interp(grid, t, np.unwrap(h)), w), w)
+    hs = _box_smooth(_box_smooth(np.interp(grid, t, _unwrap(h)), w), w)
     rate = np.gradient(hs, dt)
 
     segments = []

@@ -105,6 +105,24 @@ def _vector(name: str, value, *, allow_scalar_for: int | None = None) -> np.ndar
     return a
 
 
+def _unwrap(p) -> np.ndarray:
+    """``np.unwrap(p)`` (1-D), with a one-pass shortcut for series that are already continuous.
+
+    When every step is below pi, ``np.unwrap`` adds a zero correction to ``p[1:]``: the result is
+    ``p`` with ``p[1:] + 0.0`` (the same values; -0.0 becomes 0.0), which is what this returns.
+    """
+    p = np.asarray(p, dtype=float)
+    if p.ndim != 1 or p.size < 2:
+        return np.unwrap(p)
+    d = np.diff(p)
+    np.abs(d, out=d)
+    if not bool(np.all(d < np.pi)):  # a jump (or nan): the general algorithm
+        return np.unwrap(p)
+    out = p.copy()
+    out[1:] += 0.0
+    return out
+
+
 def interp_heading(t_s, heading_t_s, heading_rad) -> np.ndarray:
     """Heading at times ``t_s`` by circular interpolation of a heading series.
 
@@ -139,7 +157,7 @@ def interp_heading(t_s, heading_t_s, heading_rad) -> np.ndarray:
         raise PdrkitError("'heading_rad' has no finite samples")
     if np.any(np.diff(ht) < 0):
         raise PdrkitError("'heading_t_s' must be non-decreasing")
-    return wrap_angle(np.interp(t, ht, np.unwrap(h)))
+    return wrap_angle(np.interp(t, ht, _unwrap(h)))
 
 
 def _interval_mean_heading(step_t, t0, ht, hu, max_interval_s):
@@ -291,7 +309,7 @@ def track_from_heading(
         if np.any(np.diff(ht[ok]) < 0):
             raise PdrkitError("'heading_t_s' must be non-decreasing")
         step_heading = wrap_angle(
-            _interval_mean_heading(t, float(t0_s), ht[ok], np.unwrap(h[ok]), float(max_interval_s))
+            _interval_mean_heading(t, float(t0_s), ht[ok], _unwrap(h[ok]), float(max_interval_s))
         )
     return dead_reckon(t, step_length_m, step_heading, t0_s=t0_s, origin_en_m=origin_en_m)
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import PdrkitError
 from .recording import Recording
-from .step_length import METHODS, StepLengthProfile, integrated_distance, step_lengths
+from .step_length import METHODS, StepLengthProfile, integrated_distance, step_features, step_lengths
 from .steps import StepDetection, StepSettings, detect_steps, detect_steps_linear
 
 __all__ = ["RunResult", "run", "write_outputs"]
@@ -119,7 +119,8 @@ def run(
             res.notes.append("steps: from linear acceleration (no gravity-inclusive accelerometer)")
         res.timings_s["steps"] = time.perf_counter() - tick
         tick = time.perf_counter()
-        res.lengths_m = {m: step_lengths(res.steps, res.profile, method=m) for m in METHODS}
+        feats = step_features(res.steps)
+        res.lengths_m = {m: step_lengths(res.steps, res.profile, method=m, features=feats) for m in METHODS}
         if acc is not None:
             res.integrated_t_s, res.integrated_m = integrated_distance(acc.t_s, acc.values)
         else:

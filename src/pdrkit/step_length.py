@@ -249,7 +249,8 @@ def step_features(steps: StepDetection) -> StepFeatures:
     return StepFeatures(steps.duration_s.copy(), peak_to_trough(steps), mean_abs)
 
 
-def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None, *, method: str | None = None) -> np.ndarray:
+def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None, *, method: str | None = None,
+                 features: StepFeatures | None = None) -> np.ndarray:
     """Length of each step, m, shape (n_steps,), by one of :data:`METHODS`.
 
     Parameters
@@ -259,12 +260,14 @@ def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None,
         Defaults to ``StepLengthProfile()``.
     method : str, optional
         Defaults to ``profile.default_method``.
+    features : StepFeatures, optional
+        ``step_features(steps)``, when already computed (several methods on the same steps).
     """
     p = profile or StepLengthProfile()
     m = method or p.default_method
     if m not in METHODS:
         raise PdrkitError(f"'method' must be one of {', '.join(METHODS)}; got {m!r}")
-    f = step_features(steps)
+    f = features if features is not None else step_features(steps)
     n = steps.count
     if n == 0:
         return np.zeros(0)
