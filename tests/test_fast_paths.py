@@ -457,3 +457,37 @@ def test_step_lengths_with_precomputed_features(long_walk_recording):
     f = step_features(steps)
     for m in METHODS:
         np.testing.assert_array_equal(step_lengths(steps, method=m, features=f), step_lengths(steps, method=m))
+
+
+def test_compass_heading_components_equal_cross_products():
+    from pdrkit.heading import compass_heading
+
+    rng = np.random.default_rng(9)
+    m = rng.normal(0, 40, (20000, 3))
+    u = rng.normal(0, 1, (20000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    m[:50] = 0.0
+    for up in (u, np.array([0.0, 0.0, 1.0]), u[:1]):
+        uu = np.broadcast_to(up, m.shape)
+        east = np.cross(m, uu)
+        want = np.arctan2(east[:, 1], np.cross(uu, east)[:, 1])
+        np.testing.assert_array_equal(compass_heading(m, up), want)
+    np.testing.assert_array_equal(compass_heading(m[5], u[5]), np.arctan2(np.cross(m[5], u[5])[1], np.cross(u[5], np.cross(m[5], u[5]))[1]))
+
+
+@pytest.mark.parametrize("with_time", [False, True])
+def test_gpx_points_equal_fstrings(with_time):
+    import datetime as dt
+
+    from pdrkit import export
+
+    rng = np.random.default_rng(10)
+    lat = np.concatenate([rng.uniform(-89.9, 89.9, 3000), np.round(rng.uniform(-10, 10, 200), 8) + 5e-9, [0.0, -0.0, -1e-9]])
+    lon = rng.uniform(-180, 180, lat.size)
+    times = export._iso_many(dt.datetime(2026, 1, 2, 3, 4, 5, tzinfo=dt.timezone.utc), np.arange(lat.size) * 0.37) if with_time else None
+    if times is None:
+        want = [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}" />' for a, b in zip(lat.tolist(), lon.tolist())]
+    else:
+        want = [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}">\n    <time>{t}</time>\n   </trkpt>' for a, b, t in zip(lat.tolist(), lon.tolist(), times)]
+    assert export._trkpts(lat, lon, times) == "\n".join(want)
+    assert export._trkpts(lat[:1], lon[:1], None if times is None else times[:1]) == want[0]

@@ -116,6 +116,50 @@ def _mixed_rows(left: np.ndarray, d_left: int, right: np.ndarray, d_right: int) 
     return out.tobytes()
 
 
+def _cells(v: np.ndarray, decimals: int):
+    """``'%.<d>f'`` of each finite value: the bytes back to back and the length of each."""
+    from ._fastcsv import format_rows
+
+    b = np.frombuffer(format_rows(v.reshape(-1, 1), decimals, eol="\n"), np.uint8)
+    ends = np.flatnonzero(b == 10)
+    keep = np.ones(b.size, bool)
+    keep[ends] = False
+    return b[keep], np.diff(ends, prepend=-1) - 1
+
+
+def _fill_rows(m: int, parts) -> bytes:
+    """Concatenate, row by row, ``parts``: constant ``bytes`` or ``(blob, lengths)`` per-row cells."""
+    lens, blobs = [], []
+    for p in parts:
+        if isinstance(p, bytes):
+            lens.append(np.full(m, len(p)))
+            blobs.append(np.frombuffer(p * m, np.uint8))
+        else:
+            lens.append(np.asarray(p[1]))
+            blobs.append(p[0])
+    row_len = np.sum(lens, axis=0)
+    start = np.cumsum(row_len) - row_len
+    out = np.empty(int(row_len.sum()), np.uint8)
+    for L, blob in zip(lens, blobs):
+        src_start = np.cumsum(L) - L
+        out[np.repeat(start - src_start, L) + np.arange(blob.size)] = blob
+        start = start + L
+    return out.tobytes()
+
+
+def _trkpts(lat: np.ndarray, lon: np.ndarray, times) -> str:
+    """The ``<trkpt>`` lines of one segment (joined by newlines; f-string ``:.8f`` cells, finite input)."""
+    m = lat.size
+    parts = [b'   <trkpt lat="', _cells(lat, 8), b'" lon="', _cells(lon, 8)]
+    if times is None:
+        parts.append(b'" />\n')
+    else:
+        tb = "".join(times).encode("ascii")
+        parts += [b'">\n    <time>', (np.frombuffer(tb, np.uint8), np.fromiter(map(len, times), np.int64, m)),
+                  b"</time>\n   </trkpt>\n"]
+    return _fill_rows(m, parts).decode("ascii")[:-1]
+
+
 def _round_half_even(x, decimals: int) -> np.ndarray:
     """``[round(float(v), decimals) for v in x]`` (Python's correctly rounded ``round``), vectorised.
 
@@ -257,10 +301,12 @@ def write_gpx(
     for name, tr in tracks.items():
         lat, lon = _latlon(tr, lat0, lon0, alt0)
         lines += [" <trk>", f"  <name>{escape(str(name))}</name>", "  <trkseg>"]
-        if start_time is None:
+        times = None if start_time is None else _iso_many(start_time, tr.t_s)
+        if np.isfinite(lat).all() and np.isfinite(lon).all():
+            lines.append(_trkpts(lat, lon, times))
+        elif times is None:
             lines += [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}" />' for a, b in zip(lat.tolist(), lon.tolist())]
         else:
-            times = _iso_many(start_time, tr.t_s)
             lines += [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}">\n    <time>{t}</time>\n   </trkpt>'
                       for a, b, t in zip(lat.tolist(), lon.tolist(), times)]
         lines += ["  </trkseg>", " </trk>"]

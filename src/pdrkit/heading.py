@@ -289,9 +289,19 @@ def compass_heading(mag_uT, up) -> np.ndarray:
     """
     m = np.asarray(mag_uT, dtype=float)
     u = np.broadcast_to(np.asarray(up, dtype=float), m.shape)
-    east = np.cross(m, u)
-    north = np.cross(u, east)
-    return np.arctan2(east[..., 1], north[..., 1])
+    if m.shape[-1:] != (3,):
+        east = np.cross(m, u)  # np.cross's own error for a wrong shape
+        north = np.cross(u, east)
+        return np.arctan2(east[..., 1], north[..., 1])
+    # Only the y components are needed: east = m x u, north_y = u_z east_x - u_x east_z
+    # (np.cross's products and differences, component by component: the same numbers).
+    mx, my, mz = m[..., 0], m[..., 1], m[..., 2]
+    ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
+    east_x = my * uz - mz * uy
+    east_y = mz * ux - mx * uz
+    east_z = mx * uy - my * ux
+    north_y = uz * east_x - ux * east_z
+    return np.arctan2(east_y, north_y)
 
 
 def gravity_direction(t_s, acc_mps2, t_out_s, *, cutoff_hz: float = 0.5) -> np.ndarray:
