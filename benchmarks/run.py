@@ -287,7 +287,7 @@ def worker_fusion(csv: str, repeat: str, ahrs_max_samples: str, loop_max_samples
             w = np.ones(ft.size) if valid is None else np.asarray(valid, dtype=float)
 
             def loop():
-                kf = HeadingKalman(kw.get("settings"))
+                kf = HeadingKalman(kw.get("settings"), initial_heading_rad=kw.get("initial_heading_rad", 0.0))
                 tl, ul, yl, wl = ft.tolist(), fu.tolist(), fy.tolist(), w.tolist()
                 res = np.empty(len(tl))
                 for i in range(len(tl)):
