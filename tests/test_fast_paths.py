@@ -229,3 +229,265 @@ def read_walk_gps(walk):
     g = walk.gps
     return GpsFixes.from_columns(g["t_s"], g["lat_deg"], g["lon_deg"], alt_m=g["alt_m"], speed_mps=g["speed_mps"],
                                  course_deg=g["course_deg"], accuracy_m=g["accuracy_m"])
+
+
+# ----------------------------------------------------------------------------------------------
+# fuse_heading's chunked solver (pdrkit.fusion._solve_state) against the streaming filter
+# ----------------------------------------------------------------------------------------------
+
+FUSION_SAME_RAD = 1e-9  # batch vs streaming: the same arithmetic, reordered; rounding only
+
+
+def _fusion_stream(t, rate, compass, settings, valid, initial=0.0):
+    from pdrkit.fusion import HeadingKalman
+
+    kf = HeadingKalman(settings, initial_heading_rad=initial)
+    tl, rl, cl, vl = t.tolist(), rate.tolist(), compass.tolist(), np.asarray(valid, float).tolist()
+    return np.array([kf.update(rl[k], tl[k] - tl[k - 1] if k else 0.0, cl[k], vl[k]) for k in range(len(tl))])
+
+
+def _fusion_walk(n, seed, *, wild=False):
+    """100 Hz walk with rejection runs like the pipeline's (runs of ~1000 accepted, ~100 rejected);
+    ``wild``: stretches of uniformly random compass (innovations beyond +-pi, the unwrapping must be fixed)."""
+    from pdrkit.fusion import wrap_angle
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 100.0
+    rate = np.repeat(rng.normal(0, 0.5, n // 200 + 1), 200)[:n]
+    truth = 2.0 + np.cumsum(rate) / 100.0
+    gyro = rate + 0.02 + rng.normal(0, 0.02, n)
+    compass = wrap_angle(truth + rng.normal(0, 0.1, n))
+    valid = np.ones(n, bool)
+    for k in range(500, n, 1100):
+        valid[k : k + int(rng.integers(50, 200))] = False
+    if wild:
+        for k in rng.integers(0, n, 12):
+            compass[k : k + 300] = rng.uniform(-np.pi, np.pi, len(compass[k : k + 300]))
+    compass[rng.integers(0, n, 30)] = np.nan
+    return t, gyro, compass, valid
+
+
+@pytest.mark.parametrize("chunk", [97, 8192])
+@pytest.mark.parametrize("wild", [False, True])
+@pytest.mark.parametrize(
+    "kal",
+    [
+        dict(process_noise_rad2ps=3.0e-4, compass_variance_rad2=3.0, initial_variance_rad2=1.2e-3),  # the pipeline's
+        dict(),  # defaults: infinite P0, steady state within a run
+        dict(process_noise_rad2ps=50.0, compass_variance_rad2=1e-6),  # gains near 1: cumulative products underflow
+    ],
+    ids=["pipeline", "default", "compass-trusted"],
+)
+def test_fuse_heading_chunks_equal_streaming(monkeypatch, chunk, wild, kal):
+    from pdrkit import fusion
+
+    monkeypatch.setattr(fusion, "_CHUNK", chunk)
+    s = fusion.HeadingKalmanSettings(**kal)
+    t, gyro, compass, valid = _fusion_walk(6000, 1, wild=wild)
+    out = fusion.fuse_heading(t, gyro, compass, settings=s, valid=valid, initial_heading_rad=0.5)
+    np.testing.assert_allclose(out, _fusion_stream(t, gyro, compass, s, valid, 0.5), rtol=0, atol=FUSION_SAME_RAD)
+
+
+def test_fuse_heading_exact_loop_after_too_many_fixes(monkeypatch):
+    """The fallback (exact per-sample loop after _MAX_FIXES unwrapping corrections) gives the same answer."""
+    from pdrkit import fusion
+
+    calls = []
+    loop = fusion._solve_loop
+    monkeypatch.setattr(fusion, "_MAX_FIXES", 2)
+    monkeypatch.setattr(fusion, "_solve_loop", lambda *a: calls.append(a[5]) or loop(*a))
+    s = fusion.HeadingKalmanSettings(process_noise_rad2ps=1.0, compass_variance_rad2=0.01)
+    t, gyro, compass, valid = _fusion_walk(5000, 2, wild=True)
+    out = fusion.fuse_heading(t, gyro, compass, settings=s, valid=valid)
+    assert calls, "the fallback was not reached"
+    np.testing.assert_allclose(out, _fusion_stream(t, gyro, compass, s, valid), rtol=0, atol=FUSION_SAME_RAD)
+
+
+def test_fuse_heading_unwrapping_fixes_are_exercised(monkeypatch):
+    """The wild walk really needs the re-wrapping step (else the tests above would not test it)."""
+    from pdrkit import fusion
+
+    n_fix = []
+    wa = fusion.wrap_angle
+    monkeypatch.setattr(fusion, "wrap_angle", lambda v: n_fix.append(1) or wa(v))
+    s = fusion.HeadingKalmanSettings(process_noise_rad2ps=1.0, compass_variance_rad2=0.01)
+    t, gyro, compass, valid = _fusion_walk(6000, 1, wild=True)
+    fusion.fuse_heading(t, gyro, compass, settings=s, valid=valid)
+    assert len(n_fix) >= 3
+
+
+# ----------------------------------------------------------------------------------------------
+# estimate_heading: magnetometer self-calibration on a thinned subsample; one gravity low-pass
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def long_walk_recording(tmp_path_factory):
+    """15 simulated minutes at 100 Hz: 90,000 magnetometer samples, so the calibration is thinned (every 2nd)."""
+    walk = sim.simulate_walk(duration_s=900, rate_hz=100, seed=3)
+    return read(sim.write_simulation(walk, tmp_path_factory.mktemp("walk15")))
+
+
+def test_calibration_subsample_matches_full_fit(long_walk_recording, monkeypatch):
+    from pdrkit import heading
+    from pdrkit.fusion import wrap_angle
+
+    thin = heading.estimate_heading(long_walk_recording)
+    assert any("calibration fitted on 45000 evenly spaced samples (1 in 2)" in n for n in thin.notes)
+    monkeypatch.setattr(heading, "_CAL_MAX_SAMPLES", 10**9)
+    full = heading.estimate_heading(long_walk_recording)
+    assert not any("evenly spaced samples" in n for n in full.notes)
+    assert thin.mag_calibration.fit == full.mag_calibration.fit
+    # Offset: 0.05 uT moves a compass heading by at most 0.05 / H rad; with the horizontal field H >= 15 uT
+    # that is < 0.2 deg, far below the compass's own errors (several degrees while walking).
+    np.testing.assert_allclose(thin.mag_calibration.b, full.mag_calibration.b, rtol=0, atol=0.05)
+    np.testing.assert_allclose(thin.mag_calibration.A, full.mag_calibration.A, rtol=0, atol=2e-3)
+    # The fused heading then differs by well under that bound (0.2 deg).
+    d = np.degrees(np.abs(wrap_angle(thin.series("fused") - full.series("fused"))))
+    assert float(np.nanmax(d)) < 0.2
+
+
+def test_gravity_directions_once_equals_per_call(long_walk_recording):
+    from pdrkit.heading import _gravity_directions, gravity_direction
+
+    acc = long_walk_recording.accelerometer
+    t_other = acc.t_s[::3] + 0.004
+    outs = _gravity_directions(acc.t_s, acc.values, [acc.t_s, acc.t_s.copy(), t_other], 0.5)
+    for t_out, got in zip([acc.t_s, acc.t_s, t_other], outs):
+        np.testing.assert_array_equal(got, gravity_direction(acc.t_s, acc.values, t_out, cutoff_hz=0.5))
+
+
+# ----------------------------------------------------------------------------------------------
+# Track exports: the fast CSV rows and GeoJSON rounding give the plain formulations' bytes
+# ----------------------------------------------------------------------------------------------
+
+
+def _awkward_track(rng, n=4000):
+    from pdrkit.path import Track
+
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.0, 1.5, n - 1))])
+    t[1:200] = np.round(t[1:200], 3) + 0.0005  # near-ties at 3 decimals
+    t = np.sort(t)
+    east = rng.normal(0, 300, n)
+    north = rng.normal(0, 300, n)
+    east[rng.random(n) < 0.02] = -0.0
+    north[rng.random(n) < 0.02] = -0.0004  # rounds to -0.000
+    return Track(t, east, north)
+
+
+def test_write_track_csv_equals_savetxt(tmp_path):
+    from pdrkit import export
+
+    rng = np.random.default_rng(5)
+    tr = _awkward_track(rng)
+    lat = -37.8 + rng.normal(0, 1e-3, len(tr))
+    lon = 144.96 + rng.normal(0, 1e-3, len(tr))
+    lat[:100] = np.round(lat[:100], 9) + 5e-9  # ties at 8 decimals
+    lon[100:150] = -180.0 + rng.uniform(0, 1e-5, 50)
+    for geo in (False, True):
+        path = export.write_track_csv(tmp_path / f"t{geo}.csv", tr, *((lat, lon) if geo else (None, None)))
+        cols = [tr.t_s, tr.east_m, tr.north_m] + ([lat, lon] if geo else [])
+        fmt = ["%.3f"] * 3 + (["%.8f"] * 2 if geo else [])
+        header = "t_s,east_m,north_m" + (",lat,lon" if geo else "")
+        ref = tmp_path / "ref.csv"
+        with ref.open("w", encoding="utf-8", newline="") as f:
+            np.savetxt(f, np.column_stack(cols), fmt=fmt, delimiter=",", header=header, comments="")
+        assert path.read_bytes() == ref.read_bytes()
+
+
+def test_round_half_even_equals_python_round():
+    from pdrkit.export import _round_half_even
+
+    rng = np.random.default_rng(6)
+    for d in (3, 8):
+        x = np.concatenate([
+            rng.uniform(-180, 180, 20000),
+            np.round(rng.uniform(-180, 180, 5000), d) + 0.5 * 10.0**-d,  # near-ties
+            rng.integers(-10**6, 10**6, 2000) / 1024.0,  # exact binary values, exact ties at some d
+            rng.normal(0, 1e-6, 1000),  # tiny (repr in exponent form), rounding to 0 or -0
+            [0.0, -0.0, 1e300, -1e300, np.inf, -np.inf, 2.0**52 + 0.5],
+        ])
+        got = _round_half_even(x, d)
+        want = [round(float(v), d) for v in x.tolist()]
+        assert [repr(v) for v in got.tolist()] == [repr(v) for v in want]
+
+
+def test_write_geojson_equals_plain_json(tmp_path):
+    import json
+
+    from pdrkit import export
+
+    rng = np.random.default_rng(7)
+    tracks = {"a": _awkward_track(rng), "b": _awkward_track(rng, 1)}
+    o = (-37.8, 144.96, 10.0)
+    got = export.write_geojson(tmp_path / "g.geojson", tracks, *o).read_text()
+    features = []
+    for name, tr in tracks.items():  # the plain formulation (round() per coordinate)
+        lat, lon = export._latlon(tr, *o)
+        coords = [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lon, lat)]
+        geometry = {"type": "LineString", "coordinates": coords} if len(coords) > 1 else {"type": "Point", "coordinates": coords[0]}
+        features.append({"type": "Feature", "geometry": geometry, "properties": {
+            "name": name, "points": len(tr), "path_length_m": round(tr.path_length_m, 3),
+            "t_start_s": round(float(tr.t_s[0]), 3), "t_end_s": round(float(tr.t_s[-1]), 3),
+            "t_s": [round(float(x), 3) for x in tr.t_s]}})
+    assert got == json.dumps({"type": "FeatureCollection", "features": features}, allow_nan=False)
+
+
+def test_unwrap_shortcut_equals_numpy():
+    from pdrkit.path import _unwrap
+
+    rng = np.random.default_rng(8)
+    smooth = np.cumsum(rng.normal(0, 0.05, 5000))
+    jumpy = np.angle(np.exp(1j * smooth * 40))
+    with_nan = smooth.copy()
+    with_nan[100] = np.nan
+    edge = np.array([0.0, -0.0, np.pi - 1e-12, -1e-13, 3.0, 3.0 - np.pi, -0.0])
+    for p in (smooth, jumpy, with_nan, edge, smooth[:1], smooth[:0], -np.zeros(4)):
+        got, want = _unwrap(p), np.unwrap(p)
+        np.testing.assert_array_equal(got, want)
+        assert np.array_equal(np.signbit(got[np.isfinite(got)]), np.signbit(want[np.isfinite(want)]))
+
+
+def test_step_lengths_with_precomputed_features(long_walk_recording):
+    from pdrkit.step_length import METHODS, step_features, step_lengths
+    from pdrkit.steps import detect_steps
+
+    acc = long_walk_recording.accelerometer
+    steps = detect_steps(acc.t_s, acc.values)
+    f = step_features(steps)
+    for m in METHODS:
+        np.testing.assert_array_equal(step_lengths(steps, method=m, features=f), step_lengths(steps, method=m))
+
+
+def test_compass_heading_components_equal_cross_products():
+    from pdrkit.heading import compass_heading
+
+    rng = np.random.default_rng(9)
+    m = rng.normal(0, 40, (20000, 3))
+    u = rng.normal(0, 1, (20000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    m[:50] = 0.0
+    for up in (u, np.array([0.0, 0.0, 1.0]), u[:1]):
+        uu = np.broadcast_to(up, m.shape)
+        east = np.cross(m, uu)
+        want = np.arctan2(east[:, 1], np.cross(uu, east)[:, 1])
+        np.testing.assert_array_equal(compass_heading(m, up), want)
+    np.testing.assert_array_equal(compass_heading(m[5], u[5]), np.arctan2(np.cross(m[5], u[5])[1], np.cross(u[5], np.cross(m[5], u[5]))[1]))
+
+
+@pytest.mark.parametrize("with_time", [False, True])
+def test_gpx_points_equal_fstrings(with_time):
+    import datetime as dt
+
+    from pdrkit import export
+
+    rng = np.random.default_rng(10)
+    lat = np.concatenate([rng.uniform(-89.9, 89.9, 3000), np.round(rng.uniform(-10, 10, 200), 8) + 5e-9, [0.0, -0.0, -1e-9]])
+    lon = rng.uniform(-180, 180, lat.size)
+    times = export._iso_many(dt.datetime(2026, 1, 2, 3, 4, 5, tzinfo=dt.timezone.utc), np.arange(lat.size) * 0.37) if with_time else None
+    if times is None:
+        want = [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}" />' for a, b in zip(lat.tolist(), lon.tolist())]
+    else:
+        want = [f'   <trkpt lat="{a:.8f}" lon="{b:.8f}">\n    <time>{t}</time>\n   </trkpt>' for a, b, t in zip(lat.tolist(), lon.tolist(), times)]
+    assert export._trkpts(lat, lon, times) == "\n".join(want)
+    assert export._trkpts(lat[:1], lon[:1], None if times is None else times[:1]) == want[0]
