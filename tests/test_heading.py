@@ -393,3 +393,13 @@ class TestCliOptions:
         with pytest.raises(SystemExit) as e:
             self._parse(argv)
         assert e.value.code == 2
+
+
+def test_field_without_a_date_is_reproducible_within_a_day():
+    # Regression: the model was evaluated at the current second, so two runs differed in the last digits.
+    import datetime as dt
+
+    from pdrkit.geomag import magnetic_field
+
+    midnight = dt.datetime.combine(dt.datetime.now(dt.timezone.utc).date(), dt.time(), dt.timezone.utc)
+    assert magnetic_field(-37.8, 144.96).declination_deg == magnetic_field(-37.8, 144.96, midnight).declination_deg

@@ -75,7 +75,7 @@ def magnetic_field(lat_deg: float, lon_deg: float, date=None, *, alt_m: float = 
     lat_deg, lon_deg : float
         WGS-84 latitude (-90..90) and longitude (-180..180, or 0..360), degrees.
     date : datetime, date, float or None
-        When (decimal year allowed); None means today (UTC).
+        When (decimal year allowed); None means today at 00:00 UTC (reruns on one day agree).
     alt_m : float
         Height above the ellipsoid, metres (-1000 .. 850 000).
 
@@ -98,7 +98,9 @@ def magnetic_field(lat_deg: float, lon_deg: float, date=None, *, alt_m: float = 
         lon -= 360.0
     if not (math.isfinite(alt) and -1000.0 <= alt <= 850e3):
         raise PdrkitError(f"'alt_m' must be in [-1000, 850000] m; got {alt_m!r}")
-    year = decimal_year(_dt.datetime.now(_dt.timezone.utc) if date is None else date)
+    if date is None:  # today at 00:00 UTC, so reruns on one day give identical outputs
+        date = _dt.datetime.combine(_dt.datetime.now(_dt.timezone.utc).date(), _dt.time(), _dt.timezone.utc)
+    year = decimal_year(date)
     from pygeomag import GeoMag
 
     note = ""
