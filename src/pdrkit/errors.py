@@ -39,5 +39,7 @@ def read_json(path, what: str):
         return json.loads(p.read_text())
     except FileNotFoundError as e:
         raise PdrkitError(f"{p}: {what} not found") from e
+    except OSError as e:
+        raise PdrkitError(f"{p}: {what} cannot be read ({e.strerror or e})") from e
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise PdrkitError(f"{p}: {what} is not valid JSON ({e})") from e

@@ -36,14 +36,13 @@ than sensor noise: q = (1 deg)^2 per second, R = (10 deg)^2.  At 50 Hz these giv
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import PdrkitError, RecordingError
+from .errors import PdrkitError, RecordingError, read_json
 
 __all__ = [
     "HeadingKalmanSettings",
@@ -804,11 +803,7 @@ def load_noise(noise) -> HeadingNoise:
     if isinstance(noise, (str, Path)):
         p = Path(noise)
         if p.suffix.lower() == ".json" and p.is_file():
-            try:
-                d = json.loads(p.read_text())
-            except (OSError, ValueError) as e:
-                raise RecordingError(p, f"cannot read noise JSON ({e})") from e
-            return HeadingNoise.from_dict(d, str(p))
+            return HeadingNoise.from_dict(read_json(p, "noise JSON"), str(p))
         from .io import read
 
         return estimate_noise(read(p))

@@ -85,18 +85,14 @@ def heading_options(args) -> dict:
 
 def load_mag_calibration(path):
     """A MagneticCalibration fitted on a calibration recording (or read from its JSON)."""
-    import json
     from pathlib import Path
 
-    from ..errors import RecordingError
+    from ..errors import PdrkitError, RecordingError, read_json
     from ..magnetometer import MagneticCalibration, calibrate_magnetometer
 
     p = Path(path)
     if p.suffix.lower() == ".json" and p.is_file():
-        try:
-            d = json.loads(p.read_text())
-        except (OSError, ValueError) as e:
-            raise RecordingError(p, f"cannot read calibration JSON ({e})") from e
+        d = read_json(p, "magnetometer calibration JSON")
         return MagneticCalibration.from_dict(d.get("mag_calibration", d))
     from ..heading import gravity_direction
     from ..io import read
@@ -112,7 +108,7 @@ def load_mag_calibration(path):
         cal = calibrate_magnetometer(mag.values, up=up)
     except RecordingError:
         raise
-    except Exception as e:  # PdrkitError from validation: name the file
+    except PdrkitError as e:  # validation of the samples: name the file
         raise RecordingError(p, str(e)) from e
     if cal.fit == "none":
         raise RecordingError(p, "not a usable calibration recording: " + "; ".join(cal.notes))

@@ -11,9 +11,9 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    import json
     from pathlib import Path
 
+    from ..errors import read_json
     from ..io import read
     from ..pipeline import run, write_outputs
     from ..simulate import simulate_walk, write_simulation
@@ -24,7 +24,7 @@ def main(args) -> int:
     res = run(read(rec_path))
     written = write_outputs(res, out / "report", figures=not args.no_figures)
     s = res.summary()
-    truth = json.loads(Path(str(rec_path) + ".truth.json").read_text())
+    truth = read_json(str(rec_path) + ".truth.json", "truth sidecar")
     print(f"Simulated a {walk.t_s[-1]:.0f} s walk: {rec_path}")
     print(f"  steps     {s['steps']:>8d}   (true {truth['steps']})")
     if s["distance_m"] is not None:
