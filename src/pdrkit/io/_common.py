@@ -36,6 +36,14 @@ def head_text(path: Path, nbytes: int = 4096) -> str:
     return raw.decode("utf-8", "replace").lstrip("\ufeff")
 
 
+def read_text(path: Path) -> str:
+    """A whole text file (UTF-8, undecodable bytes replaced); an OS error is a RecordingError."""
+    try:
+        return path.read_text(encoding="utf-8", errors="replace")
+    except OSError as e:
+        raise RecordingError(path, f"cannot read the file ({e})") from e
+
+
 def first_lines(path: Path, n: int = 5, nbytes: int = 8192) -> list[str]:
     """Up to ``n`` first lines of a text file (empty list for binary files)."""
     text = head_text(path, nbytes)

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import RecordingError
 from ..recording import Recording, build_recording
-from ._common import head_text, parse_block, sensor_clock_offset, wrap_pi
+from ._common import head_text, parse_block, read_text, sensor_clock_offset, wrap_pi
 
 NAME = "getsensordata"
 
@@ -71,10 +71,7 @@ def read(path: Path) -> Recording:
     """
     import pandas as pd
 
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as e:
-        raise RecordingError(path, f"cannot read the file ({e})") from e
+    text = read_text(path)
     lines = text.splitlines()
     header = [ln for ln in lines[:80] if ln.startswith("%")]
     prefix = np.array([ln[:5] for ln in lines])

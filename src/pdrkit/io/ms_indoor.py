@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import RecordingError
 from ..recording import Recording, build_recording
-from ._common import head_text, orientation_from_rotation_vector, parse_block
+from ._common import head_text, orientation_from_rotation_vector, parse_block, read_text
 
 NAME = "ms-indoor-2020"
 
@@ -67,10 +67,7 @@ def read(path: Path) -> Recording:
     """
     import pandas as pd
 
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as e:
-        raise RecordingError(path, f"cannot read the file ({e})") from e
+    text = read_text(path)
     notes = []
     raw = {}
     ref_ms = None
