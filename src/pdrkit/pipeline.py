@@ -106,11 +106,12 @@ def run(
     tick = time.perf_counter()
     acc = rec.accelerometer
     lin = rec.get("linear_acceleration") if acc is None else None
-    if acc is None and lin is None:
+    stream = acc if acc is not None else lin
+    if stream is None:
         res.skipped.append("steps: the recording has no accelerometer stream")
         res.skipped.append("distance: needs steps")
-    elif len(acc if acc is not None else lin) < 16:
-        res.skipped.append(f"steps: only {len(acc if acc is not None else lin)} accelerometer samples")
+    elif len(stream) < 16:
+        res.skipped.append(f"steps: only {len(stream)} accelerometer samples")
     else:
         if acc is not None:
             res.steps = detect_steps(acc.t_s, acc.values, settings=step_settings)
@@ -140,11 +141,8 @@ def _heading_stage(res: RunResult, options: dict) -> None:
     if rec.gyroscope is None and rec.magnetometer is None:
         res.skipped.append("heading: the recording has neither gyroscope nor magnetometer")
         return
-    try:
-        from .heading import estimate_heading
-    except ImportError:
-        res.skipped.append("heading: estimator not available in this build")
-        return
+    from .heading import estimate_heading
+
     res.heading = estimate_heading(rec, **options)
     res.skipped.extend(getattr(res.heading, "skipped", []) or [])
 
@@ -156,11 +154,8 @@ def _path_stage(res: RunResult) -> None:
     if res.heading is None:
         res.skipped.append("track: no heading")
         return
-    try:
-        from .path import build_tracks
-    except ImportError:
-        res.skipped.append("track: path module not available in this build")
-        return
+    from .path import build_tracks
+
     build_tracks(res)
 
 
@@ -182,14 +177,14 @@ def write_outputs(res: RunResult, out_dir, *, figures: bool = True) -> list[Path
 
         frame_to_csv(res.heading.to_frame(), p, float_format="%.4f")
         written.append(p)
-    try:
+    if res.tracks:
         from .path import write_path_outputs
-    except ImportError:
-        write_path_outputs = None
-    if write_path_outputs is not None and res.tracks:
+
         written.extend(write_path_outputs(res, out))
     if figures:
-        written.extend(_figures(res, out))
+        from .plots import figures_for
+
+        written.extend(figures_for(res, out))
     p = out / "summary.json"
     p.write_text(json.dumps(_jsonable(res.summary()), indent=2) + "\n")
     written.append(p)
@@ -222,16 +217,6 @@ def _write_steps_csv(res: RunResult, path: Path) -> Path:
 
     frame_to_csv(pd.DataFrame(cols), path, float_format="%.4f")
     return path
-
-
-def _figures(res: RunResult, out: Path) -> list[Path]:
-    written = []
-    try:
-        from .plots import figures_for
-    except ImportError:
-        return written
-    written.extend(figures_for(res, out))
-    return written
 
 
 def _jsonable(x):

@@ -34,11 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"pdrkit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, modname in COMMANDS.items():
-        try:
-            mod = importlib.import_module(f".{modname}", __name__)
-        except ImportError:  # a subcommand not built yet
-            continue
-        mod.register(sub)
+        importlib.import_module(f".{modname}", __name__).register(sub)
     return parser
 
 

@@ -9,14 +9,11 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output folder (created)")
     p.add_argument("--profile", help="step-length profile from 'pdrkit calibrate'")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--method", choices=None, help="distance estimator reported as distance_m "
-                   "(fixed, adaptive, weinberg, kim, cadence); default: the profile's")
-    try:
-        from ._heading_args import add_heading_arguments
-    except ImportError:
-        pass
-    else:
-        add_heading_arguments(p)
+    p.add_argument("--method", help="distance estimator reported as distance_m "
+                   "(fixed, adaptive, weinberg, kim, cadence, pendulum); default: the profile's")
+    from ._heading_args import add_heading_arguments
+
+    add_heading_arguments(p)
     p.set_defaults(func=main)
 
 
@@ -35,21 +32,14 @@ def load_profile_arg(args):
     return profile
 
 
-def heading_options_from(args) -> dict:
-    try:
-        from ._heading_args import heading_options
-    except ImportError:
-        return {}
-    return heading_options(args)
-
-
 def main(args) -> int:
     from ..io import read
     from ..pipeline import run, write_outputs
+    from ._heading_args import heading_options
 
     profile = load_profile_arg(args)
     rec = read(args.recording)
-    res = run(rec, profile=profile, heading_options=heading_options_from(args))
+    res = run(rec, profile=profile, heading_options=heading_options(args))
     written = write_outputs(res, args.out, figures=not args.no_figures)
     s = res.summary()
     dist = s["distance_m"]

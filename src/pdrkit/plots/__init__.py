@@ -32,12 +32,9 @@ def figures_for(res, out_dir) -> list:
             t_by["integrated"], d_by["integrated"] = res.integrated_t_s, res.integrated_m
         written.append(plot_distance(t_by, d_by, out / "distance.png", title=f"Distance by estimator ({name})"))
     if res.heading is not None:
-        try:
-            from .heading import plot_heading
-        except ImportError:
-            plot_heading = None
-        if plot_heading is not None:
-            written.append(plot_heading(res.heading, out / "heading.png", title=f"Heading ({name})"))
+        from .heading import plot_heading
+
+        written.append(plot_heading(res.heading, out / "heading.png", title=f"Heading ({name})"))
     if res.tracks:
         from .. import geo
         from .paths import plot_paths
