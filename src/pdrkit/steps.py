@@ -171,21 +171,6 @@ def _validate(t_s, acc_mps2, name: str = "acc_mps2"):
     return t, a
 
 
-def resample_magnitude(t_s, acc_mps2, *, max_rate_hz: float = 100.0):
-    """Magnitude of the specific force on a uniform time grid.
-
-    Returns
-    -------
-    grid_t_s : ndarray, shape (m,)
-    magnitude_mps2 : ndarray, shape (m,)
-    rate_hz : float
-    """
-    t, a = _validate(t_s, acc_mps2)
-    grid, rate = _uniform_grid(t, max_rate_hz)
-    mag = np.sqrt(np.einsum("ij,ij->i", a, a))
-    return grid, np.interp(grid, t, mag), rate
-
-
 def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepSettings()) -> float:
     """Dominant step frequency of a gait signal, Hz, or nan when none stands out.
 

@@ -111,8 +111,9 @@ def read(path) -> Recording:
 
 def _why_unknown(p: Path) -> str:
     if p.is_dir():
-        names = sorted(x.name for x in p.iterdir())[:6]
-        return "folder holding " + (", ".join(names) if names else "nothing")
+        from ._common import listing
+
+        return "folder holding " + (listing(p) or "nothing")
     with open(p, "rb") as fh:
         head = fh.read(64)
     if b"\0" in head:
