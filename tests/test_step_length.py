@@ -162,3 +162,18 @@ def test_defaults_are_a_cross_source_fit_not_the_seed_walkers():
 def _acc(rel):
     acc = pdrkit.read(corpus_path(rel)).accelerometer
     return acc.t_s, acc.values
+
+
+def test_integrated_distance_equals_scipy_double_cumulative_trapezoid():
+    # pdrkit integrates with numpy (scipy.integrate costs 0.5 s to import); the reference is scipy's
+    # cumulative_trapezoid on uneven time stamps, equal to rounding.
+    from scipy.integrate import cumulative_trapezoid
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.005, 0.015, 2000))
+    a = rng.normal(0, 1, (2000, 3)) + [0, 0, 9.81]
+    lin = a - np.median(a, axis=0)
+    x = cumulative_trapezoid(cumulative_trapezoid(lin, t, axis=0, initial=0), t, axis=0, initial=0)
+    expected = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))])
+    _, got = integrated_distance(t, a)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
