@@ -78,3 +78,34 @@ def test_paths_bad_accuracy(tmp_path):
     fused = dead_reckon([1.0], 0.7, [0.0])
     with pytest.raises(PdrkitError, match="gps_accuracy"):
         plot_paths({"fused": fused}, tmp_path / "p.png", gps_accuracy=[3.0])
+
+
+def test_envelope_keeps_every_bucket_extreme_and_gaps():
+    from pdrkit.plots._common import envelope
+
+    rng = np.random.default_rng(0)
+    n = 360_000
+    t = np.arange(n) / 100.0
+    y = rng.normal(size=n)
+    y[1000:3000] = np.nan  # a gap of 20 s
+    spike = 123_457
+    y[spike] = 50.0
+    x2, y2 = envelope(t, y, max_points=4000)
+    assert x2.size <= 4002
+    assert np.all(np.diff(x2) >= 0)  # time order
+    assert np.nanmax(y2) == 50.0 and x2[np.nanargmax(y2)] == t[spike]  # the spike survives exactly
+    assert np.nanmin(y2) == np.nanmin(y)
+    assert np.isnan(y2).any()  # the gap is still a gap
+    short = np.arange(10.0)
+    assert envelope(short, short)[1] is not None and envelope(short, short)[1].size == 10
+
+
+def test_mask_runs_merges_close_runs():
+    from pdrkit.plots._common import mask_runs
+
+    t = np.arange(20.0)
+    m = np.zeros(20, bool)
+    m[[2, 3, 5, 12, 13]] = True
+    np.testing.assert_array_equal(mask_runs(t, m), [[2, 3], [5, 5], [12, 13]])
+    np.testing.assert_array_equal(mask_runs(t, m, min_gap=2.0), [[2, 5], [12, 13]])
+    assert mask_runs(t, np.zeros(20, bool)).shape == (0, 2)

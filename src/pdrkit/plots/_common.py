@@ -8,6 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
+#: Lines longer than this many points are drawn through their per-bucket minima and maxima.
+MAX_LINE_POINTS = 8000
+
 COLORS = {
     "fused": "#1f77b4",
     "kalman": "#1f77b4",
@@ -50,3 +55,61 @@ def save(fig, path) -> Path:
     path = Path(path)
     fig.savefig(path, dpi=130, format="png")
     return path
+
+
+def envelope(x, y, max_points: int = MAX_LINE_POINTS):
+    """The points of a line that a figure can show: per bucket of consecutive samples, its minimum
+    and its maximum, in time order.
+
+    A PNG a few thousand pixels wide cannot show more than two values per pixel column, and
+    matplotlib's cost grows with the points it is given (an hour at 100 Hz is 360,000 per curve).
+    Drawing each bucket's extremes keeps every peak and trough of the full line; a bucket whose
+    samples are all NaN gives a NaN point, so gaps stay gaps.
+
+    Parameters
+    ----------
+    x, y : array_like, shape (n,)
+    max_points : int
+        Lines with at most this many points are returned as they are.
+
+    Returns
+    -------
+    x, y : ndarray, shape (m,), m <= max_points (+2)
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = y.size
+    if n <= max_points or x.shape != y.shape:
+        return x, y
+    buckets = max(max_points // 2, 1)
+    size = -(-n // buckets)
+    nb = -(-n // size)
+    pad = nb * size - n
+    yy = np.concatenate([y, np.full(pad, np.nan)]).reshape(nb, size)
+    nan = np.isnan(yy)
+    lo = np.where(nan, np.inf, yy).argmin(axis=1)
+    hi = np.where(nan, -np.inf, yy).argmax(axis=1)
+    first = np.minimum(lo, hi) + np.arange(nb) * size
+    second = np.maximum(lo, hi) + np.arange(nb) * size
+    idx = np.column_stack([first, second]).reshape(-1)
+    idx = np.minimum(idx, n - 1)
+    empty = np.repeat(nan.all(axis=1), 2)
+    ys = np.where(empty, np.nan, y[idx])
+    return x[idx], ys
+
+
+def mask_runs(x, mask, min_gap: float = 0.0):
+    """(start, end) of the runs where ``mask`` is true, in units of ``x``; runs closer than
+    ``min_gap`` are merged (a shading a figure can draw as a few rectangles)."""
+    x = np.asarray(x, dtype=float)
+    m = np.asarray(mask, dtype=bool)
+    if m.size == 0 or not m.any():
+        return np.empty((0, 2))
+    d = np.diff(np.r_[0, m.astype(np.int8), 0])
+    s = np.flatnonzero(d == 1)
+    e = np.flatnonzero(d == -1) - 1
+    runs = np.column_stack([x[s], x[e]])
+    if min_gap > 0 and len(runs) > 1:
+        keep = np.r_[True, runs[1:, 0] - runs[:-1, 1] > min_gap]
+        runs = np.column_stack([runs[keep, 0], np.maximum.reduceat(runs[:, 1], np.flatnonzero(keep))])
+    return runs

@@ -8,7 +8,7 @@ from typing import Mapping
 import numpy as np
 
 from ..errors import PdrkitError
-from ._common import assign_colors, new_figure, save
+from ._common import assign_colors, envelope, new_figure, save
 
 __all__ = ["plot_distance"]
 
@@ -68,7 +68,7 @@ def plot_distance(
     ax = axes[0]
     for name, (t, d) in series.items():
         label = f"{name}: {finals[name]:.1f} m" + (" (off scale, see log panel)" if name in off else "")
-        ax.plot(t, d, color=colors[name], lw=1.6, label=label)
+        ax.plot(*envelope(t, d), color=colors[name], lw=1.6, label=label)
     if reference_m is not None and np.isfinite(reference_m):
         ax.axhline(reference_m, color="k", ls="--", lw=1.0, label=f"{reference_label}: {reference_m:.1f} m")
     if off:
@@ -84,7 +84,7 @@ def plot_distance(
         lx = axes[1]
         for name, (t, d) in series.items():
             pos = d > 0
-            lx.plot(t[pos], d[pos], color=colors[name], lw=1.4, label=name)
+            lx.plot(*envelope(t[pos], d[pos]), color=colors[name], lw=1.4, label=name)
         if reference_m is not None and reference_m > 0:
             lx.axhline(reference_m, color="k", ls="--", lw=1.0)
         lx.set_yscale("log")

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._common import envelope, mask_runs, new_figure, save
+
 _STYLE = {
     "fused": dict(label="Kalman fused", color="black", lw=1.8, zorder=4),
     "magnetometer": dict(label="magnetometer (tilt-compensated)", color="tab:blue", lw=0.9, alpha=0.8, zorder=2),
@@ -34,37 +36,30 @@ def plot_heading(estimate, path, *, title: str | None = None) -> Path:
     -------
     Path
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     t = estimate.t_s
     fused = np.degrees(estimate.fused_rad)
     shift = 360.0 * math.floor(fused[0] / 360.0) if fused.size else 0.0
-    fig, ax = plt.subplots(figsize=(10, 4.8), dpi=110)
-    try:
-        for which, style in _STYLE.items():
-            arr = getattr(estimate, f"{which}_rad")
-            if arr is None:
-                continue
-            deg = np.degrees(arr) - shift
-            if which != "fused" and deg.size:
-                k = np.round(np.median(deg - (fused - shift)) / 360.0)
-                deg = deg - 360.0 * k
-            ax.plot(t, deg, **style)
-        if estimate.compass_valid is not None and not estimate.compass_valid.all():
-            bad = ~estimate.compass_valid
-            ax.fill_between(t, 0, 1, where=bad, transform=ax.get_xaxis_transform(), color="tab:red", alpha=0.08, lw=0, label="compass not used (disturbed or turning fast)")
-        ref = {"true": "true north", "magnetic": "magnetic north", "relative": "relative to start"}[estimate.reference]
-        ax.set_xlabel("time t_s (s)")
-        ax.set_ylabel(f"heading (deg clockwise, {ref})")
-        ax.set_title(title or "Heading comparison")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        out = Path(path)
-        fig.savefig(out, format="png")
-    finally:
-        plt.close(fig)
-    return out
+    fig = new_figure(12.0, 4.8)
+    ax = fig.add_subplot()
+    for which, style in _STYLE.items():
+        arr = getattr(estimate, f"{which}_rad")
+        if arr is None:
+            continue
+        deg = np.degrees(arr) - shift
+        if which != "fused" and deg.size:
+            k = np.round(np.median(deg - (fused - shift)) / 360.0)
+            deg = deg - 360.0 * k
+        ax.plot(*envelope(t, deg), **style)
+    if estimate.compass_valid is not None and t.size > 1 and not estimate.compass_valid.all():
+        # Runs closer than a pixel column merge: a few rectangles instead of one per sample.
+        runs = mask_runs(t, ~estimate.compass_valid, min_gap=(t[-1] - t[0]) / 2000.0)
+        ax.broken_barh(list(zip(runs[:, 0], runs[:, 1] - runs[:, 0])), (0, 1), transform=ax.get_xaxis_transform(),
+                       color="tab:red", alpha=0.08, lw=0, label="compass not used (disturbed or turning fast)")
+    ref = {"true": "true north", "magnetic": "magnetic north", "relative": "relative to start"}[estimate.reference]
+    ax.set_xlabel("time t_s (s)")
+    ax.set_ylabel(f"heading (deg clockwise, {ref})")
+    ax.set_title(title or "Heading comparison")
+    ax.grid(True, alpha=0.3)
+    # Outside the axes: never over a curve (and no search for the emptiest corner).
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    return save(fig, path)

@@ -66,9 +66,8 @@ def plot_paths(
     if acc is not None and (gps is None or acc.size != gps.shape[0]):
         raise PdrkitError("'gps_accuracy' needs 'gps_en' and one value per fix")
 
-    from matplotlib.collections import PatchCollection
+    from matplotlib.collections import EllipseCollection
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Circle
 
     colors = assign_colors(tracks)
     fig = new_figure(11.0, 7.5)
@@ -76,8 +75,12 @@ def plot_paths(
     handles = []
     if gps is not None and gps.shape[0]:
         if acc is not None and np.any(np.isfinite(acc)):
-            circles = [Circle((e, n), r) for (e, n), r in zip(gps, acc) if np.isfinite(r) and r > 0]
-            ax.add_collection(PatchCollection(circles, facecolor="0.55", edgecolor="none", alpha=0.05, zorder=1))
+            ok = np.isfinite(acc) & (acc > 0)
+            ax.add_collection(EllipseCollection(2 * acc[ok], 2 * acc[ok], np.zeros(int(ok.sum())), units="xy",
+                                                offsets=gps[ok], offset_transform=ax.transData,
+                                                facecolor="0.55", edgecolor="none", alpha=0.05, zorder=1))
+            # The circles' extent is not in the data limits by itself.
+            ax.update_datalim(np.vstack([gps[ok] - acc[ok, None], gps[ok] + acc[ok, None]]))
             med = float(np.nanmedian(acc))
             gps_label = f"GPS fixes (circles: reported accuracy, median {med:.1f} m)"
         else:

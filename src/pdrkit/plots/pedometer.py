@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PdrkitError
-from ._common import new_figure, save
+from ._common import envelope, new_figure, save
 
 __all__ = ["plot_pedometer"]
 
@@ -49,7 +49,7 @@ def plot_pedometer(signal_t_s, signal_mps2, toe_t_s, heel_t_s, path, *, title: s
     span = float(t[-1] - t[0]) if t.size > 1 else 1.0
     fig = new_figure(min(max(8.0, span / 8.0), 16.0), 4.2)
     ax = fig.add_subplot()
-    ax.plot(t, x, color="#1f77b4", lw=0.9, label="filtered acceleration")
+    ax.plot(*envelope(t, x), color="#1f77b4", lw=0.9, label="filtered acceleration")
     ms = 6 if toe.size < 300 else 3
     if t.size:
         ax.plot(toe, np.interp(toe, t, x), "^", color="#d62728", ms=ms, ls="none",
