@@ -5,7 +5,10 @@ The ``.mat`` holds any subset of the timetables ``Acceleration`` (m/s^2, with gr
 from magnetic north, Y pitch, Z roll) and ``Position`` (latitude, longitude, altitude, speed, course,
 hacc).  Timestamps are local wall-clock date-times; rates are whatever the user picked, with jitter.
 The CSV export has a header such as ``Acceleration_Timestamp,X,Y,Z`` and date-times like
-``21-Mar-2023 11:32:12.032``.
+``21-Mar-2023 11:32:12.032``; ``writetimetable`` writes a bare ``Timestamp`` header, and then the file
+name (``AngularVelocity.csv``, ``gyro.csv``...) says which timetable it is.  A folder (or zip) of such
+CSVs, one per sensor, is read as one recording.  Repeated or slightly backward timestamps are
+sorted and de-duplicated by ``build_recording``.
 """
 
 from __future__ import annotations
@@ -30,23 +33,67 @@ _MAT_MAGIC = b"MATLAB 5.0 MAT-file"
 
 
 def sniff(path: Path) -> bool:
+    """True for a ``.mat``, a CSV export of a timetable, or a folder of such CSVs (reads a few kB)."""
+    if path.is_dir():
+        csvs = [p for p in path.glob("*.csv") if p.is_file()]
+        return bool(csvs) and all(_is_timetable_csv(p) for p in csvs)
     if not path.is_file():
         return False
     if path.suffix.lower() == ".mat":
         return True
     if path.suffix.lower() in (".csv", ".txt"):
-        with open(path, "r", encoding="utf-8", errors="replace") as fh:
-            header = fh.readline().strip().lstrip("\ufeff")
-        cols = [c.strip().strip('"') for c in header.split(",")]
-        return bool(cols) and cols[0].endswith("Timestamp") and {"X", "Y", "Z"} <= set(cols[1:])
+        return _is_timetable_csv(path)
     return False
 
 
+def _header(path: Path) -> list[str]:
+    with open(path, "r", encoding="utf-8", errors="replace") as fh:
+        header = fh.readline().strip().lstrip("\ufeff")
+    return [c.strip().strip('"') for c in header.split(",")]
+
+
+def _is_timetable_csv(path: Path) -> bool:
+    cols = _header(path)
+    if not cols or not cols[0].endswith("Timestamp"):
+        return False
+    rest = set(cols[1:])
+    return {"X", "Y", "Z"} <= rest or {"latitude", "longitude"} <= rest
+
+
 def read(path: Path) -> Recording:
-    if path.suffix.lower() == ".mat":
+    """Read a MATLAB Mobile ``.mat``, one CSV export of a timetable, or a folder of them.
+
+    Parameters
+    ----------
+    path : Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        ``accelerometer`` (m/s^2 with gravity), ``gyroscope`` (rad/s), ``magnetometer`` (uT),
+        ``orientation`` (rad) from whichever timetables are present, GPS from ``Position``;
+        ``metadata["notes"]`` names what was absent or ignored.
+
+    Raises
+    ------
+    RecordingError
+        Damaged input, or no sensor timetable; the message names the file and the problem.
+    """
+    notes: list[str] = []
+    if path.is_dir():
+        tables = {}
+        for p in sorted(path.glob("*.csv")):
+            var = _csv_variable(p)
+            if var in tables:
+                notes.append(f"{p.name}: a second {var} table, ignored")
+                continue
+            tables[var] = _load_csv(p)
+    elif path.suffix.lower() == ".mat":
         tables = _load_mat(path)
     else:
         tables = {_csv_variable(path): _load_csv(path)}
+    tables = {k: v for k, v in tables.items() if len(v)} or tables
     raw, gps, times = {}, None, []
     origin = None
     for var, df in tables.items():
@@ -86,8 +133,11 @@ def read(path: Path) -> Recording:
         raise RecordingError(
             path,
             "no sensor timetables (Acceleration, AngularVelocity, MagneticField, Orientation) "
-            f"in the file; found {found}",
+            f"in the {'folder' if path.is_dir() else 'file'}; found {found}",
         )
+    absent = [v for v in _STREAMS if v not in tables]
+    if absent:
+        notes.append("not logged: " + ", ".join(absent) + ("" if "Position" in tables else ", Position"))
     import pandas as pd
 
     return build_recording(
@@ -96,7 +146,7 @@ def read(path: Path) -> Recording:
         source=str(path),
         format=NAME,
         clock_origin=pd.Timestamp(origin).to_pydatetime(),
-        metadata={"orientation_reference": "magnetic", "time_zone": "local (as logged)"},
+        metadata={"orientation_reference": "magnetic", "time_zone": "local (as logged)", "notes": notes},
     )
 
 
@@ -128,11 +178,29 @@ def _load_mat(path: Path) -> dict:
     return tables
 
 
+#: File-name words naming a timetable when the header is a bare ``Timestamp`` (``writetimetable``).
+_STEM_WORDS = {
+    "Acceleration": ("acceleration", "accel", "acc"),
+    "AngularVelocity": ("angularvelocity", "angular", "gyro"),
+    "MagneticField": ("magneticfield", "magnetic", "magnet", "mag"),
+    "Orientation": ("orientation", "orient"),
+    "Position": ("position", "gps", "location"),
+}
+
+
 def _csv_variable(path: Path) -> str:
-    with open(path, "r", encoding="utf-8", errors="replace") as fh:
-        first = fh.readline().strip().lstrip("\ufeff").split(",")[0].strip('"')
-    var = first[: -len("Timestamp")].rstrip("_")
-    return var or "Acceleration"
+    """The timetable a CSV holds: the header's ``<Var>_Timestamp`` prefix, else the file name."""
+    cols = _header(path)
+    var = cols[0][: -len("Timestamp")].rstrip("_") if cols else ""
+    if var:
+        return var
+    if {"latitude", "longitude"} <= set(cols[1:]):
+        return "Position"
+    stem = path.stem.lower().replace("_", "").replace(" ", "").replace("-", "")
+    for name, words in _STEM_WORDS.items():
+        if any(w in stem for w in words):
+            return name
+    return "Acceleration"
 
 
 def _load_csv(path: Path):

@@ -124,6 +124,12 @@ def read(path: Path) -> Recording:
             platform = "android"
             notes.append("platform not stated and not inferable; Android sign conventions assumed")
     sign = -1.0 if platform == "ios" else 1.0
+    if platform == "ios" and _infer_platform(tables, path) == "android":
+        # "Standardise Units & Frames" (app >= 1.29, off by default) already gives iOS gravity and
+        # acceleration Android's sign; gravity against the orientation quaternion's vertical shows it.
+        sign = 1.0
+        notes.append("iOS export whose gravity already has Android's sign (\"Standardise Units & Frames\" on): "
+                     "acceleration not negated")
 
     def xyz(name):
         return numeric_columns(tables[name], ["x", "y", "z"], path, f"{name} table")
@@ -228,9 +234,13 @@ def _load_folder(path: Path, notes: list[str]):
             notes.append(f"{p.name} is empty")
             continue
         df = read_csv(p, p.name)
-        df.columns = [str(c).strip() for c in df.columns]
+        df.columns = [str(c).strip().lstrip("\ufeff") for c in df.columns]
         if "time" not in df.columns:
             raise RecordingError(p, "no 'time' column in a Sensor Logger sensor file")
+        if not len(df):
+            # The app writes the header of every enabled sensor, samples or not (GPS indoors).
+            notes.append(f"{p.name} has a header but no samples")
+            continue
         tables[name] = df
     return tables, meta
 
