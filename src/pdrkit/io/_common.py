@@ -132,7 +132,8 @@ def quaternion_to_matrix(w, x, y, z) -> np.ndarray:
     w, x, y, z = (np.asarray(a, dtype=float) for a in (w, x, y, z))
     n = np.sqrt(w * w + x * x + y * y + z * z)
     n[n == 0] = np.nan
-    w, x, y, z = w / n, x / n, y / n, z / n
+    with np.errstate(invalid="ignore"):  # inf or nan components give nan rows, dropped later
+        w, x, y, z = w / n, x / n, y / n, z / n
     r = np.empty(w.shape + (3, 3))
     r[..., 0, 0] = 1 - 2 * (y * y + z * z)
     r[..., 0, 1] = 2 * (x * y - z * w)

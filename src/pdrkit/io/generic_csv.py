@@ -146,6 +146,8 @@ def read(path: Path) -> Recording:
     if not tcols:
         raise RecordingError(path, "no time column (expected t_s, time_s, timestamp_ms, ...)")
     tcol = tcols[0]
+    if not len(df):
+        raise RecordingError(path, "the CSV has a header but no data rows")
     t, origin = _times(df[tcol], roles[tcol][1], path)
     t_ok = np.isfinite(t)
     raw = {}

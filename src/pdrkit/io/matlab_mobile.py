@@ -89,6 +89,14 @@ def read(path: Path) -> Recording:
                 notes.append(f"{p.name}: a second {var} table, ignored")
                 continue
             tables[var] = _load_csv(p)
+        others = sorted(
+            x.name for x in path.iterdir()
+            if not x.name.startswith((".", "__")) and x.suffix.lower() != ".csv"
+            and not x.name.lower().startswith("readme") and not x.name.endswith(".truth.json")
+            and x.suffix.lower() not in (".md", ".pdf", ".png", ".jpg", ".jpeg")
+        )
+        if others:
+            notes.append("also in the folder, not read: " + ", ".join(others))
     elif path.suffix.lower() == ".mat":
         tables = _load_mat(path)
     else:
@@ -211,6 +219,8 @@ def _load_csv(path: Path):
     except Exception as e:
         raise RecordingError(path, f"cannot parse CSV ({e})") from e
     tcol = df.columns[0]
+    if not len(df):
+        raise RecordingError(path, "the CSV has a header but no data rows")
     raw = df[tcol].astype(str)
     ts = pd.to_datetime(raw, format="%d-%b-%Y %H:%M:%S.%f", errors="coerce")
     if ts.isna().mean() > 0.5:

@@ -55,7 +55,7 @@ def sniff(path: Path) -> bool:
         return False
     if (path / "meta" / "device.csv").is_file() or (path / "meta" / "time.csv").is_file():
         return True
-    if any(_is_phyphox_csv(p) for p in path.glob("*.csv")):
+    if any(_is_phyphox_csv(p, in_folder=True) for p in path.glob("*.csv")):
         return True
     if any(p.suffix.lower() in _EXCEL and _excel_sheet_names(p) for p in path.iterdir() if p.is_file()):
         return True
@@ -121,7 +121,7 @@ def _exports(path: Path):
     if path.is_file():
         return [(path, "excel" if path.suffix.lower() in _EXCEL else "csv")]
     out = []
-    csvs = sorted(p for p in path.glob("*.csv") if _is_phyphox_csv(p))
+    csvs = sorted(p for p in path.glob("*.csv") if _is_phyphox_csv(p, in_folder=True))
     if csvs:
         out.append((path, "csv"))
     out += [(p, "excel") for p in sorted(path.iterdir()) if p.is_file() and p.suffix.lower() in _EXCEL and _excel_sheet_names(p)]
@@ -137,7 +137,7 @@ def _read_export(src: Path, kind: str) -> Recording:
     if kind == "excel":
         tables, meta_time, device = _load_excel(src)
     elif src.is_dir():
-        tables = [(p.stem, _load_csv(p)) for p in sorted(src.glob("*.csv")) if _is_phyphox_csv(p)]
+        tables = [(p.stem, _load_csv(p)) for p in sorted(src.glob("*.csv")) if _is_phyphox_csv(p, in_folder=True)]
         meta_time = _load_csv(src / "meta" / "time.csv") if (src / "meta" / "time.csv").is_file() else None
         device = _load_csv(src / "meta" / "device.csv") if (src / "meta" / "device.csv").is_file() else None
     else:
@@ -145,15 +145,24 @@ def _read_export(src: Path, kind: str) -> Recording:
     return _assemble(src, tables, meta_time, device)
 
 
-def _is_phyphox_csv(p: Path) -> bool:
+def _is_phyphox_csv(p: Path, *, in_folder: bool = False) -> bool:
+    """A phyphox table: quoted header starting ``"Time (``.
+
+    phyphox always quotes its header cells, so a lone file with an unquoted ``time (s)`` header is
+    left to the generic CSV reader.  Inside an export folder (``in_folder``), a table re-saved by a
+    spreadsheet (quotes dropped) is accepted when its header is phyphox's own: ``Time (s)`` then
+    columns with units in parentheses.
+    """
     if not p.is_file() or p.stat().st_size == 0:
         return False
     lines = first_lines(p, 1)
     if not lines:
         return False
-    # phyphox always quotes its header cells; an unquoted "time (s)" header is a generic CSV.
-    first = re.split(r"[,;\t]", lines[0])[0].strip()
-    return first.startswith('"') and first.strip('"').strip().lower().startswith("time (")
+    cells = [c.strip() for c in re.split(r"[,;\t]", lines[0])]
+    first = cells[0]
+    if first.startswith('"') and first.strip('"').strip().lower().startswith("time ("):
+        return True
+    return in_folder and first == "Time (s)" and len(cells) >= 3 and all(re.search(r"\(.*\)$", c) for c in cells[1:])
 
 
 def _excel_sheet_names(p: Path) -> list[str]:

@@ -1,5 +1,8 @@
 """Sensor Logger (Kelvin Choi's iOS/Android app): CSV export folder (or its zip) and JSON export.
 
+The JSON export is an array of row objects ``{"sensor": ..., "time": ..., ...}`` with values as
+strings; a single CSV with a leading ``sensor`` column holding the same rows is read the same way.
+
 One CSV per sensor plus ``Metadata.csv``.  Schema v3 headers are ``time,seconds_elapsed,z,y,x``
 (``time`` = UTC epoch ns); v2 has no ``seconds_elapsed``.  Columns are read by name.
 
@@ -20,7 +23,10 @@ Translation (with "Standardise Units & Frames" off, the app's default):
   ``Pedometer.csv`` cumulative steps -> ``reference["pedometer"]`` (``t_s``, ``steps``).
 
 The platform comes from ``Metadata.csv``; without it, from the sign of gravity against the
-orientation quaternion's vertical; without those, Android is assumed (and noted).
+orientation quaternion's vertical; without those, Android is assumed (and noted).  An iOS export
+whose gravity already has Android's sign by that test was recorded with "Standardise Units &
+Frames" on, and its acceleration is not negated (noted).  A sensor CSV holding only its header
+(the app writes one for every enabled sensor, e.g. Location indoors) is skipped with a note.
 """
 
 from __future__ import annotations
@@ -60,6 +66,10 @@ _GPS_CLOCK_MISMATCH_S = 600.0
 def sniff(path: Path) -> bool:
     """True when ``path`` looks like a Sensor Logger export folder or JSON export (cheap: reads at most a few kB)."""
     if path.is_file():
+        if path.suffix.lower() == ".csv":
+            lines = first_lines(path, 1)
+            cols = [c.strip().strip('"') for c in lines[0].split(",")] if lines else []
+            return bool(cols) and cols[0] == "sensor" and "time" in cols
         if path.suffix.lower() != ".json":
             return False
         head = head_text(path, 2048).lstrip()
@@ -103,7 +113,7 @@ def read(path: Path) -> Recording:
     """
     notes: list[str] = []
     if path.is_file():
-        tables, meta = _load_json(path)
+        tables, meta = _load_json(path) if path.suffix.lower() == ".json" else _load_combined_csv(path)
     else:
         tables, meta = _load_folder(path, notes)
     motion = {k: v for k, v in tables.items() if k in _MOTION and len(v)}
@@ -258,6 +268,18 @@ def _load_json(path: Path):
     df = pd.DataFrame(items)
     if "sensor" not in df.columns:
         raise RecordingError(path, "Sensor Logger JSON export: objects have no 'sensor' key")
+    return _split_by_sensor(df, path, "JSON export")
+
+
+def _load_combined_csv(path: Path):
+    """One CSV holding the rows of the JSON export: a ``sensor`` column, then the union of columns."""
+    df = read_csv(path, path.name, dtype=str, keep_default_na=False)
+    df.columns = [str(c).strip() for c in df.columns]
+    df = df.replace("", None)
+    return _split_by_sensor(df, path, "CSV export")
+
+
+def _split_by_sensor(df, path: Path, what: str):
     key = df["sensor"].astype(str).str.replace(" ", "", regex=False).str.lower()
     meta = {}
     tables = {}
@@ -267,7 +289,7 @@ def _load_json(path: Path):
             meta = {str(k): str(v) for k, v in part.iloc[0].items()}
         elif name in _SENSORS:
             if "time" not in part.columns:
-                raise RecordingError(path, f"Sensor Logger JSON export: {name} objects have no 'time'")
+                raise RecordingError(path, f"Sensor Logger {what}: {name} rows have no 'time'")
             tables[name] = part.reset_index(drop=True)
     return tables, meta
 
