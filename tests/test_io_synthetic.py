@@ -340,3 +340,18 @@ def test_phyphox_zip_of_an_export_folder(tmp_path):
     rec = pdrkit.read(z)
     assert rec.format == "phyphox" and rec.source == str(z)
     np.testing.assert_allclose(rec.accelerometer.values, acc)
+
+
+def test_pipeline_skips_heading_with_single_gyro_and_mag_sample():
+    # One gyroscope and one magnetometer sample cannot give a heading; the run still counts steps
+    # and says why heading was skipped (it used to stop with a misleading error).
+    from pdrkit import pipeline
+    from pdrkit.recording import build_recording
+    from pdrkit.simulate import simulate_walk
+
+    w = simulate_walk(duration_s=30.0, rate_hz=50.0, seed=1)
+    rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s[:1], w.gyro_radps[:1]),
+                           "magnetometer": (w.t_s[:1], w.mag_uT[:1])}, source="sim")
+    res = pipeline.run(rec)
+    assert res.steps.count > 0 and res.heading is None
+    assert any(s.startswith("heading:") for s in res.skipped)

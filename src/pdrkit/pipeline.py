@@ -138,8 +138,12 @@ def run(
 
 def _heading_stage(res: RunResult, options: dict) -> None:
     rec = res.recording
-    if rec.gyroscope is None and rec.magnetometer is None:
-        res.skipped.append("heading: the recording has neither gyroscope nor magnetometer")
+
+    def usable(stream):
+        return stream is not None and len(stream.t_s) >= 2
+
+    if not (usable(rec.gyroscope) or usable(rec.magnetometer)):
+        res.skipped.append("heading: the recording has no gyroscope or magnetometer stream of 2 samples or more")
         return
     from .heading import estimate_heading
 
