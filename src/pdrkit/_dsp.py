@@ -719,70 +719,132 @@ def _select_by_peak_distance(peaks: np.ndarray, priority: np.ndarray, distance) 
     return np.frombuffer(bytes(keep), dtype=np.uint8).astype(bool)
 
 
-def _nearest_valley_minima(heights, valley_val, valley_pos):
-    """For each maximum (in scan order), the lowest valley between it and the nearest strictly higher
-    maximum before it (or the start): value and position, ties resolved towards the maximum."""
-    stack: list[tuple[float, float, int]] = []
-    out_v = [0.0] * len(heights)
-    out_p = [0] * len(heights)
-    for i, h in enumerate(heights):
-        bv, bp = valley_val[i], valley_pos[i]
-        while stack and stack[-1][0] <= h:
-            _, sv, sp = stack.pop()
-            if sv < bv:
-                bv, bp = sv, sp
-        out_v[i] = bv
-        out_p[i] = bp
-        stack.append((h, bv, bp))
-    return out_v, out_p
+class _SparseTable:
+    """Range queries on a fixed array by doubling tables: ``level[k][j]`` covers ``[j, j + 2^k)``."""
+
+    def __init__(self, values: np.ndarray, argmin_prefer_right: bool | None = None):
+        self.values = values
+        self.prefer_right = argmin_prefer_right
+        if argmin_prefer_right is None:  # range maxima
+            levels = [values]
+            while (1 << len(levels)) <= values.size:
+                half = 1 << (len(levels) - 1)
+                prev = levels[-1]
+                levels.append(np.maximum(prev[:-half], prev[half:]))
+        else:  # position of the range minimum, ties to the right or to the left
+            levels = [np.arange(values.size)]
+            while (1 << len(levels)) <= values.size:
+                half = 1 << (len(levels) - 1)
+                prev = levels[-1]
+                levels.append(self._better(prev[:-half], prev[half:]))
+        self.levels = levels
+
+    def _better(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Of positions ``a`` and ``b``, the one with the lower value; on a tie the right- (or left-)
+        most."""
+        va, vb = self.values[a], self.values[b]
+        if self.prefer_right:
+            take_b = (vb < va) | ((vb == va) & (b > a))
+        else:
+            take_b = (vb < va) | ((vb == va) & (b < a))
+        return np.where(take_b, b, a)
+
+    def argmin(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Position of the minimum of ``values[lo..hi]`` (inclusive, lo <= hi)."""
+        k = np.frexp((hi - lo + 1).astype(np.float64))[1] - 1
+        out = np.empty(lo.size, dtype=np.intp)
+        for lev in np.unique(k).tolist():
+            sel = k == lev
+            tab = self.levels[lev]
+            out[sel] = self._better(tab[lo[sel]], tab[hi[sel] - (1 << lev) + 1])
+        return out
+
+    def previous_greater(self, i: np.ndarray) -> np.ndarray:
+        """For each ``i``, the largest ``j < i`` with ``values[j] > values[i]``, or -1."""
+        h = self.values[i]
+        pos = i - 1  # values[pos + 1 .. i - 1] <= h so far
+        for lev in range(len(self.levels) - 1, -1, -1):
+            tab = self.levels[lev]
+            start = pos - (1 << lev) + 1
+            ok = start >= 0
+            ok[ok] = tab[start[ok]] <= h[ok]
+            pos = np.where(ok, pos - (1 << lev), pos)
+        return pos
+
+    def next_greater(self, i: np.ndarray) -> np.ndarray:
+        """For each ``i``, the smallest ``j > i`` with ``values[j] > values[i]``, or ``values.size``."""
+        h = self.values[i]
+        pos = i + 1
+        for lev in range(len(self.levels) - 1, -1, -1):
+            tab = self.levels[lev]
+            ok = pos < tab.size
+            ok[ok] = tab[pos[ok]] <= h[ok]
+            pos = np.where(ok, pos + (1 << lev), pos)
+        return pos
 
 
-class _Runs:
-    """A 1-D signal as runs of equal values, with the runs that are local maxima or minima."""
+class _Turns:
+    """A 1-D signal seen as runs of equal values, reduced to its turning runs: the local maxima and
+    minima of the run sequence, the first and last runs included (they are always one or the other).
+    Consecutive turning runs alternate between maximum and minimum."""
 
     def __init__(self, x: np.ndarray):
         n = x.size
-        change = np.flatnonzero(x[1:] != x[:-1]) + 1
-        self.starts = np.concatenate(([0], change))
-        self.ends = np.concatenate((change - 1, [n - 1]))
-        self.v = x[self.starts]
-        nr = self.v.size
-        self.is_max = np.zeros(nr, dtype=bool)
-        self.is_min = np.zeros(nr, dtype=bool)
-        if nr >= 2:
-            up = self.v[1:] > self.v[:-1]
-            self.is_max[1:-1] = up[:-1] & ~up[1:]
-            self.is_min[1:-1] = ~up[:-1] & up[1:]
-            self.is_max[0], self.is_min[0] = not up[0], bool(up[0])
-            self.is_max[-1], self.is_min[-1] = bool(up[-1]), not up[-1]
-        # interior local maxima: scipy's peaks (plateau midpoints, rounded down)
-        self.peak_runs = np.flatnonzero(self.is_max[1:-1]) + 1 if nr >= 3 else np.array([], dtype=np.intp)
-        self.peaks = (self.starts[self.peak_runs] + self.ends[self.peak_runs]) // 2
+        change = x[1:] != x[:-1]
+        if n >= 2 and change.all():  # no plateaus: runs are samples
+            up = x[1:] > x[:-1]
+            inner = np.flatnonzero(up[1:] != up[:-1]) + 1
+            runs = np.concatenate(([0], inner, [n - 1]))
+            self.start = self.end = runs
+        else:
+            bound = np.flatnonzero(change)  # run r ends at bound[r], r = 0..R-2
+            if bound.size == 0:  # constant (or one-sample) signal: no turns
+                self.start = self.end = self.value = np.zeros(0, dtype=np.intp)
+                self.is_max = np.zeros(0, dtype=bool)
+                self.peak_turns = self.peaks = np.zeros(0, dtype=np.intp)
+                return
+            up = x[bound + 1] > x[bound]
+            inner = np.flatnonzero(up[1:] != up[:-1]) + 1
+            runs = np.concatenate(([0], inner, [bound.size]))
+            self.start = np.concatenate(([0], bound[runs[1:] - 1] + 1))
+            self.end = np.concatenate((bound[runs[:-1]], [n - 1]))
+        self.value = x[self.start]
+        self.is_max = np.empty(runs.size, dtype=bool)
+        self.is_max[0] = not up[0]
+        self.is_max[1:-1] = up[inner - 1]
+        self.is_max[-1] = up[-1]
+        # interior maxima: scipy's peaks (plateau midpoints, rounded down)
+        self.peak_turns = np.flatnonzero(self.is_max[1:-1]) + 1
+        self.peaks = (self.start[self.peak_turns] + self.end[self.peak_turns]) // 2
 
-    def prominences(self, peak_runs: np.ndarray):
-        """scipy's ``peak_prominences(x, peaks, wlen=None)`` for peaks given by their runs."""
-        turns = np.flatnonzero(self.is_max | self.is_min)  # alternate max / min
-        tmax = np.flatnonzero(self.is_max[turns])  # positions in `turns` of the maxima
-        mx = turns[tmax]
-        heights = self.v[mx].tolist()
-        inf = math.inf
-        has_left = tmax >= 1
-        lrun = turns[np.where(has_left, tmax - 1, 0)]
-        lval = np.where(has_left, self.v[lrun], inf).tolist()
-        lpos = self.ends[lrun].tolist()
-        has_right = tmax + 1 < turns.size
-        rrun = turns[np.where(has_right, tmax + 1, 0)]
-        rval = np.where(has_right, self.v[rrun], inf).tolist()
-        rpos = self.starts[rrun].tolist()
-        left_v, left_p = _nearest_valley_minima(heights, lval, lpos)
-        right_v, right_p = _nearest_valley_minima(heights[::-1], rval[::-1], rpos[::-1])
-        which = np.searchsorted(mx, peak_runs)
-        lv = np.asarray(left_v)[which]
-        rv = np.asarray(right_v[::-1])[which]
-        prom = self.v[peak_runs] - np.maximum(lv, rv)
-        lb = np.asarray(left_p, dtype=np.intp)[which]
-        rb = np.asarray(right_p[::-1], dtype=np.intp)[which]
-        return prom, lb, rb
+    def prominences(self, peak_turns: np.ndarray):
+        """scipy's ``peak_prominences(x, peaks, wlen=None)`` for peaks given by their turning runs.
+
+        scipy walks from each peak to the nearest strictly higher sample on each side and takes the
+        lowest sample on the way (the one nearest the peak on ties).  That sample is in one of the
+        valleys (minimum runs) between the peak and the nearest strictly higher maximum run, so the
+        walk reduces to range queries on the sequence of maxima and the valleys between them.
+        """
+        if peak_turns.size == 0:
+            return np.zeros(0), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+        tmax = np.flatnonzero(self.is_max)  # the maxima among the turns
+        nm = tmax.size
+        # valley j: the minimum turn just left of maximum j (j = 0..nm-1), or right of the last (nm)
+        vturn = np.empty(nm + 1, dtype=np.intp)
+        vturn[:nm] = np.maximum(tmax - 1, 0)
+        vturn[nm] = min(tmax[-1] + 1, self.is_max.size - 1)
+        vval = self.value[vturn].astype(np.float64)
+        vval[:nm][tmax == 0] = np.inf
+        if tmax[-1] + 1 >= self.is_max.size:
+            vval[nm] = np.inf
+        which = np.searchsorted(tmax, peak_turns)  # index of each peak among the maxima
+        heights = _SparseTable(self.value[tmax].astype(np.float64))
+        left_barrier = heights.previous_greater(which)  # -1 if none
+        right_barrier = heights.next_greater(which)  # nm if none
+        lj = _SparseTable(vval, argmin_prefer_right=True).argmin(left_barrier + 1, which)
+        rj = _SparseTable(vval, argmin_prefer_right=False).argmin(which + 1, right_barrier)
+        prom = self.value[peak_turns] - np.maximum(vval[lj], vval[rj])
+        return prom, self.end[vturn[lj]].astype(np.intp), self.start[vturn[rj]].astype(np.intp)
 
 
 def find_peaks(x, *, height=None, distance=None, prominence=None):
@@ -819,9 +881,9 @@ def find_peaks(x, *, height=None, distance=None, prominence=None):
     if distance is not None:
         if not isinstance(distance, numbers.Real) or not math.isfinite(distance) or distance < 1:
             raise PdrkitError(f"'distance' must be a finite number of samples >= 1; got {distance!r}")
-    runs = _Runs(a)
-    peaks = runs.peaks
-    peak_runs = runs.peak_runs
+    turns = _Turns(a)
+    peaks = turns.peaks
+    peak_runs = turns.peak_turns
     props: dict[str, np.ndarray] = {}
     if height is not None:
         hs = a[peaks]
@@ -834,7 +896,7 @@ def find_peaks(x, *, height=None, distance=None, prominence=None):
         peaks, peak_runs = peaks[keep], peak_runs[keep]
         props = {key: v[keep] for key, v in props.items()}
     if prominence is not None:
-        prom, lb, rb = runs.prominences(peak_runs)
+        prom, lb, rb = turns.prominences(peak_runs)
         props["prominences"], props["left_bases"], props["right_bases"] = prom, lb, rb
         pmin, pmax = _unpack_condition(prominence, a, peaks, "prominence")
         keep = _select_by_property(prom, pmin, pmax)
@@ -854,17 +916,17 @@ def hann_periodic(n) -> np.ndarray:
     Parameters
     ----------
     n : int
-        Window length, samples (>= 0).
+        Window length, samples (>= 1).
 
     Returns
     -------
     w : ndarray, shape (n,)
     """
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
-        raise PdrkitError(f"'n' must be a non-negative integer window length; got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+        raise PdrkitError(f"'n' must be a positive integer window length; got {n!r}")
     n = int(n)
-    if n <= 1:
-        return np.ones(n)
+    if n == 1:
+        return np.ones(1)
     m = n + 1
     fac = np.linspace(-np.pi, np.pi, m)
     w = np.zeros(m)
