@@ -109,3 +109,18 @@ def test_demo(tmp_path):
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "d" / "report" / "summary.json").exists()
     assert "Results" in r.stdout
+
+
+def test_run_without_figures_imports_no_scipy(tmp_path):
+    # `import scipy.signal` alone costs about 1.1 s here (a third of the 1 h budget of issue 7); the
+    # pipeline's filters and peak finder are pdrkit._dsp, pinned to scipy.signal in test_dsp.py.
+    # A guard that no stage brings scipy back (not a timing assertion).
+    r = pdrkit("simulate", "--duration", "30", "--out", tmp_path / "sim")
+    assert r.returncode == 0, r.stderr
+    code = ("import sys; from pdrkit.cli import main; "
+            f"main(['run', {str(tmp_path / 'sim' / 'walk.csv')!r}, '--out', {str(tmp_path / 'out')!r}, '--no-figures']); "
+            "print(sorted(m for m in sys.modules if m == 'scipy' or m.startswith('scipy.')))")
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"

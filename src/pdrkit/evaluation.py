@@ -347,11 +347,11 @@ def mocap_path_length_m(ref: MocapReference, *, cutoff_hz: float = 0.7) -> float
     """Walked distance from a capture trajectory: the horizontal path length after a zero-phase
     low-pass at ``cutoff_hz`` (below the step frequency, so the phone's sway within each step is
     not counted as walking)."""
-    from scipy import signal
+    from . import _dsp
 
     dt = float(np.median(np.diff(ref.t_s)))
-    sos = signal.butter(2, cutoff_hz * 2 * dt, output="sos")
-    xy = signal.sosfiltfilt(sos, ref.en_m, axis=0)
+    sos = _dsp.butter_sos_wn(2, cutoff_hz * 2 * dt)
+    xy = _dsp.sosfiltfilt(sos, ref.en_m, axis=0)
     return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
 
 

@@ -540,7 +540,7 @@ def _recurrence_chunk(a: np.ndarray, c: np.ndarray, x_prev: float, out: np.ndarr
             s = n
 
 
-#: Runs of constant coefficient at least this long are solved as one IIR filter (scipy.signal.lfilter).
+#: Runs of constant coefficient at least this long are solved as one IIR filter (``pdrkit._dsp.sosfilt``, equal to scipy.signal.lfilter to rounding).
 _MIN_IIR_RUN = 64
 
 
@@ -577,9 +577,10 @@ def _recurrence_constant(a: float, c: np.ndarray, x_prev: float, out: np.ndarray
     elif a == 0.0:
         out[:] = c
     else:
-        from scipy.signal import lfilter
+        from ._dsp import sosfilt
 
-        out[:], _ = lfilter([1.0], [1.0, -a], c, zi=[a * x_prev])
+        # lfilter([1], [1, -a], c, zi=[a x_prev]) as one first-order section (numpy only).
+        out[:], _ = sosfilt([[1.0, 0.0, 0.0, 1.0, -a, 0.0]], c, zi=[[a * x_prev, 0.0]])
     return float(out[-1])
 
 

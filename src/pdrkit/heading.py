@@ -340,9 +340,9 @@ def _gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
         tu = t[0] + np.arange(n) / rate
         au = np.column_stack([np.interp(tu, t, a[:, i]) for i in range(3)])
         if cutoff_hz < 0.5 * rate and n > 15:
-            from scipy.signal import butter, sosfiltfilt
+            from ._dsp import butter_sos, sosfiltfilt
 
-            sos = butter(2, cutoff_hz, btype="low", fs=rate, output="sos")
+            sos = butter_sos(2, cutoff_hz, rate, btype="lowpass")
             au = sosfiltfilt(sos, au, axis=0, padlen=min(3 * 6, n - 1))
         gs = [lambda tout=tout: np.column_stack([np.interp(tout, tu, au[:, i]) for i in range(3)]) for tout in touts]
     out = []

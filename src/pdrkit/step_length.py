@@ -189,7 +189,7 @@ def peak_to_trough(steps: StepDetection, *, rate_hz: float = INTERPOLATION_RATE_
     out about 10 % low (3-4 % in ``amplitude ** (1/4)``, hence in a Weinberg distance), against
     0.1 % at 50 Hz.  A gain fitted at one rate then misestimates walks at another.  The band-passed
     signal is band-limited (its upper edge is below the Nyquist frequency), so it is interpolated
-    exactly enough by polyphase resampling (:func:`scipy.signal.resample_poly`) to at least
+    exactly enough by polyphase resampling (``scipy.signal.resample_poly``, as :func:`pdrkit._dsp.resample_poly_up`) to at least
     ``rate_hz``; the peak is the maximum of the interpolated signal within one grid sample of the
     grid peak, the trough the minimum within one grid sample of the grid trough.  Decimating
     seven 50-100 Hz corpus walks to 10 Hz (every 5th or 10th sample, all phases) lowers
@@ -213,9 +213,9 @@ def peak_to_trough(steps: StepDetection, *, rate_hz: float = INTERPOLATION_RATE_
     up = int(np.ceil(rate_hz / steps.rate_hz - 1e-9))
     if up <= 1 or x.size < 4:
         return np.maximum(x[toe] - x[heel], 1e-6)
-    from scipy import signal
+    from ._dsp import resample_poly_up
 
-    y = signal.resample_poly(x, up, 1)
+    y = resample_poly_up(x, up)
     k = np.arange(-up, up + 1)
 
     def around(idx):

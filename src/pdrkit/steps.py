@@ -228,14 +228,14 @@ def _welch(x, rate_hz: float, nperseg: int):
     detrend="linear")`` (Hann window, half overlap, density scaling), with the per-segment linear
     detrend done for all segments at once."""
     from numpy.lib.stride_tricks import sliding_window_view
-    from scipy.signal import get_window
+    from ._dsp import hann_periodic
 
     step = nperseg - nperseg // 2
     seg = sliding_window_view(x, nperseg)[::step]
     tc = np.arange(nperseg) - 0.5 * (nperseg - 1)
     slope = seg @ tc / np.dot(tc, tc)
     seg = seg - seg.mean(axis=1, keepdims=True) - slope[:, None] * tc
-    win = get_window("hann", nperseg)
+    win = hann_periodic(nperseg)
     spec = np.abs(np.fft.rfft(seg * win, axis=1)) ** 2
     p = spec.mean(axis=0) / (rate_hz * np.dot(win, win))
     if nperseg % 2 == 0:
@@ -360,7 +360,7 @@ def _uniform_grid(t, max_rate_hz: float):
 def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
     """Steps in ``raw`` (gait signal on the uniform ``grid``, m/s^2); ``steady_fn()`` gives the
     steady-attitude mask, or None to skip that test."""
-    from scipy import signal
+    from . import _dsp
 
     active = _moving_std(raw, s.activity_window_s * rate) > s.activity_threshold_mps2
     empty = np.array([], dtype=float)
@@ -386,12 +386,12 @@ def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
     hi = min(f0 * s.band_high_factor, 0.9 * nyq)
     if hi <= lo * 1.05:
         return nothing(f0)
-    sos = signal.butter(2, [lo / nyq, hi / nyq], btype="bandpass", output="sos")
+    sos = _dsp.butter_sos_wn(2, [lo / nyq, hi / nyq], btype="bandpass")
     pad = min(3 * int(rate / lo), len(raw) - 1)
-    filt = signal.sosfiltfilt(sos, raw, padlen=pad)
+    filt = _dsp.sosfiltfilt(sos, raw, padlen=pad)
 
     min_dist = max(int(s.min_period_factor * rate / f0), 1)
-    cand, props = signal.find_peaks(filt, distance=min_dist, prominence=s.min_prominence_mps2)
+    cand, props = _dsp.find_peaks(filt, distance=min_dist, prominence=s.min_prominence_mps2)
     prom = props["prominences"]
     keep = active[cand]
     tilting = moving[cand] & ~keep
@@ -498,12 +498,12 @@ def _steady_attitude(grid, t, a, rate, max_rate_degps):
     """True where the phone's tilt (direction of the low-passed specific force) turns slower than
     ``max_rate_degps`` on average over 2 s.  Walking with a phone in hand, pocket or bag keeps its
     mean attitude; waving it about (a magnetometer calibration figure-eight) does not."""
-    from scipy import signal
+    from . import _dsp
 
     g = np.column_stack([np.interp(grid, t, a[:, i]) for i in range(3)])
     wn = min(0.5 / (0.5 * rate), 0.99)
-    sos = signal.butter(2, wn, output="sos")
-    g = signal.sosfiltfilt(sos, g, axis=0, padlen=min(3 * int(2 * rate), len(grid) - 1))
+    sos = _dsp.butter_sos_wn(2, wn)
+    g = _dsp.sosfiltfilt(sos, g, axis=0, padlen=min(3 * int(2 * rate), len(grid) - 1))
     u = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9)
     cosang = np.clip(np.einsum("ij,ij->i", u[1:], u[:-1]), -1.0, 1.0)
     rate_degps = np.rad2deg(np.arccos(cosang)) * rate
