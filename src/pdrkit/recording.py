@@ -14,6 +14,7 @@ Conventions (the whole package follows them):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import datetime as _dt
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -71,9 +72,10 @@ class Stream:
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
 
-    @property
+    @functools.cached_property
     def rate_hz(self) -> float:
-        """Median sampling rate in Hz (nan with fewer than two distinct times)."""
+        """Median sampling rate in Hz (nan with fewer than two distinct times); computed once per
+        stream (streams are immutable: ``shifted``/``sliced`` make new ones)."""
         if len(self) < 2:
             return float("nan")
         dt = np.diff(self.t_s)
