@@ -403,3 +403,56 @@ def test_field_without_a_date_is_reproducible_within_a_day():
 
     midnight = dt.datetime.combine(dt.datetime.now(dt.timezone.utc).date(), dt.time(), dt.timezone.utc)
     assert magnetic_field(-37.8, 144.96).declination_deg == magnetic_field(-37.8, 144.96, midnight).declination_deg
+
+
+def _rotate_about(v, axis, angle):
+    """Rodrigues: rotate rows of v about the unit rows of axis by angle (rad)."""
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    return v * c + np.cross(axis, v) * s + axis * np.einsum("ij,ij->i", axis, v)[:, None] * (1 - c)
+
+
+class TestUnusableCompass:
+    """A compass that points anywhere carries no north: the heading must say it is relative."""
+
+    def _walk(self):
+        from pdrkit.simulate import simulate_walk
+
+        return simulate_walk(duration_s=120.0, rate_hz=50.0, seed=4)
+
+    def test_random_compass_gives_relative_gyroscope_heading(self):
+        w = self._walk()
+        up = w.acc_mps2 / np.linalg.norm(w.acc_mps2, axis=1, keepdims=True)
+        # The field turned about the vertical by a new uniformly random angle every 3 s: magnitude
+        # and dip stay right (every disturbance check passes), the direction is noise.
+        rng = np.random.default_rng(0)
+        angle = rng.uniform(-np.pi, np.pi, int(w.t_s[-1] / 3) + 1)[(w.t_s / 3).astype(int)]
+        mag = _rotate_about(w.mag_uT, up, angle)
+        rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps),
+                               "magnetometer": (w.t_s, mag)}, source="sim")
+        est = estimate_heading(rec, declination_deg=w.settings.declination_deg)
+        assert est.reference == "relative"
+        assert any("compass is unusable" in s for s in est.skipped)
+        assert not any(s.startswith("true north") for s in est.skipped)
+        assert est.magnetometer_rad is None
+        np.testing.assert_allclose(est.fused_rad, est.gyroscope_rad)
+        assert est.fused_rad[0] == pytest.approx(0.0, abs=1e-12)
+
+    def test_true_compass_is_still_fused(self):
+        w = self._walk()
+        rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps),
+                               "magnetometer": (w.t_s, w.mag_uT)}, source="sim")
+        est = estimate_heading(rec, declination_deg=w.settings.declination_deg)
+        assert est.reference == "true" and est.magnetometer_rad is not None
+        assert math.degrees(est.offset_fit.spread_rad) < 10.0
+
+    def test_no_accepted_compass_sample_gives_relative(self):
+        w = self._walk()
+        # The field's magnitude alternates between 0.3 and 3 times the true one every second: no sample
+        # is within 15 % of the recording's median field, so every one is rejected as disturbed.
+        factor = np.where((w.t_s.astype(int) % 2) == 0, 0.3, 3.0)[:, None]
+        rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps),
+                               "magnetometer": (w.t_s, w.mag_uT * factor)}, source="sim")
+        est = estimate_heading(rec, declination_deg=w.settings.declination_deg,
+                               mag_calibration=None, settings=HeadingSettings(self_calibrate=False))
+        assert est.reference == "relative"
+        assert any("no compass sample passed" in s for s in est.skipped)

@@ -90,6 +90,11 @@ class HeadingSettings:
         compass minus the integrated gyroscope is fitted, robustly and over the whole recording, by a
         slowly varying offset (:func:`compass_gyro_offset`), and samples off that offset by more than
         this are magnetically disturbed even when their field magnitude and dip look right.  inf: off.
+    max_compass_spread_rad : float
+        A compass whose robust spread about that offset exceeds this, rad, carries no usable north
+        (errors of a uniformly random heading have a spread near 100 deg; undisturbed and indoor
+        corpus walks are 2-24 deg): it is not fused, and the heading is the gyroscope's, relative to
+        the start, said under ``skipped``.  inf: always fuse.
     offset_knot_s : float
         Knot spacing of that offset (a linear spline), s: the finest time scale of gyroscope bias changes
         it can follow (the priors below do not depend on it).
@@ -122,6 +127,7 @@ class HeadingSettings:
     turn_window_s: float = 0.5
     max_upright_rad: float = math.radians(70.0)
     consistency_gate_rad: float = math.radians(15.0)
+    max_compass_spread_rad: float = math.radians(60.0)
     offset_knot_s: float = 30.0
     bias_prior_radps: float = math.radians(0.5)
     bias_walk_radps_per_sqrt_s: float = math.radians(0.5) / math.sqrt(60.0)
@@ -136,9 +142,10 @@ class HeadingSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
-        g = self.consistency_gate_rad
-        if not (isinstance(g, (int, float)) and not math.isnan(g) and g > 0):
-            raise PdrkitError(f"'consistency_gate_rad' must be a positive number of rad (inf: off); got {g!r}")
+        for name in ("consistency_gate_rad", "max_compass_spread_rad"):
+            g = getattr(self, name)
+            if not (isinstance(g, (int, float)) and not math.isnan(g) and g > 0):
+                raise PdrkitError(f"'{name}' must be a positive number of rad (inf: off); got {g!r}")
         sp = self.gyro_scale_prior
         if not (isinstance(sp, (int, float)) and math.isfinite(sp) and sp >= 0):
             raise PdrkitError(f"'gyro_scale_prior' must be a fraction >= 0; got {sp!r}")
@@ -801,15 +808,32 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                 f"{100 * turning.mean():.1f} % of samples"
             )
             valid = valid & ~turning
-        kal_used = kalman
-        r_compass = kalman.compass_variance_rad2
-        init_heading, init_var = 0.0, kalman.initial_variance_rad2
-        if valid.any():
+        if not valid.any():
+            skipped.append("magnetometer heading: no compass sample passed the disturbance, upright and turning checks: "
+                           "the heading is the gyroscope's, relative to the start")
+            compass = valid = None
+            reference = "relative"
+            skipped[:] = [x for x in skipped if not x.startswith("true north:")]
+        else:
             fit = compass_gyro_offset(
                 t, compass, gyro_heading, valid, knot_s=settings.offset_knot_s,
                 bias_prior_radps=settings.bias_prior_radps, bias_walk_radps_per_sqrt_s=settings.bias_walk_radps_per_sqrt_s,
                 scale_prior=settings.gyro_scale_prior,
             )
+            if math.isfinite(fit.spread_rad) and fit.spread_rad > settings.max_compass_spread_rad:
+                skipped.append(
+                    f"magnetometer heading: the compass is unusable in this recording (its spread about the "
+                    f"gyroscope-propagated heading is {math.degrees(fit.spread_rad):.0f} deg, above "
+                    f"{math.degrees(settings.max_compass_spread_rad):.0f}): the heading is the gyroscope's, relative to the start"
+                )
+                compass = valid = fit = None
+                reference = "relative"
+                skipped[:] = [x for x in skipped if not x.startswith("true north:")]
+    if gyro_heading is not None and compass is not None:
+        kal_used = kalman
+        r_compass = kalman.compass_variance_rad2
+        init_heading, init_var = 0.0, kalman.initial_variance_rad2
+        if fit is not None:
             offset, spread = fit.offset_rad, fit.spread_rad
             yaw_rate[1:] += np.diff(offset) / np.diff(t)
             notes.append(
@@ -856,7 +880,8 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     elif gyro_heading is not None:
         fused = gyro_heading.copy()
         gyro_out = gyro_heading
-        notes.append("no magnetometer: the heading is the integrated gyroscope, relative to the start (0)")
+        if mag is None:
+            notes.append("no magnetometer: the heading is the integrated gyroscope, relative to the start (0)")
     else:
         fused = _fill_rejected(t, _unwrap(compass), valid)
         gyro_out = None
