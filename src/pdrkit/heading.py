@@ -811,7 +811,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         if not valid.any():
             skipped.append("magnetometer heading: no compass sample passed the disturbance, upright and turning checks: "
                            "the heading is the gyroscope's, relative to the start")
-            compass = valid = None
+            compass = None  # valid stays: all False, no compass sample used
             reference = "relative"
             skipped[:] = [x for x in skipped if not x.startswith("true north:")]
         else:
@@ -826,7 +826,8 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                     f"gyroscope-propagated heading is {math.degrees(fit.spread_rad):.0f} deg, above "
                     f"{math.degrees(settings.max_compass_spread_rad):.0f}): the heading is the gyroscope's, relative to the start"
                 )
-                compass = valid = fit = None
+                compass = fit = None
+                valid = np.zeros_like(valid)  # no compass sample used
                 reference = "relative"
                 skipped[:] = [x for x in skipped if not x.startswith("true north:")]
     if gyro_heading is not None and compass is not None:
