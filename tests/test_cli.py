@@ -58,6 +58,10 @@ def test_run_without_accelerometer_says_what_it_skipped(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["steps"] == 0 and any(x.startswith("steps:") for x in s["skipped"])
+    # The contract's keys are there, with null for what was not computed.
+    assert set(s["distance_by_method_m"]) >= {"fixed", "adaptive", "integrated"}
+    assert all(v is None for v in s["distance_by_method_m"].values())
+    assert s["step_frequency_hz"] is None
 
 
 def test_run_writes_contract_files(tmp_path):
@@ -124,3 +128,52 @@ def test_run_without_figures_imports_no_scipy(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize("args", [
+    ("run", "x.csv", "--out", "o", "--declination", "abc"),
+    ("run", "x.csv"),
+    ("frobnicate",),
+    ("simulate", "--duration", "nan", "--out", "o"),
+    ("simulate", "--seed", "-5", "--out", "o"),
+    ("calibrate", "x.mat", "--out", "p.json", "--distance", "-3"),
+    ("calibrate", "x.mat", "--out", "p.json", "--steps", "0"),
+])
+def test_usage_errors_are_one_line_exit_2(tmp_path, args):
+    r = pdrkit(*args, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_output_path_that_is_a_file_is_bad_input(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    for args in (("simulate", "--out", f), ("demo", "--out", f, "--no-figures")):
+        r = pdrkit(*args)
+        assert r.returncode == 2 and str(f) in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_reused_out_folder_holds_only_the_last_runs_files(tmp_path):
+    # A walk with GPS writes track.gpx/geojson and per-source tracks; an accelerometer-only recording
+    # run into the same folder must not leave them behind (they would belong to the other walk).
+    r = pdrkit("simulate", "--duration", "40", "--out", tmp_path / "sim")
+    assert r.returncode == 0, r.stderr
+    sim = pd.read_csv(tmp_path / "sim" / "walk.csv")
+    acc_only = tmp_path / "acc_only.csv"
+    sim[["t_s"] + [c for c in sim.columns if c.startswith("acc_")]].dropna().to_csv(acc_only, index=False)
+    out = tmp_path / "out"
+    (out).mkdir()
+    (out / "mine.txt").write_text("not pdrkit's")
+    assert pdrkit("run", tmp_path / "sim" / "walk.csv", "--out", out, "--no-figures").returncode == 0
+    assert (out / "track.gpx").exists() and (out / "heading.csv").exists()
+    r = pdrkit("run", acc_only, "--out", out, "--no-figures")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "steps.csv", "summary.json"]
+
+
+def test_calibrate_creates_the_profile_folder(tmp_path):
+    out = tmp_path / "new" / "dir" / "p.json"
+    r = pdrkit("calibrate", corpus_path("seed/capstonewalk_12steps_8.2m.mat"), "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(out.read_text())["weinberg_k"] > 0

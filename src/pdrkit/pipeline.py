@@ -48,7 +48,9 @@ class RunResult:
         return 0 if self.steps is None else self.steps.count
 
     def distance_by_method(self) -> dict:
-        out = {m: float(np.sum(v)) for m, v in self.lengths_m.items()}
+        """Total distance of every estimator, m (None for those not computed: no steps, or no
+        accelerometer for ``integrated``)."""
+        out = {m: float(np.sum(self.lengths_m[m])) if m in self.lengths_m else None for m in METHODS}
         out["integrated"] = float(self.integrated_m[-1]) if self.integrated_m is not None and self.integrated_m.size else None
         return out
 
@@ -64,7 +66,7 @@ class RunResult:
             "distance_method": self.default_method,
             "distance_by_method_m": by,
             "duration_s": round(rec.duration_s, 3),
-            "step_frequency_hz": None if self.steps is None or not np.isfinite(self.steps.step_frequency_hz)
+            "step_frequency_hz": None if not self.step_count or not np.isfinite(self.steps.step_frequency_hz)
             else round(float(self.steps.step_frequency_hz), 3),
             "streams": [{"name": s["name"], "samples": s["samples"], "rate_hz": s["rate_hz"]} for s in rec.summary()["streams"]],
             "gps_fixes": 0 if rec.gps is None else len(rec.gps),
@@ -152,7 +154,7 @@ def _heading_stage(res: RunResult, options: dict) -> None:
 
 
 def _path_stage(res: RunResult) -> None:
-    if res.steps is None or res.steps.count == 0:
+    if res.steps is None:
         res.skipped.append("track: no steps")
         return
     if res.heading is None:
@@ -192,7 +194,22 @@ def write_outputs(res: RunResult, out_dir, *, figures: bool = True) -> list[Path
     p = out / "summary.json"
     p.write_text(json.dumps(_jsonable(res.summary()), indent=2) + "\n")
     written.append(p)
+    _remove_stale_outputs(out, written)
     return written
+
+
+#: Files ``write_outputs`` may write; those of an earlier run into the same folder that this run did
+#: not write are removed, so the folder never mixes two recordings' results.  Nothing else is touched.
+_OUTPUT_PATTERNS = ("summary.json", "steps.csv", "heading.csv", "track.csv", "track_*.csv", "track.geojson",
+                    "track.gpx", "pedometer.png", "distance.png", "heading.png", "paths.png")
+
+
+def _remove_stale_outputs(out: Path, written) -> None:
+    keep = {Path(p).resolve() for p in written}
+    for pattern in _OUTPUT_PATTERNS:
+        for f in out.glob(pattern):
+            if f.is_file() and f.resolve() not in keep:
+                f.unlink()
 
 
 def _write_steps_csv(res: RunResult, path: Path) -> Path:

@@ -124,7 +124,9 @@ class StepDetection:
     amplitude_mps2 : ndarray, shape (n_steps,)
         Peak minus the heel-strike trough, m/s^2.
     step_frequency_hz : float
-        Dominant step frequency used for the band-pass, Hz (nan when no walking was found).
+        Dominant step frequency used for the band-pass, Hz (nan when no activity was found to
+        estimate it; it is kept when no peak then passed the step tests, and ``pdrkit run`` reports
+        it only when there are steps).
     signal_t_s, signal_mps2 : ndarray, shape (m,)
         The band-passed magnitude on its uniform grid (for figures).
     raw_mps2 : ndarray, shape (m,)

@@ -25,8 +25,16 @@ COMMANDS = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors on one line (exit status 2), as the CLI contract asks; the
+    subcommands' parsers are of this class too."""
+
+    def error(self, message):  # noqa: D401 - argparse's hook
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="pdrkit",
         description="Pedestrian dead reckoning from smartphone sensor recordings: "
         "steps, distance, heading and the walked path.",
@@ -50,6 +58,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except PdrkitError as e:
         print(f"pdrkit {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        # A path the user gave that cannot be read or written (exists as a file, not a folder, no
+        # permission, ...): bad input, named, on one line.
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"pdrkit {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("pdrkit: interrupted", file=sys.stderr)

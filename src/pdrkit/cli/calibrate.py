@@ -16,6 +16,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
+    import math
     from pathlib import Path
 
     from ..errors import PdrkitError, read_json
@@ -27,6 +28,10 @@ def main(args) -> int:
     for flag, vals in (("--distance", args.distance), ("--steps", args.steps)):
         if vals is not None and len(vals) != n:
             raise PdrkitError(f"{flag} needs one value per recording ({n}); got {len(vals)}")
+    if args.distance is not None and not all(math.isfinite(d) and d > 0 for d in args.distance):
+        raise PdrkitError(f"--distance must be positive numbers of metres; got {' '.join(map(str, args.distance))}")
+    if args.steps is not None and not all(k > 0 for k in args.steps):
+        raise PdrkitError(f"--steps must be positive step counts; got {' '.join(map(str, args.steps))}")
     if args.method and args.method not in METHODS:
         raise PdrkitError(f"--method must be one of {', '.join(METHODS)}; got {args.method!r}")
     walks, names = [], []
@@ -52,6 +57,7 @@ def main(args) -> int:
             msg += f" (true {args.steps[i]})"
         print(msg + f", {dist:.2f} m")
     profile = fit_profile(walks, names=tuple(names), default_method=args.method)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     profile.save(args.out)
     for (st, dist), name in zip(walks, names):
         est = {m: float(step_lengths(st, profile, method=m).sum()) for m in METHODS}

@@ -13,7 +13,16 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
+    import math
+
+    from ..errors import PdrkitError
     from ..simulate import simulate_walk, write_simulation
+
+    for flag, v in (("--duration", args.duration), ("--rate", args.rate)):
+        if not (math.isfinite(v) and v > 0):
+            raise PdrkitError(f"{flag} must be a positive number; got {v!r}")
+    if args.seed < 0:
+        raise PdrkitError(f"--seed must be a non-negative integer; got {args.seed}")
 
     walk = simulate_walk(duration_s=args.duration, rate_hz=args.rate, seed=args.seed)
     path = write_simulation(walk, args.out)

@@ -185,6 +185,8 @@ def _excel_sheet_names(p: Path) -> list[str]:
                 book = openpyxl.load_workbook(str(p), read_only=True)
             names = book.sheetnames
             book.close()
+    except ImportError as e:
+        raise RecordingError(p, f"reading Excel files needs {e.name} (a pdrkit dependency): pip install {e.name}") from e
     except Exception:
         return []
     return names if any(n.lower().startswith("metadata") for n in names) else []
