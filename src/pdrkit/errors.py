@@ -1,4 +1,12 @@
-"""Exceptions with messages meant for one line on a terminal."""
+"""Exceptions with messages meant for one line on a terminal.
+
+:class:`PdrkitError` (a ``ValueError``) is bad input or usage; :class:`RecordingError` is a
+:class:`PdrkitError` about one recording; :class:`UnknownFormatError` is a :class:`RecordingError`
+for a file no reader recognises.  Only the first two are exported at top level
+(``pdrkit.PdrkitError``, ``pdrkit.RecordingError``); the third is ``pdrkit.errors.UnknownFormatError``.
+The CLI catches :class:`PdrkitError` (so all three), prints one line to stderr,
+``pdrkit <command>: error: <str(err)>``, and exits with status 2.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +14,41 @@ __all__ = ["PdrkitError", "RecordingError", "UnknownFormatError"]
 
 
 class PdrkitError(ValueError):
-    """Bad input or usage: the CLI prints ``str(err)`` on one line and exits with status 2."""
+    """Bad input or usage.
+
+    A ``ValueError``, so ``except ValueError`` also catches it.  The message is one line, naming the
+    parameter or file and what is wrong (``"'rate_hz' must be within 10-1000 Hz; got 5"``); the CLI
+    prints it as ``pdrkit <command>: error: <message>`` on stderr and exits with status 2.
+
+    Parameters
+    ----------
+    message : str
+        The one-line message, ``str(err)``.
+    """
 
 
 class RecordingError(PdrkitError):
-    """A recording that cannot be read or used; the message names the file and what is wrong."""
+    """A recording that cannot be read or used; the message names the file and what is wrong.
+
+    The message, ``str(err)``, is ``"<path>: <problem>"``, e.g.
+    ``"walk.csv: the file is empty"``; the CLI prints
+    ``pdrkit <command>: error: <path>: <problem>`` on stderr and exits with status 2.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file or folder at fault.
+    problem : str
+        What is wrong with it, one line, without the path.
+
+    Attributes
+    ----------
+    path : str
+        ``str(path)``: the file or folder at fault (for a member of a zip, the zip; the member is
+        then named at the start of ``problem``).
+    problem : str
+        What is wrong, without the path.
+    """
 
     def __init__(self, path, problem: str):
         self.path = str(path)
@@ -19,7 +57,11 @@ class RecordingError(PdrkitError):
 
 
 class UnknownFormatError(RecordingError):
-    """No reader recognises the file."""
+    """No reader recognises the file (a :class:`RecordingError`, so with ``path`` and ``problem``).
+
+    Raised by :func:`pdrkit.read`; ``problem`` says what the file or folder looked like and lists
+    the formats pdrkit reads.  Not exported at top level: import it from :mod:`pdrkit.errors`.
+    """
 
 
 def read_json(path, what: str):
@@ -30,6 +72,16 @@ def read_json(path, what: str):
     path : str or Path
     what : str
         What the file is, for the message (``"truth sidecar"``, ``"profile"``).
+
+    Returns
+    -------
+    object
+        The parsed JSON value.
+
+    Raises
+    ------
+    PdrkitError
+        ``"<path>: <what> not found"``, ``"... cannot be read (...)"`` or ``"... is not valid JSON (...)"``.
     """
     import json
     from pathlib import Path

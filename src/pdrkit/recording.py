@@ -44,12 +44,21 @@ class Stream:
     ----------
     name : str
         Canonical name (see :data:`STREAM_UNITS`).
-    t_s : ndarray, shape (n,)
-        Sample times, seconds since the recording's first sample; non-decreasing.
-    values : ndarray, shape (n, k)
-        Samples; k = 3 for vector sensors.
+    t_s : array_like, shape (n,)
+        Sample times, s since the recording's first sample of any sensor; stored as a float
+        ndarray.  Expected non-decreasing (not checked here; :func:`build_recording`, which every
+        reader uses, makes them strictly increasing).
+    values : array_like, shape (n, k) or (n,)
+        Samples in ``unit``, stored as a float ndarray of shape (n, k); a 1-D input becomes (n, 1).
+        k = 3 for the vector sensors (device axes x, y, z) and for ``orientation`` (azimuth, pitch,
+        roll); k = 1 for ``pressure`` and ``step_counter``.
     unit : str
-        Unit of ``values``.
+        Unit of ``values`` (see :data:`STREAM_UNITS`; empty for a name not listed there).
+
+    Raises
+    ------
+    ValueError
+        ``t_s`` is not 1-D, or ``values`` does not have one row per time.
     """
 
     name: str
@@ -84,22 +93,49 @@ class Stream:
 
     @property
     def span_s(self) -> float:
+        """Time from the first to the last sample, s (0 for an empty stream)."""
         return float(self.t_s[-1] - self.t_s[0]) if len(self) else 0.0
 
     def shifted(self, offset_s: float) -> "Stream":
+        """A copy with ``offset_s`` (s) subtracted from every time."""
         return dataclasses.replace(self, t_s=self.t_s - offset_s)
 
     def sliced(self, t0_s: float, t1_s: float) -> "Stream":
+        """A copy holding the samples with ``t0_s <= t_s <= t1_s`` (s, both ends included)."""
         m = (self.t_s >= t0_s) & (self.t_s <= t1_s)
         return dataclasses.replace(self, t_s=self.t_s[m], values=self.values[m])
 
 
 @dataclass(frozen=True)
 class GpsFixes:
-    """GNSS fixes.
+    """GNSS fixes, one row per fix.
 
-    All arrays have shape (n,); missing values are nan.  ``course_deg`` is degrees clockwise from
-    true north; ``accuracy_m`` is the reported horizontal accuracy (1-sigma-ish, as the phone says).
+    Every attribute is a float ndarray of shape (n,) (inputs are flattened and must all have n
+    values); a value the file does not give is nan.  Readers (through :func:`build_recording`)
+    sort the fixes by time and drop those without a finite latitude and longitude or at exactly
+    (0, 0).
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n,)
+        Fix times, s since the recording's first sample of any *sensor stream* (the GPS is not used
+        to find that origin, so a fix logged before the first sensor sample has a negative time).
+    lat_deg, lon_deg : ndarray, shape (n,)
+        Latitude and longitude, deg, WGS84 as the phone reports them.
+    alt_m : ndarray, shape (n,)
+        Altitude, m, as the file gives it (ellipsoidal or above mean sea level, depending on the
+        app and phone).
+    speed_mps : ndarray, shape (n,)
+        Ground speed, m/s.
+    course_deg : ndarray, shape (n,)
+        Course over ground, deg clockwise from true north.
+    accuracy_m : ndarray, shape (n,)
+        The reported horizontal accuracy, m (roughly 1 sigma, as the phone says).
+
+    Raises
+    ------
+    ValueError
+        A field does not have as many values as ``t_s``.
     """
 
     t_s: np.ndarray
@@ -123,6 +159,8 @@ class GpsFixes:
 
     @classmethod
     def from_columns(cls, t_s, lat_deg, lon_deg, **optional) -> "GpsFixes":
+        """Fixes from columns; ``alt_m``, ``speed_mps``, ``course_deg``, ``accuracy_m`` are
+        optional keywords (absent or None: all nan), in the units of the attributes."""
         n = len(np.asarray(t_s))
         nan = np.full(n, np.nan)
         kw = {k: optional.get(k, nan) for k in ("alt_m", "speed_mps", "course_deg", "accuracy_m")}
@@ -130,6 +168,7 @@ class GpsFixes:
         return cls(t_s=t_s, lat_deg=lat_deg, lon_deg=lon_deg, **kw)
 
     def shifted(self, offset_s: float) -> "GpsFixes":
+        """A copy with ``offset_s`` (s) subtracted from every fix time."""
         return dataclasses.replace(self, t_s=self.t_s - offset_s)
 
 
@@ -140,20 +179,27 @@ class Recording:
     Parameters
     ----------
     streams : dict of str to Stream
-        Keyed by canonical name (``accelerometer``, ``gyroscope``, ``magnetometer``, ``orientation``...).
+        Keyed by canonical name (see :data:`STREAM_UNITS`: ``accelerometer``, ``gyroscope``,
+        ``magnetometer``, ``orientation``...), all on one ``t_s`` base (s since the first sample of
+        any stream).  A stream may be present but empty; :meth:`get`, ``in`` and the properties
+        treat an empty stream as absent.
     gps : GpsFixes or None
         The phone's GNSS fixes, if any.
     source : str
-        Path the recording was read from.
+        Path the recording was read from (the zip's path for a zip).
     format : str
-        Reader that produced it (``matlab-mobile``, ``sensorlogger``...).
+        ``NAME`` of the reader that produced it (``matlab-mobile``, ``sensorlogger``,
+        ``generic-csv``...).
     start_time : datetime or None
-        Wall-clock time of ``t_s == 0`` when the file says it (UTC when known, see metadata).
+        Wall-clock time of ``t_s == 0`` when the file says it; ``metadata["time_zone"]`` says which
+        clock (UTC, local...) when the reader knows.
     reference : dict
         Reference data found inside the file (e.g. ``"landmarks"``: a pandas DataFrame of GetSensorData
         POSI lines, ``"waypoints"``).  Never used by the estimators.
     metadata : dict
-        Anything else worth keeping (device, app version, time zone, ``orientation_reference``...).
+        Anything else worth keeping: ``clock_offset_s`` (the file-clock time of ``t_s == 0``, s; set
+        by :func:`build_recording`), ``notes`` (list of str: what the reader could not read or
+        ignored), ``time_zone``, ``orientation_reference`` (``"magnetic"`` or ``"true"``), device...
     """
 
     streams: dict[str, Stream]
@@ -171,27 +217,33 @@ class Recording:
         return self.streams[name]
 
     def get(self, name: str) -> Stream | None:
+        """The stream called ``name``, or None when it is absent or empty."""
         s = self.streams.get(name)
         return s if s is not None and len(s) else None
 
     @property
     def accelerometer(self) -> Stream | None:
+        """``get("accelerometer")``: specific force including gravity, m/s^2, (n, 3), or None."""
         return self.get("accelerometer")
 
     @property
     def gyroscope(self) -> Stream | None:
+        """``get("gyroscope")``: rad/s, (n, 3), or None."""
         return self.get("gyroscope")
 
     @property
     def magnetometer(self) -> Stream | None:
+        """``get("magnetometer")``: uT, (n, 3), or None."""
         return self.get("magnetometer")
 
     @property
     def orientation(self) -> Stream | None:
+        """``get("orientation")``: (azimuth, pitch, roll), rad, (n, 3), or None."""
         return self.get("orientation")
 
     @property
     def duration_s(self) -> float:
+        """Time of the last sample of any stream, s (GPS not counted; 0 when there are no samples)."""
         ends = [s.t_s[-1] for s in self.streams.values() if len(s)]
         return float(max(ends)) if ends else 0.0
 
@@ -248,8 +300,12 @@ def build_recording(
     """Assemble a :class:`Recording` from streams on any common absolute clock (seconds).
 
     Readers use this so every format gets the same time base: ``t_s = 0`` at the earliest sample of
-    any stream (GPS excluded, since phones often timestamp fixes with the satellite clock), samples
-    sorted by time, exact duplicate rows dropped.
+    any stream or of ``extra_times`` (GPS excluded, since phones often timestamp fixes with the
+    satellite clock).  Rows with a non-finite time or value are dropped; samples are sorted by time
+    and, of samples sharing a time, only the first is kept, so each stream's ``t_s`` is strictly
+    increasing.  Fixes are sorted by time; those without a finite latitude and longitude or at
+    exactly (0, 0) are dropped.  ``metadata["clock_offset_s"]`` is set (unless given) to the
+    file-clock time of ``t_s = 0``.
 
     Parameters
     ----------
@@ -258,10 +314,23 @@ def build_recording(
     gps : mapping or None
         Keys ``t`` (same clock), ``lat_deg``, ``lon_deg`` and optionally ``alt_m``, ``speed_mps``,
         ``course_deg``, ``accuracy_m``.
+    source, format : str
+        Stored as :attr:`Recording.source` and :attr:`Recording.format`.
     clock_origin : datetime or None
         Wall-clock time of file-clock zero (``t = 0``), used to set ``start_time``.
+    reference, metadata : dict or None
+        Stored (copied) as :attr:`Recording.reference` and :attr:`Recording.metadata`.
     extra_times : list of ndarray
         Other times on the same clock to include when finding the origin.
+
+    Returns
+    -------
+    Recording
+
+    Raises
+    ------
+    RecordingError
+        No stream (nor ``extra_times``) holds a sample.
     """
     firsts = [np.nanmin(t) for t, v in raw_streams.values() if len(t)]
     firsts += [np.nanmin(t) for t in (extra_times or []) if len(t)]

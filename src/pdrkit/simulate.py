@@ -38,11 +38,81 @@ G = 9.80665
 class WalkSettings:
     """Parameters of a simulated walk (SI units; angles in degrees where named ``_deg``).
 
-    ``leg_s`` is the walking time of each straight leg, s; legs are joined by turns of
-    ``turn_deg`` (positive clockwise) taken over ``turn_duration_s``.
+    The walk has three clocks' worth of structure: the recording (``duration_s`` at ``rate_hz``); a
+    stand of ``still_s`` at the start and a pause of ``pause_s`` half-way through the rest, during
+    which nothing moves; and the *walking time*, which runs only while walking and on which steps
+    and turns are placed.
 
-    ``disturbances`` is a tuple of ``(t_start_s, t_end_s, east_uT, north_uT, up_uT)``: an extra field,
-    world frame, added to the Earth's between those times (none by default).
+    Attributes
+    ----------
+    duration_s : float
+        Length of the recording, s; must exceed ``still_s + 5``.  Default 60.
+    rate_hz : float
+        Sampling rate of the accelerometer, gyroscope, magnetometer and orientation, Hz; 10-1000.
+        Default 100.
+    still_s : float
+        Standing still at the start, s.  Default 4.
+    cadence_hz : float
+        Steps per second of walking time, Hz; each step period is jittered by 3 % (1 sigma).
+        Default 1.85.
+    step_length_m : float
+        Mean step length, m.  Default 0.70.
+    step_length_jitter_m : float
+        Standard deviation of the step length, m; lengths are clipped to 0.3-1.2 m.  Default 0.04.
+    weinberg_k : float
+        Gain that sets each step's vertical-acceleration amplitude: peak-to-trough
+        ``(L / weinberg_k) ** 4`` m/s^2 for a step of length ``L`` m (Weinberg's law inverted),
+        m / (m/s^2)^(1/4).  Default: the library's uncalibrated gain, ``StepLengthProfile().weinberg_k``,
+        so an uncalibrated run recovers the true lengths.
+    leg_s : float
+        Walking time of each straight leg, s (turns happen every ``leg_s`` of walking time; a turn
+        with less than ``0.3 * leg_s`` of walking left after it is not made).  Default 15.
+    turn_deg : float
+        Angle of each turn, deg, positive clockwise; every fourth turn goes the other way.
+        Default 90.
+    turn_duration_s : float
+        Walking time each turn takes (raised-cosine heading profile), s.  Default 1.6.
+    initial_heading_deg : float
+        Heading of the first leg, deg clockwise from true north.  Default 30.
+    pause_s : float
+        Standing pause, s, starting at ``still_s + (duration_s - still_s) / 2``; 0 for none.
+        Default 3.
+    pitch_deg : float
+        Tilt of the phone, deg: the top edge raised this much above the horizontal, the screen facing
+        up and back towards the walker.  Default 25.
+    declination_deg : float
+        Magnetic declination, deg east of true north.  Default 11.5.
+    inclination_deg : float
+        Magnetic inclination, deg, positive **upward**: the field's up component is
+        ``field_uT * sin(inclination)``.  This is the opposite sign of the geomagnetic convention
+        (:mod:`pdrkit.geomag`, dip positive downward): the default -66 points the field 66 deg
+        below the horizontal, as in the northern hemisphere.
+    field_uT : float
+        Strength of the Earth's field, uT.  Default 58.
+    hard_iron_uT : tuple of 3 float
+        Constant offset added to the magnetometer, device axes, uT.  Default (12, -7, 4).
+    gyro_bias_radps : tuple of 3 float
+        Constant bias added to the gyroscope, device axes, rad/s.  Default (0.004, -0.003, 0.006).
+    acc_noise_mps2, gyro_noise_radps, mag_noise_uT : float
+        Standard deviation of the white noise added to each axis of the accelerometer (m/s^2),
+        gyroscope (rad/s) and magnetometer (uT).  Defaults 0.08, 0.01, 0.6.
+    gps_noise_m : float
+        Standard deviation of the white noise added to each fix's east and north position, m; the
+        fixes report ``accuracy_m = 2 * gps_noise_m``.  Default 2.
+    origin_lat_deg, origin_lon_deg : float
+        WGS84 latitude and longitude of the start (``east_m = north_m = 0``), deg.
+        Default -37.7990, 144.9600.
+    origin_alt_m : float
+        Ellipsoidal (WGS84) height of the start, m; the walk is level.  Default 30.
+    start_time_unix_s : float
+        Wall-clock start, s since 1970-01-01 UTC.  Neither :func:`simulate_walk` nor
+        :func:`write_simulation` uses it at present.  Default 1 700 000 000.
+    seed : int
+        Seed of the random generator (``numpy.random.default_rng``): the same settings give the same
+        walk.  Default 0.
+    disturbances : tuple of tuples
+        Each ``(t_start_s, t_end_s, east_uT, north_uT, up_uT)``: an extra field, world frame, added to
+        the Earth's on the samples with ``t_start_s <= t_s <= t_end_s`` (none by default).
     """
 
     duration_s: float = 60.0
@@ -77,7 +147,53 @@ class WalkSettings:
 
 @dataclass(frozen=True)
 class SimulatedWalk:
-    """Signals and truth of a simulated walk (see :func:`simulate_walk`)."""
+    """Signals and truth of a simulated walk (see :func:`simulate_walk`).
+
+    Device axes are Android's (x right, y up the screen, z out of the screen); the world frame is
+    east/north/up with its origin at the walk's start; headings are clockwise from **true** north
+    and not wrapped (they accumulate over the turns).  ``n`` is the number of samples, ``n_steps``
+    the number of steps.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times, s: ``arange(n) / rate_hz`` with ``n = round(duration_s * rate_hz)``.
+    acc_mps2 : ndarray, shape (n, 3)
+        Accelerometer, device axes, m/s^2: specific force **including** gravity (about +9.81 along
+        the up direction; with the default pitch, +4.1 on y and +8.9 on z at rest), plus noise.
+    gyro_radps : ndarray, shape (n, 3)
+        Gyroscope, device axes, rad/s, right-handed; plus bias and noise.
+    mag_uT : ndarray, shape (n, 3)
+        Magnetometer, device axes, uT: Earth field plus disturbances, hard iron and noise.
+    orientation_rad : ndarray, shape (n, 3)
+        The phone's own attitude estimate (azimuth, pitch, roll), rad, as Android reports it:
+        azimuth clockwise from **magnetic** north (true heading minus declination, plus a slow
+        error of up to 4 deg, period 97 s), wrapped to [-pi, pi); pitch ``-pitch_deg`` (Android's
+        sign: negative with the top edge raised); roll the simulated sway.
+    gps : dict of str to ndarray, each shape (m,)
+        Fixes at 1 Hz, at whole seconds ``0 <= t_s < t_s[-1]``: ``t_s`` (s), ``lat_deg``, ``lon_deg``
+        (WGS84, deg; truth plus ``gps_noise_m`` noise), ``alt_m`` (ellipsoidal height, m, no noise),
+        ``speed_mps`` (m/s) and ``course_deg`` (deg clockwise from true north, [0, 360)) from the
+        true track, ``accuracy_m`` (m), and the noise-free ``east_m``, ``north_m`` (m).
+    step_t_s : ndarray, shape (n_steps,)
+        True step times, s; the vertical acceleration peaks at each.
+    step_length_m : ndarray, shape (n_steps,)
+        True length of each step, m.
+    step_heading_rad : ndarray, shape (n_steps,)
+        Heading at each step time, rad clockwise from true north.
+    east_m, north_m : ndarray, shape (n_steps + 1,)
+        True position before the first step (0, 0) and after each step, m east and north of the
+        start.
+    heading_rad : ndarray, shape (n,)
+        True heading at each sample (the direction of the phone's top edge and of walking), rad
+        clockwise from true north.
+    turns_deg : list of float
+        The turns in order, deg, positive clockwise.
+    settings : WalkSettings
+        The settings used (overrides applied).
+    distance_m : float
+        Walked distance, the sum of ``step_length_m``, m (a property).
+    """
 
     t_s: np.ndarray
     acc_mps2: np.ndarray
@@ -151,7 +267,35 @@ def _turn_sum_loop(walking_time, h0, w0s, angles, turn_s):
 
 
 def simulate_walk(settings: WalkSettings | None = None, **overrides) -> SimulatedWalk:
-    """Simulate a walk; keyword overrides replace fields of ``settings``."""
+    """Simulate a walk with exact truth: IMU, magnetometer, orientation and GPS signals.
+
+    Parameters
+    ----------
+    settings : WalkSettings, optional
+        The walk to simulate; defaults to ``WalkSettings()``.
+    **overrides
+        Fields of :class:`WalkSettings` to replace in ``settings``, each in that field's unit (for
+        example ``duration_s=120.0`` in s, ``rate_hz=50.0`` in Hz, ``turn_deg=-90.0`` in deg
+        clockwise, ``step_length_m=0.8`` in m, ``seed=3``).  An unknown name is a ``TypeError``.
+
+    Returns
+    -------
+    SimulatedWalk
+        Signals in device axes (Android; accelerometer including gravity) and the truth: step
+        times and lengths, headings clockwise from true north, turns, positions, GPS fixes.
+
+    Raises
+    ------
+    PdrkitError
+        ``duration_s`` not above ``still_s + 5``, ``rate_hz`` outside 10-1000 Hz, or a
+        ``disturbances`` entry that is not five numbers.
+
+    Examples
+    --------
+    >>> walk = simulate_walk(duration_s=30.0, seed=1)
+    >>> walk.acc_mps2.shape == (3000, 3)
+    True
+    """
     import dataclasses
 
     s = dataclasses.replace(settings or WalkSettings(), **overrides)

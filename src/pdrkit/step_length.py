@@ -111,9 +111,22 @@ class StepLengthProfile:
         ``pendulum`` leg length ``l``, m.  Only ``K * sqrt(l)`` is identifiable from distances (the
         vertical excursion is small against the leg), so a calibration fits ``K`` and keeps ``l``.
     default_method : str
-        The estimator ``distance_m`` and ``length_m`` report.
+        The estimator, one of :data:`METHODS`, that :func:`step_lengths` uses when given no
+        ``method`` and that the pipeline (:func:`pdrkit.run`) reports as ``distance_m``
+        (``summary.json``) and ``length_m`` (``steps.csv``) and uses for the track.  Default
+        ``"weinberg"``.
     fitted_on : tuple of str
-        Recordings a calibration used.
+        Names of the recordings a calibration used (:func:`fit_profile`'s ``names``); empty for
+        the defaults.
+    notes : tuple of str
+        What a calibration could not identify and kept from its base (e.g. ``"cadence: walks of one
+        cadence, slope kept, intercept fitted"``); empty for the defaults.
+
+    Raises
+    ------
+    PdrkitError
+        ``default_method`` is not one of :data:`METHODS`, or ``fixed_length_m``, ``mean_step_m``
+        or ``leg_length_m`` is not a length in (0, 3) m.
     """
 
     fixed_length_m: float = 0.54
@@ -251,12 +264,27 @@ def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None,
     Parameters
     ----------
     steps : StepDetection
+        Detected steps (:func:`pdrkit.detect_steps`); the models read their durations, the
+        band-passed magnitude ``signal_mps2`` around each toe strike and ``rate_hz``.
     profile : StepLengthProfile, optional
-        Defaults to ``StepLengthProfile()``.
+        Parameters of the models (gains, references, leg length); defaults to
+        ``StepLengthProfile()``, the uncalibrated defaults.
     method : str, optional
-        Defaults to ``profile.default_method``.
+        One of :data:`METHODS`; defaults to ``profile.default_method``.
     features : StepFeatures, optional
-        ``step_features(steps)``, when already computed (several methods on the same steps).
+        ``step_features(steps)`` of these same steps, when already computed (several methods on the
+        same steps); not checked against ``steps``.  Computed when omitted.  ``pendulum`` does not
+        use it.
+
+    Returns
+    -------
+    ndarray, shape (n_steps,)
+        Length of each step, m, in the order of ``steps``; empty when there are no steps.
+
+    Raises
+    ------
+    PdrkitError
+        ``method`` (or ``profile.default_method``) is not one of :data:`METHODS`.
     """
     p = profile or StepLengthProfile()
     m = method or p.default_method
@@ -337,13 +365,18 @@ def integrated_distance(t_s, acc_mps2):
     Parameters
     ----------
     t_s : array_like, shape (n,)
+        Sample times, s, increasing (the recording's ``t_s``; not checked).
     acc_mps2 : array_like, shape (n, 3)
+        Accelerometer, device axes, m/s^2: specific force **including** gravity (the median of each
+        axis is removed as gravity).
 
     Returns
     -------
     t_s : ndarray, shape (n,)
+        ``t_s`` as a float array, s.
     cumulative_m : ndarray, shape (n,)
-        Path length of the doubly integrated position since the first sample, m.
+        Path length of the doubly integrated position since the first sample, m; non-decreasing,
+        0 at the first sample (all zeros with fewer than two samples).
     """
     t = np.asarray(t_s, float)
     a = np.asarray(acc_mps2, float)
@@ -368,11 +401,32 @@ def fit_profile(
     Parameters
     ----------
     walks : list of (StepDetection, distance_m)
-        Detected steps of each calibration walk and its true distance, m.
+        Detected steps of each calibration walk (at least 2 each) and its true distance, m
+        (positive).
     base : StepLengthProfile, optional
-        Starting values; parameters that the data cannot identify keep these.
+        Starting values, defaults to ``StepLengthProfile()``; parameters that the data cannot
+        identify keep these (``mean_step_m``, ``shoe_m``, ``leg_length_m``, the alpha:beta ratio,
+        and the cadence slope when the walks share one cadence).
     names : tuple of str
-        Recording names, stored in ``fitted_on``.
+        Recording names, in the order of ``walks``; stored in ``fitted_on`` and used to name a
+        walk in an error message.
+    default_method : str, optional
+        One of :data:`METHODS`, stored as the result's ``default_method``; defaults to
+        ``base.default_method``.  The fit itself is the same whatever it is.
+
+    Returns
+    -------
+    StepLengthProfile
+        ``base`` with every model's fitted parameters replaced (``fixed_length_m``, ``weinberg_k``,
+        ``kim_k``, ``pendulum_k``, ``cadence_c0_m``, ``cadence_c1_m_per_hz``, ``alpha``, ``beta``,
+        ``accel_ref_mps2``, ``duration_ref_s``), ``fitted_on = names`` and ``notes`` saying which
+        parameters were kept rather than fitted (replacing ``base.notes``).
+
+    Raises
+    ------
+    PdrkitError
+        ``walks`` is empty, a walk has fewer than 2 steps or a distance that is not a positive
+        number, or ``default_method`` is not one of :data:`METHODS`.
 
     Notes
     -----

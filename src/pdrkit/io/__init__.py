@@ -64,13 +64,22 @@ def read(path) -> Recording:
     Returns
     -------
     Recording
+        All streams on one time base (``t_s``, s since the first sample of any sensor), in package
+        units and Android device axes; ``format`` is the reader's name and ``source`` the path
+        (the zip's path for a zip).  A folder that holds a single data file besides notes
+        (README, ``*.truth.json``, images) is read as that file.
 
     Raises
     ------
-    RecordingError
-        The path does not exist, is empty, or is damaged; the message names the file.
-    UnknownFormatError
-        No reader recognises it; the message lists the formats pdrkit reads.
+    pdrkit.RecordingError
+        The path does not exist, is an empty file or a truncated zip, a reader finds it damaged,
+        or it holds no sensor samples; the message is ``"<path>: <problem>"`` (for a zip, the
+        problem starts with the member at fault).
+    pdrkit.errors.UnknownFormatError
+        No reader recognises it; the message says what the file or folder holds and lists the
+        formats pdrkit reads.  A subclass of :class:`~pdrkit.errors.RecordingError` (so
+        ``except pdrkit.RecordingError`` catches it too), not exported at top level: import it
+        from :mod:`pdrkit.errors`.
     """
     p = Path(os.fspath(path))
     if not p.exists():
