@@ -83,12 +83,12 @@ class WalkSettings:
     declination_deg : float
         Magnetic declination, deg east of true north.  Default 11.5.
     inclination_deg : float
-        Magnetic inclination, deg, positive **upward**: the field's up component is
-        ``field_uT * sin(inclination)``.  This is the opposite sign of the geomagnetic convention
-        (:mod:`pdrkit.geomag`, dip positive downward): the default -66 points the field 66 deg
-        below the horizontal, as in the northern hemisphere.
+        Magnetic inclination (dip), deg, positive **downward** as in the geomagnetic convention
+        (:mod:`pdrkit.geomag`): the field's up component is ``-field_uT * sin(inclination)``.
+        Default -68.8, the World Magnetic Model's dip at the default origin (Melbourne, where the
+        field points upward).
     field_uT : float
-        Strength of the Earth's field, uT.  Default 58.
+        Strength of the Earth's field, uT.  Default 58 (the model gives about 59 there).
     hard_iron_uT : tuple of 3 float
         Constant offset added to the magnetometer, device axes, uT.  Default (12, -7, 4).
     gyro_bias_radps : tuple of 3 float
@@ -129,7 +129,7 @@ class WalkSettings:
     pause_s: float = 3.0
     pitch_deg: float = 25.0
     declination_deg: float = 11.5
-    inclination_deg: float = -66.0
+    inclination_deg: float = -68.8
     field_uT: float = 58.0
     hard_iron_uT: tuple = (12.0, -7.0, 4.0)
     gyro_bias_radps: tuple = (0.004, -0.003, 0.006)
@@ -342,7 +342,7 @@ def simulate_walk(settings: WalkSettings | None = None, **overrides) -> Simulate
     gyro_noise = s.gyro_noise_radps * rng.standard_normal((n, 3))
     mag_noise = s.mag_noise_uT * rng.standard_normal((n, 3))
     dec, inc = np.deg2rad(s.declination_deg), np.deg2rad(s.inclination_deg)
-    b_world = s.field_uT * np.array([np.cos(inc) * np.sin(dec), np.cos(inc) * np.cos(dec), np.sin(inc)])
+    b_world = s.field_uT * np.array([np.cos(inc) * np.sin(dec), np.cos(inc) * np.cos(dec), -np.sin(inc)])
     acc, gyro, mag = _body_signals(t, heading, pitch, roll, a_fwd, a_vert, b_world)
     for d in s.disturbances:
         try:
