@@ -7,7 +7,9 @@ trough (the heel strike).  Peaks must be prominent relative to the walking ampli
 plausible step period, and part of a sequence of rhythmic steps, so a still phone or a single jolt
 gives no steps.  Steps count only while the phone's tilt is steady; a bout that is both much weaker
 than the recording's walking and irregular (handling the phone or a bag before and after a walk) is
-dropped; each bout may gain one gentler first and last step, no quicker than the gait.
+dropped; a run of a few steps too short to count alone is kept when it goes on from a bout after
+a pause, at its rhythm and strength; each bout may gain one gentler first and last step, no quicker
+than the gait.
 
 :func:`detect_steps_linear` applies the same rules to linear acceleration (no gravity), along the
 gait's principal axis.
@@ -80,6 +82,14 @@ class StepSettings:
         irregular, ~0.3; gentle walks in hand and pocket stay under 0.2).
     max_rate_hz : float
         The magnitude is resampled to at most this rate (higher rates carry no gait information).
+    short_bout_min, short_bout_max_pause_s, short_bout_prominence : int, float, float
+        A run of ``short_bout_min`` to ``min_sequence - 1`` strong peaks counts when it follows or
+        precedes a bout of at least 3 steps across a pause of at most ``short_bout_max_pause_s``
+        (s), each of its step intervals within ``tilt_rhythm_tolerance`` of the bout's median one,
+        its median prominence at least ``short_bout_prominence`` of the bout's, and the phone's
+        tilt steady through the pause: a few steps on after stopping at a door or a crossing
+        (alone, such a run is not told from handling).  Not applied by
+        :func:`detect_steps_linear`, which has no tilt to check.
     """
 
     min_step_hz: float = 0.6
@@ -104,6 +114,9 @@ class StepSettings:
     weak_bout_fraction: float = 0.3
     weak_bout_max_cv: float = 0.2
     max_rate_hz: float = 100.0
+    short_bout_min: int = 3
+    short_bout_max_pause_s: float = 10.0
+    short_bout_prominence: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -375,8 +388,10 @@ def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
     if active.sum() < 2 * rate:
         return nothing()
     moving = active.copy()
+    steady = None
     if steady_fn is not None:
-        active &= steady_fn()
+        steady = steady_fn()
+        active &= steady
     if active.sum() < 2 * rate:
         return nothing()
     envelope = np.maximum(_moving_std(raw, 2.0 * rate), s.activity_threshold_mps2)
@@ -415,6 +430,8 @@ def _detect(grid, raw, rate, s: StepSettings, steady_fn) -> StepDetection:
         return nothing(f0, filt)
     peaks = _drop_weak_irregular_bouts(peaks, cand, prom, period * s.max_gap_factor,
                                        s.weak_bout_fraction, s.weak_bout_max_cv)
+    if steady is not None:
+        peaks = _rejoin_short_bouts(peaks, cand[strong], prom[strong], steady, period, rate, s)
     peaks = _extend_bouts(peaks, cand, prom, period, s)
     peaks = _extend_through_tilt(peaks, tilting_strong, period, s)
 
@@ -587,3 +604,47 @@ def _extend_bouts(peaks, cand, prom, period, s: "StepSettings") -> np.ndarray:
                 if s.edge_gap_range[0] <= gap <= s.edge_gap_range[1] and prom[j] >= s.edge_prominence * ref:
                     out.append(cand[j : j + 1])
     return np.unique(np.concatenate(out))
+
+
+def _rejoin_short_bouts(peaks, strong, strong_prom, steady, period, rate, s: "StepSettings") -> np.ndarray:
+    """Keep a run of strong peaks too short to count on its own (``short_bout_min`` to
+    ``min_sequence - 1`` steps) when it continues a walking bout after a pause: within
+    ``short_bout_max_pause_s`` of the bout, the phone's tilt steady (``steady``, per sample of the
+    grid) all through the pause, every step interval within ``tilt_rhythm_tolerance`` of the
+    bout's median interval, and its typical prominence at least ``short_bout_prominence`` of the
+    bout's (walking on for a few steps after stopping at a door or a crossing; a phone being waved
+    to calibrate its magnetometer turns between its rhythmic stretches)."""
+    if peaks.size == 0 or strong.size == 0:
+        return peaks
+    max_gap = period * s.max_gap_factor
+    bouts = _bouts(peaks, max_gap)
+    if not any(b.size >= 3 for b in bouts):
+        return peaks
+    starts = np.array([b[0] for b in bouts])
+    ends = np.array([b[-1] for b in bouts])
+    added = []
+    for run in _bouts(strong, max_gap):
+        if not (s.short_bout_min <= run.size < s.min_sequence) or np.any(np.isin(run, peaks)):
+            continue
+        run_prom = float(np.median(strong_prom[np.searchsorted(strong, run)]))
+        d = np.diff(run)
+        for k in (int(np.searchsorted(ends, run[0])) - 1, int(np.searchsorted(starts, run[-1]))):
+            if not 0 <= k < len(bouts) or bouts[k].size < 3:
+                continue
+            b = bouts[k]
+            pause = (run[0] - b[-1]) if b[-1] < run[0] else (b[0] - run[-1])
+            if not 0 < pause <= s.short_bout_max_pause_s * rate:
+                continue
+            g0, g1 = (b[-1], run[0]) if b[-1] < run[0] else (run[-1], b[0])
+            if not np.all(steady[g0 : g1 + 1]):
+                continue
+            step = float(np.median(np.diff(b)))
+            if np.any(np.abs(d - step) > s.tilt_rhythm_tolerance * step):
+                continue
+            ref = float(np.median(strong_prom[np.searchsorted(strong, b)]))  # bouts so far are strong peaks
+            if run_prom >= s.short_bout_prominence * ref:
+                added.append(run)
+                break
+    if not added:
+        return peaks
+    return np.unique(np.concatenate([peaks] + added))
