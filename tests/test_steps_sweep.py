@@ -4,12 +4,13 @@ Each case simulates a walk (:func:`pdrkit.simulate.simulate_walk`), optionally d
 timestamps the way real loggers do (jitter, irregular sampling, dropped samples, a still phone
 appended), runs :func:`pdrkit.steps.detect_steps` and compares with the true step times.
 
-Tolerances.  The simulator ends each walk's gait at the peak of its last step and tapers the gait to
-zero there (its quarter-step ramp), so the last true step of a walk that runs to the end of the
-recording has (almost) no signal: one step of the count budget is that step.  Hence the count
-must be within ``max(1, 1 %)`` of the truth.  Where the walk has a pause, the simulator freezes the
-gait at whatever phase it has reached (no real walker does) and one step's true time can fall
-inside the pause; those cases allow ``max(2, 2 %)``, the failure line of the sweep.  Timing: the
+Tolerances.  Every case keeps the simulator's default 3 s pause half-way, where the gait stops and
+restarts abruptly at whatever phase it has reached (no real walker does); the band-pass filter rings
+at that edge and the pedometer can take the ringing for the gentle last step of the bout, one period
+after the true last step (+1).  Without the pause, 196 of the 200 count cases below are exact and the
+other four (the gentlest and noisiest walks) are off by one.  Hence the count must be within
+``max(1, 1 %)`` of the truth.  Where the pause is longer, one step's true time can also fall
+inside it; those cases allow ``max(2, 2 %)``, the failure line of the sweep.  Timing: the
 detector reports each step at a sample of its grid (the recording's rate, at most 100 Hz), so a
 matched step is off by the grid's rounding (uniform, RMS ``1 / (sqrt(12) rate)``) plus the filter's
 own shift of the peak, which the sweep measured at under 8 ms RMS at 100 Hz; 15 ms of allowance
@@ -120,8 +121,8 @@ def test_pauses(pause_s, seed):
 
 @pytest.mark.parametrize("seed", range(10))
 def test_few_steps_after_a_pause_count(seed):
-    # 15 s: 4 s still, 5.5 s walking, a 3 s pause, then 4 steps (the last erased by the simulator's
-    # ramp): fewer than the 5 a bout needs alone, counted because they go on from the walk before.
+    # 15 s: 4 s still, 5.5 s walking, a 3 s pause, then 4 steps: fewer than the 5 a bout needs
+    # alone, counted because they go on from the walk before.
     w, det, _ = _run(dict(duration_s=15.0), seed)
     n = w.step_t_s.size
     after = int(np.sum(w.step_t_s > 9.5))
@@ -138,3 +139,13 @@ def test_few_steps_long_after_a_walk_do_not_count(seed):
     after = int(np.sum(w.step_t_s > 46.5))
     assert 3 <= after < 5
     assert before - 1 <= det.count <= before
+
+
+@pytest.mark.parametrize("cfg", [dict(), dict(rate_hz=10.0), dict(cadence_hz=2.8, step_length_m=1.1),
+                                 dict(rate_hz=13.0, duration_s=120.0)])
+@pytest.mark.parametrize("seed", range(10))
+def test_walks_without_pause_are_counted_exactly(cfg, seed):
+    # No pause: nothing stops the gait abruptly, and the simulator's last step is a full cycle, so
+    # the count is exact (a tolerance here would hide a lost first or last step).
+    w, det, _ = _run(dict(cfg, pause_s=0.0), seed)
+    assert det.count == w.step_t_s.size

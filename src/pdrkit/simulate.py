@@ -317,8 +317,12 @@ def simulate_walk(settings: WalkSettings | None = None, **overrides) -> Simulate
     periods = (1.0 / s.cadence_hz) * (1 + 0.03 * rng.standard_normal(int(total_walk * s.cadence_hz) + 8))
     step_w = np.cumsum(periods) - periods[0] / 2
     step_w = step_w[step_w < total_walk - 0.5 / s.cadence_hz]
-    phase_w = np.interp(walking_time, np.concatenate([[step_w[0] - periods[0]], step_w]),
-                        np.arange(len(step_w) + 1, dtype=float), left=np.nan, right=np.nan)
+    # The gait runs from a period before the first step to half a period after the last, so the
+    # last step is a full cycle (the taper at the bout's end falls after it, not on it).
+    tail = 0.5 * periods[len(step_w) - 1]
+    phase_w = np.interp(walking_time, np.concatenate([[step_w[0] - periods[0]], step_w, [step_w[-1] + tail]]),
+                        np.r_[np.arange(len(step_w) + 1, dtype=float), len(step_w) + 0.5],
+                        left=np.nan, right=np.nan)
     step_t = np.interp(step_w, walking_time[moving], t[moving])
     lengths = s.step_length_m + s.step_length_jitter_m * rng.standard_normal(step_w.size)
     lengths = np.clip(lengths, 0.3, 1.2)
