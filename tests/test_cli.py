@@ -157,7 +157,9 @@ def test_output_path_that_is_a_file_is_bad_input(tmp_path):
 def test_reused_out_folder_holds_only_the_last_runs_files(tmp_path):
     # A walk with GPS writes track.gpx/geojson and per-source tracks; an accelerometer-only recording
     # run into the same folder must not leave them behind (they would belong to the other walk).
-    r = pdrkit("simulate", "--duration", "40", "--out", tmp_path / "sim")
+    # 90 s: long enough for the magnetometer self-calibration (the simulator's hard iron is not
+    # removed on a 40 s walk with one turn, its compass is then unusable and the track relative).
+    r = pdrkit("simulate", "--duration", "90", "--out", tmp_path / "sim")
     assert r.returncode == 0, r.stderr
     sim = pd.read_csv(tmp_path / "sim" / "walk.csv")
     acc_only = tmp_path / "acc_only.csv"

@@ -355,3 +355,48 @@ def test_pipeline_skips_heading_with_single_gyro_and_mag_sample():
     res = pipeline.run(rec)
     assert res.steps.count > 0 and res.heading is None
     assert any(s.startswith("heading:") for s in res.skipped)
+
+
+def test_folder_with_one_generic_csv_is_not_taken_for_phyphox(tmp_path):
+    # "Time (s)" then unit-suffixed columns is also how a generic CSV may be written; without a
+    # phyphox meta/ folder or phyphox's own column names the folder is the generic CSV inside it.
+    d = tmp_path / "f1"
+    d.mkdir()
+    t = np.arange(200) / 100.0
+    rows = "\n".join(f"{x:.2f},0.1,0.2,9.8,0.01,0.02,0.03" for x in t)
+    (d / "walk.csv").write_text("Time (s),acc_x (m/s^2),acc_y (m/s^2),acc_z (m/s^2),gyro_x (rad/s),"
+                                "gyro_y (rad/s),gyro_z (rad/s)\n" + rows + "\n")
+    rec = pdrkit.read(d)
+    assert rec.format == "generic-csv"
+    assert rec.accelerometer is not None and rec.gyroscope is not None
+
+
+def test_matlab_csv_folder_never_guesses_a_sensor_from_an_unknown_name(tmp_path):
+    # A bare "Timestamp" header names no timetable; the file name must, and a name such as
+    # RotationRate (another app's table) is not taken for the accelerometer.
+    rows = "Timestamp,X,Y,Z\n" + "".join(f"07-May-2023 18:54:{4 + 0.1 * i:06.3f},0.1,0.2,0.3\n" for i in range(30))
+    d = tmp_path / "mm"
+    d.mkdir()
+    (d / "RotationRate.csv").write_text(rows)
+    (d / "MagneticField.csv").write_text(rows)
+    rec = pdrkit.read(d)
+    assert rec.format == "matlab-mobile"
+    assert rec.magnetometer is not None and rec.accelerometer is None and rec.gyroscope is None
+    assert any("RotationRate.csv" in n and "ignored" in n for n in rec.metadata["notes"])
+    from pdrkit.io.matlab_mobile import _csv_variable
+
+    (d / "location_accuracy.csv").write_text(rows)
+    assert _csv_variable(d / "location_accuracy.csv") == "Position"  # longest word wins, not "acc"
+
+
+def test_absurd_values_drop_their_row_like_non_finite_ones():
+    # One corrupted cell (1e308 uT) used to overflow the magnetometer fit (LinAlgError, exit 1).
+    from pdrkit.recording import MAX_ABS_VALUE, build_recording
+
+    t = np.arange(10) / 10.0
+    mag = np.tile([20.0, 5.0, -40.0], (10, 1))
+    mag[3, 2] = 1e308
+    mag[5, 0] = np.inf
+    rec = build_recording({"magnetometer": (t, mag)}, source="x")
+    assert len(rec.magnetometer) == 8 and np.all(np.abs(rec.magnetometer.values) <= MAX_ABS_VALUE)
+    np.testing.assert_allclose(rec.magnetometer.t_s, np.delete(t, [3, 5]))

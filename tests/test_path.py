@@ -224,3 +224,31 @@ class TestPipelineStage:
         written = write_path_outputs(res, tmp_path)
         assert sorted(p.name for p in written) == ["track.csv", "track_magnetometer.csv"]
         assert (tmp_path / "track.csv").read_text().splitlines()[0] == "t_s,east_m,north_m"
+
+
+def test_relative_heading_with_gps_is_not_geo_referenced(tmp_path):
+    # A compass that points anywhere is dropped (heading 'relative'); the track's rotation against
+    # north is then unknown, so it must not be exported on the map nor scored as is against GPS.
+    from pdrkit import pipeline
+    from pdrkit.recording import build_recording
+    from pdrkit.simulate import simulate_walk
+
+    w = simulate_walk(duration_s=120.0, rate_hz=50.0, seed=4)
+    up = w.acc_mps2 / np.linalg.norm(w.acc_mps2, axis=1, keepdims=True)
+    angle = np.random.default_rng(0).uniform(-np.pi, np.pi, int(w.t_s[-1] / 3) + 1)[(w.t_s / 3).astype(int)]
+    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    m = w.mag_uT
+    mag = m * c + np.cross(up, m) * s + up * np.einsum("ij,ij->i", up, m)[:, None] * (1 - c)
+    rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps),
+                           "magnetometer": (w.t_s, mag)},
+                          gps={("t" if k == "t_s" else k): v for k, v in w.gps.items()}, source="sim")
+    res = pipeline.run(rec)
+    assert res.heading.reference == "relative" and res.origin is None
+    g = res.gps_comparison
+    assert g["rmse_m"] is None and g["p75_m"] is None and g["final_error_m"] is None
+    assert g["aligned_rmse_m"] is not None and g["aligned_rmse_m"] < 10.0  # the shape still matches GPS
+    assert g["heading_vs_gps_course"]["fused"]["mean_abs_deg"] is None
+    names = {p.name for p in pipeline.write_outputs(res, tmp_path, figures=False)}
+    assert "track.csv" in names and not names & {"track.geojson", "track.gpx"}
+    assert (tmp_path / "track.csv").read_text().splitlines()[0] == "t_s,east_m,north_m"
+    assert any(s.startswith("geo-referenced exports") for s in res.skipped)

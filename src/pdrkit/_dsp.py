@@ -35,7 +35,9 @@ to each output, and the partial-fraction residue amplifies rounding by ``|p / (p
 (at most 500; beyond that the cascade is used).  Against scipy's sample-by-sample recursion, which
 has its own error of the same order, the measured difference on 360,000-sample signals (Butterworth
 orders 1-4, low-pass and band-pass with cutoffs from 0.3 Hz at 200 Hz to 0.9 x Nyquist, zero-phase)
-is below ``1e-11 * max|x|`` (see tests/test_dsp.py).
+is below ``1e-11 * max|x|`` (see tests/test_dsp.py).  Inside a block the scaled terms reach
+``|x| e^300``, so signals above about 1e178 in magnitude overflow to NaN (scipy's loop does not);
+no sensor comes near that (``pdrkit.recording.MAX_ABS_VALUE`` drops samples above 1e9).
 """
 
 from __future__ import annotations

@@ -363,11 +363,23 @@ def build_tracks(res, *, sampling: str = "interval_mean") -> None:
         if np.any(shift != 0):
             tracks[name] = Track(tr.t_s, tr.east_m - shift[0], tr.north_m - shift[1])
     res.tracks = tracks
-    res.origin = {"lat_deg": lat0, "lon_deg": lon0, "alt_m": alt0, "t_s": t_fix,
-                  "source": "first GPS fix"}
+    relative = getattr(h, "reference", None) == "relative"
+    if relative:
+        # The tracks' rotation against north is unknown: no lat/lon, GeoJSON or GPX, and of the GPS
+        # comparison only what does not depend on it (aligned errors, distances, loop closure).
+        res.skipped.append("geo-referenced exports and as-is GPS errors: the heading is relative (no usable "
+                           "compass), so the track's rotation against north is unknown; aligned errors are given")
+    else:
+        res.origin = {"lat_deg": lat0, "lon_deg": lon0, "alt_m": alt0, "t_s": t_fix,
+                      "source": "first GPS fix"}
     if not tracks:
         return
     by_track = {name: metrics.compare_with_gps(tr, gps, (lat0, lon0, alt0)) for name, tr in tracks.items()}
+    if relative:
+        for d in by_track.values():
+            for k in _AS_IS_GPS_KEYS:
+                if k in d:
+                    d[k] = None
     main = "fused" if "fused" in by_track else next(iter(by_track))
     cmp = {"track": main, "heading_reference": getattr(h, "reference", None), **by_track[main]}
     cmp["by_track"] = by_track
@@ -375,9 +387,15 @@ def build_tracks(res, *, sampling: str = "interval_mean") -> None:
     gps_legs = geo.gps_course_legs(gps)
     for name in tracks:
         legs[name] = metrics.leg_heading_errors(h.t_s, getattr(h, f"{name}_rad"), gps, legs=gps_legs)
+        if relative:  # an arbitrary offset: only the debiased errors (and the offset itself) mean anything
+            legs[name].update(errors_deg=None, mean_abs_deg=None, max_abs_deg=None)
     cmp["heading_vs_gps_course"] = legs
     cmp["definitions"] = "docs/metrics.md"
     res.gps_comparison = cmp
+
+
+#: Keys of :func:`pdrkit.metrics.compare_with_gps` that need a north-aligned (absolute) heading.
+_AS_IS_GPS_KEYS = ("mean_m", "rmse_m", "median_m", "p75_m", "max_m", "final_error_m", "drift_pct")
 
 
 def write_path_outputs(res, out_dir) -> list:

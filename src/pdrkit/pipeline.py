@@ -171,6 +171,7 @@ def write_outputs(res: RunResult, out_dir, *, figures: bool = True) -> list[Path
     Returns the paths written.
     """
     out = Path(out_dir)
+    _check_not_the_recording(out, res.recording.source)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -198,18 +199,32 @@ def write_outputs(res: RunResult, out_dir, *, figures: bool = True) -> list[Path
     return written
 
 
-#: Files ``write_outputs`` may write; those of an earlier run into the same folder that this run did
-#: not write are removed, so the folder never mixes two recordings' results.  Nothing else is touched.
-_OUTPUT_PATTERNS = ("summary.json", "steps.csv", "heading.csv", "track.csv", "track_*.csv", "track.geojson",
-                    "track.gpx", "pedometer.png", "distance.png", "heading.png", "paths.png")
+#: Files ``write_outputs`` may write (exact names); those of an earlier run into the same folder that
+#: this run did not write are removed, so the folder never mixes two recordings' results.  Nothing
+#: else is touched.
+OUTPUT_NAMES = ("summary.json", "steps.csv", "heading.csv", "track.csv", "track_magnetometer.csv",
+                "track_gyroscope.csv", "track_orientation.csv", "track.geojson", "track.gpx",
+                "pedometer.png", "distance.png", "heading.png", "paths.png")
+
+
+def _check_not_the_recording(out: Path, source) -> None:
+    """The outputs must not overwrite the recording itself (a file named like an output in ``out``)
+    nor be written into a recording folder."""
+    if not source:
+        return
+    src = Path(source).resolve()
+    if src == out.resolve() and src.is_dir():
+        raise PdrkitError(f"{out}: is the recording's own folder; choose another --out")
+    if src.parent == out.resolve() and src.name in OUTPUT_NAMES:
+        raise PdrkitError(f"{src}: the recording would be overwritten by the output {src.name}; choose another --out")
 
 
 def _remove_stale_outputs(out: Path, written) -> None:
     keep = {Path(p).resolve() for p in written}
-    for pattern in _OUTPUT_PATTERNS:
-        for f in out.glob(pattern):
-            if f.is_file() and f.resolve() not in keep:
-                f.unlink()
+    for name in OUTPUT_NAMES:
+        f = out / name
+        if f.is_file() and not f.is_symlink() and f.resolve() not in keep:
+            f.unlink()
 
 
 def _write_steps_csv(res: RunResult, path: Path) -> Path:

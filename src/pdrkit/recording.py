@@ -286,6 +286,11 @@ def _describe(value) -> str:
     return f"{len(value)} rows" if n is not None else type(value).__name__
 
 
+#: Largest magnitude a sample's value may have, in package units (m/s^2, rad/s, uT, hPa, rad, ...);
+#: phones' sensors saturate many orders of magnitude below (about 160 m/s^2, 35 rad/s, 5000 uT).
+MAX_ABS_VALUE = 1e9
+
+
 def build_recording(
     raw_streams: Mapping[str, tuple[np.ndarray, np.ndarray]],
     *,
@@ -301,7 +306,7 @@ def build_recording(
 
     Readers use this so every format gets the same time base: ``t_s = 0`` at the earliest sample of
     any stream or of ``extra_times`` (GPS excluded, since phones often timestamp fixes with the
-    satellite clock).  Rows with a non-finite time or value are dropped; samples are sorted by time
+    satellite clock).  Rows with a non-finite time or value (or a value beyond ``MAX_ABS_VALUE``, 1e9) are dropped; samples are sorted by time
     and, of samples sharing a time, only the first is kept, so each stream's ``t_s`` is strictly
     increasing.  Fixes are sorted by time; those without a finite latitude and longitude or at
     exactly (0, 0) are dropped.  ``metadata["clock_offset_s"]`` is set (unless given) to the
@@ -345,7 +350,9 @@ def build_recording(
         v = np.asarray(v, dtype=float)
         if v.ndim == 1:
             v = v[:, None]
-        ok = np.isfinite(t) & np.all(np.isfinite(v), axis=1)
+        # Non-finite cells, and magnitudes no sensor reports in package units (a corrupted cell such
+        # as 1e308 would overflow every square and norm downstream), drop their row.
+        ok = np.isfinite(t) & np.all(np.abs(v) <= MAX_ABS_VALUE, axis=1)
         if not ok.all():
             t, v = t[ok], v[ok]
         if len(t) > 1 and not np.all(np.diff(t) > 0):

@@ -60,20 +60,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pdrkit {args.command}: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:
-        # A path the user gave that cannot be read or written (exists as a file, not a folder, no
-        # permission, ...): bad input, named, on one line.
-        where = f"{e.filename}: " if e.filename else ""
-        print(f"pdrkit {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
+        # A path that cannot be read or written (exists as a file, not a folder, no permission, ...):
+        # bad input, named, on one line.  An OSError without a file name is not about the user's
+        # paths: it falls through to the internal-error branch below.
+        if not e.filename:
+            return _internal_error(args, e)
+        print(f"pdrkit {args.command}: error: {e.filename}: {e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("pdrkit: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - the one place that turns bugs into exit status 1
-        if os.environ.get("PDRKIT_DEBUG"):
-            raise
-        print(
-            f"pdrkit {args.command}: internal error: {type(e).__name__}: {e} "
-            "(set PDRKIT_DEBUG=1 for a traceback)",
-            file=sys.stderr,
-        )
-        return 1
+        return _internal_error(args, e)
+
+
+def _internal_error(args, e: Exception) -> int:
+    if os.environ.get("PDRKIT_DEBUG"):
+        raise e
+    print(
+        f"pdrkit {args.command}: internal error: {type(e).__name__}: {e} "
+        "(set PDRKIT_DEBUG=1 for a traceback)",
+        file=sys.stderr,
+    )
+    return 1

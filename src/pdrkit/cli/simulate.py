@@ -21,6 +21,9 @@ def main(args) -> int:
     for flag, v in (("--duration", args.duration), ("--rate", args.rate)):
         if not (math.isfinite(v) and v > 0):
             raise PdrkitError(f"{flag} must be a positive number; got {v!r}")
+    if args.duration * args.rate > 4e7:
+        raise PdrkitError(f"--duration {args.duration:g} s at --rate {args.rate:g} Hz is over 40 million samples per "
+                          "sensor (about 110 h at 100 Hz): simulate shorter pieces")
     if args.seed < 0:
         raise PdrkitError(f"--seed must be a non-negative integer; got {args.seed}")
 

@@ -84,7 +84,10 @@ def read(path: Path) -> Recording:
     if path.is_dir():
         tables = {}
         for p in sorted(path.glob("*.csv")):
-            var = _csv_variable(p)
+            var = _csv_variable(p, default=None)
+            if var is None:
+                notes.append(f"{p.name}: not one of MATLAB Mobile's tables (named by neither its header nor its file name), ignored")
+                continue
             if var in tables:
                 notes.append(f"{p.name}: a second {var} table, ignored")
                 continue
@@ -100,7 +103,11 @@ def read(path: Path) -> Recording:
     elif path.suffix.lower() == ".mat":
         tables = _load_mat(path)
     else:
-        tables = {_csv_variable(path): _load_csv(path)}
+        var = _csv_variable(path)
+        if var is None:
+            raise RecordingError(path, "a timetable CSV whose file name names none of Acceleration, AngularVelocity, "
+                                       "MagneticField, Orientation, Position (rename it, or give it a <Var>_Timestamp header)")
+        tables = {var: _load_csv(path)}
     tables = {k: v for k, v in tables.items() if len(v)} or tables
     raw, gps, times = {}, None, []
     origin = None
@@ -196,8 +203,16 @@ _STEM_WORDS = {
 }
 
 
-def _csv_variable(path: Path) -> str:
-    """The timetable a CSV holds: the header's ``<Var>_Timestamp`` prefix, else the file name."""
+#: File-name words of tables that are not one of MATLAB Mobile's five (other apps' exports in the
+#: same folder): never guessed to be a sensor they are not.
+_OTHER_WORDS = ("linear", "gravity", "rotationrate", "attitude", "uncalibrated", "heading", "compass",
+                "quaternion", "rotationvector")
+
+
+def _csv_variable(path: Path, *, default: str | None = "Acceleration") -> str | None:
+    """The timetable a CSV holds: the header's ``<Var>_Timestamp`` prefix, else the file name's
+    longest sensor word (``location_accuracy`` is Position, not Acceleration), else ``default``
+    (None: not a MATLAB Mobile table)."""
     cols = _header(path)
     var = cols[0][: -len("Timestamp")].rstrip("_") if cols else ""
     if var:
@@ -205,10 +220,10 @@ def _csv_variable(path: Path) -> str:
     if {"latitude", "longitude"} <= set(cols[1:]):
         return "Position"
     stem = path.stem.lower().replace("_", "").replace(" ", "").replace("-", "")
-    for name, words in _STEM_WORDS.items():
-        if any(w in stem for w in words):
-            return name
-    return "Acceleration"
+    if any(w in stem for w in _OTHER_WORDS):
+        return None
+    matches = [(len(w), name) for name, words in _STEM_WORDS.items() for w in words if w in stem]
+    return max(matches)[1] if matches else default
 
 
 def _load_csv(path: Path):

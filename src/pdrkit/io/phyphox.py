@@ -162,7 +162,17 @@ def _is_phyphox_csv(p: Path, *, in_folder: bool = False) -> bool:
     first = cells[0]
     if first.startswith('"') and first.strip('"').strip().lower().startswith("time ("):
         return True
-    return in_folder and first == "Time (s)" and len(cells) >= 3 and all(re.search(r"\(.*\)$", c) for c in cells[1:])
+    if not (in_folder and first == "Time (s)" and len(cells) >= 3):
+        return False
+    # phyphox's own column names ("X (m/s^2)", "Gyroscope x (rad/s)", "Latitude (°)"): units in
+    # parentheses, words without underscores (a generic CSV's "acc_x (m/s^2)" is not one), in a
+    # folder that is an export (meta/) or a table named after a phyphox sensor.
+    if not all(re.search(r"\(.*\)$", c) and "_" not in c for c in cells[1:]):
+        return False
+    return (p.parent / "meta").is_dir() or bool(_SENSOR_WORDS.search(p.stem))
+
+
+_SENSOR_WORDS = re.compile(r"accel|gyro|magnet|location|gps|pressure|baromet", re.IGNORECASE)
 
 
 def _excel_sheet_names(p: Path) -> list[str]:
