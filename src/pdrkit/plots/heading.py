@@ -54,7 +54,7 @@ def plot_heading(estimate, path, *, title: str | None = None) -> Path:
         # Runs closer than a pixel column merge: a few rectangles instead of one per sample.
         runs = mask_runs(t, ~estimate.compass_valid, min_gap=(t[-1] - t[0]) / 2000.0)
         ax.broken_barh(list(zip(runs[:, 0], runs[:, 1] - runs[:, 0])), (0, 1), transform=ax.get_xaxis_transform(),
-                       color="tab:red", alpha=0.08, lw=0, label="compass not used (disturbed or turning fast)")
+                       color="tab:red", alpha=0.08, lw=0, label="compass not used (disturbed, turning fast, upright or unusable)")
     ref = {"true": "true north", "magnetic": "magnetic north", "relative": "relative to start"}[estimate.reference]
     ax.set_xlabel("time t_s (s)")
     ax.set_ylabel(f"heading (deg clockwise, {ref})")
