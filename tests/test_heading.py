@@ -204,8 +204,16 @@ class TestSyntheticRecording:
                 assert est.compass_valid[window].mean() > 0.5
                 assert err > 20.0
 
+    def test_no_magnetometer_takes_north_from_the_phone_orientation(self):
+        # The phone's orientation azimuth is absolute (its own fusion, on its calibrated
+        # magnetometer): without a magnetometer stream it gives the heading its north.
+        est = estimate_heading(_recording(with_mag=False), declination_deg=DECL_DEG)
+        assert est.reference == "true" and est.magnetometer_rad is None
+        assert any("north from the phone's own orientation" in s for s in est.notes)
+        assert _rms(_err_deg(est.fused_rad, est.t_s)) < 4.0
+
     def test_no_magnetometer_is_relative(self):
-        est = estimate_heading(_recording(with_mag=False))
+        est = estimate_heading(_recording(with_mag=False, orientation=False))
         assert est.reference == "relative" and est.magnetometer_rad is None
         assert est.fused_rad[0] == 0.0
         assert any(s.startswith("magnetometer heading") for s in est.skipped)
@@ -436,6 +444,21 @@ class TestUnusableCompass:
         assert est.magnetometer_rad is None
         np.testing.assert_allclose(est.fused_rad, est.gyroscope_rad)
         assert est.fused_rad[0] == pytest.approx(0.0, abs=1e-12)
+
+    def test_random_compass_with_phone_orientation_takes_north_from_it(self):
+        w = self._walk()
+        up = w.acc_mps2 / np.linalg.norm(w.acc_mps2, axis=1, keepdims=True)
+        rng = np.random.default_rng(0)
+        angle = rng.uniform(-np.pi, np.pi, int(w.t_s[-1] / 3) + 1)[(w.t_s / 3).astype(int)]
+        rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps),
+                               "magnetometer": (w.t_s, _rotate_about(w.mag_uT, up, angle)),
+                               "orientation": (w.t_s, w.orientation_rad)},
+                              source="sim", metadata={"orientation_reference": "magnetic"})
+        est = estimate_heading(rec, declination_deg=w.settings.declination_deg)
+        assert est.reference == "true" and est.magnetometer_rad is None
+        assert any("compass is unusable" in s and "orientation instead" in s for s in est.skipped)
+        err = np.degrees(wrap_angle(est.fused_rad - np.interp(est.t_s, w.t_s, w.heading_rad)))
+        assert _rms(err) < 3.0  # as good as with a clean compass (test_lead_simulator_walk: 3 deg)
 
     def test_true_compass_is_still_fused(self):
         w = self._walk()

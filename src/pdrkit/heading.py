@@ -94,7 +94,12 @@ class HeadingSettings:
         A compass whose robust spread about that offset exceeds this, rad, carries no usable north
         (errors of a uniformly random heading have a spread near 100 deg; undisturbed and indoor
         corpus walks are 2-24 deg): it is not fused, and the heading is the gyroscope's, relative to
-        the start, said under ``skipped``.  inf: always fuse.
+        the start, said under ``skipped`` (unless ``orientation_north`` finds north elsewhere).
+        inf: always fuse.
+    orientation_north : bool
+        Without a usable magnetometer, take north from the phone's own orientation stream (the
+        azimuth of its fusion, which runs on the phone's own calibrated magnetometer), screened and
+        fused like the compass; the heading is then true (or magnetic) instead of relative.
     offset_knot_s : float
         Knot spacing of that offset (a linear spline), s: the finest time scale of gyroscope bias changes
         it can follow (the priors below do not depend on it).
@@ -128,6 +133,7 @@ class HeadingSettings:
     max_upright_rad: float = math.radians(70.0)
     consistency_gate_rad: float = math.radians(15.0)
     max_compass_spread_rad: float = math.radians(60.0)
+    orientation_north: bool = True
     offset_knot_s: float = 30.0
     bias_prior_radps: float = math.radians(0.5)
     bias_walk_radps_per_sqrt_s: float = math.radians(0.5) / math.sqrt(60.0)
@@ -797,11 +803,14 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
 
     # --- fusion
     kal_used = None
-    if gyro_heading is not None and compass is not None:
+    north_source = None if compass is None else "magnetometer"
+    dropped = None  # index in skipped of the "magnetometer heading: ... relative" entry, if any
+    if gyro_heading is not None:
         yaw_rate = np.empty(n)
         yaw_rate[0] = 0.0
         yaw_rate[1:] = np.diff(gyro_heading) / np.diff(t)
         turning = np.abs(_moving_average(yaw_rate, settings.turn_window_s * rate)) > settings.max_compass_rate_radps
+    if gyro_heading is not None and compass is not None:
         if turning.any():
             notes.append(
                 f"compass not used while turning faster than {math.degrees(settings.max_compass_rate_radps):.0f} deg/s: "
@@ -809,9 +818,10 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
             )
             valid = valid & ~turning
         if not valid.any():
+            dropped = len(skipped)
             skipped.append("magnetometer heading: no compass sample passed the disturbance, upright and turning checks: "
                            "the heading is the gyroscope's, relative to the start")
-            compass = None  # valid stays: all False, no compass sample used
+            compass = north_source = None  # valid stays: all False, no compass sample used
             reference = "relative"
             skipped[:] = [x for x in skipped if not x.startswith("true north:")]
         else:
@@ -821,15 +831,39 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                 scale_prior=settings.gyro_scale_prior,
             )
             if math.isfinite(fit.spread_rad) and fit.spread_rad > settings.max_compass_spread_rad:
+                dropped = len(skipped)
                 skipped.append(
                     f"magnetometer heading: the compass is unusable in this recording (its spread about the "
                     f"gyroscope-propagated heading is {math.degrees(fit.spread_rad):.0f} deg, above "
                     f"{math.degrees(settings.max_compass_spread_rad):.0f}): the heading is the gyroscope's, relative to the start"
                 )
-                compass = fit = None
+                compass = fit = north_source = None
                 valid = np.zeros_like(valid)  # no compass sample used
                 reference = "relative"
                 skipped[:] = [x for x in skipped if not x.startswith("true north:")]
+                dropped = len(skipped) - 1
+    if gyro_heading is not None and compass is None and settings.orientation_north and ori is not None and len(ori) >= 2:
+        # No usable magnetometer: the phone's own orientation (its fusion runs on the phone's
+        # calibrated magnetometer) is screened and fused the same way, as the compass.
+        az, oref = _orientation_north(rec, ori, t, decl)
+        ov = ~turning
+        ofit = compass_gyro_offset(
+            t, az, gyro_heading, ov, knot_s=settings.offset_knot_s, bias_prior_radps=settings.bias_prior_radps,
+            bias_walk_radps_per_sqrt_s=settings.bias_walk_radps_per_sqrt_s, scale_prior=settings.gyro_scale_prior,
+        ) if ov.any() else None
+        if ofit is not None and math.isfinite(ofit.spread_rad) and ofit.spread_rad <= settings.max_compass_spread_rad:
+            compass, valid, fit, reference, north_source = az, ov, ofit, oref, "orientation"
+            why = "unusable" if mag is not None else "absent"
+            notes.append(f"north from the phone's own orientation ({oref} north; its spread about the gyroscope "
+                         f"{math.degrees(ofit.spread_rad):.1f} deg): the magnetometer is {why}")
+            if dropped is not None:
+                skipped[dropped] = skipped[dropped].replace(
+                    "the heading is the gyroscope's, relative to the start", "north from the phone's orientation instead")
+            if oref == "true":
+                skipped[:] = [x for x in skipped if not x.startswith("true north:")]
+        elif ofit is not None:
+            skipped.append(f"orientation north: the phone's orientation is unusable too (spread "
+                           f"{math.degrees(ofit.spread_rad):.0f} deg about the gyroscope)")
     if gyro_heading is not None and compass is not None:
         kal_used = kalman
         r_compass = kalman.compass_variance_rad2
@@ -860,8 +894,9 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                     f"{math.degrees(settings.consistency_gate_rad):.0f} deg: {100 * np.mean(off_gyro & valid):.1f} % more of the samples"
                 )
                 valid = valid & ~off_gyro
-        scale = max(rate / mag.rate_hz, 1.0)
-        why = f"the magnetometer ({mag.rate_hz:.1f} Hz) is interpolated onto the {rate:.1f} Hz grid"
+        north_stream = mag if north_source == "magnetometer" else ori
+        scale = max(rate / north_stream.rate_hz, 1.0)
+        why = f"the {north_stream.name} ({north_stream.rate_hz:.1f} Hz) is interpolated onto the {rate:.1f} Hz grid"
         if rate * settings.compass_correlation_s > scale:
             scale = rate * settings.compass_correlation_s
             why = f"compass errors are correlated over {settings.compass_correlation_s:g} s ({scale:.0f} grid samples)"
@@ -883,11 +918,12 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         gyro_out = gyro_heading
         if mag is None:
             notes.append("no magnetometer: the heading is the integrated gyroscope, relative to the start (0)")
+            reference = "relative"
     else:
         fused = _fill_rejected(t, _unwrap(compass), valid)
         gyro_out = None
         notes.append("no gyroscope: the fused heading is the compass alone (disturbed samples interpolated)")
-    mag_out = None if compass is None else _unwrap(compass)
+    mag_out = _unwrap(compass) if compass is not None and north_source != "orientation" else None
 
     # --- the phone's own orientation
     ori_out = _orientation(rec, ori, t, reference, decl, notes, skipped)
@@ -1023,6 +1059,16 @@ def _fill_rejected(t, h, valid):
     if valid is None or valid.all() or not valid.any():
         return h.copy()
     return np.interp(t, t[valid], h[valid])
+
+
+def _orientation_north(rec, ori, t, decl):
+    """The phone's orientation azimuth on the grid ``t`` as a compass: (heading rad wrapped to
+    (-pi, pi], "true" or "magnetic")."""
+    az = np.interp(t, ori.t_s, _unwrap(ori.values[:, 0]))
+    ori_ref = rec.metadata.get("orientation_reference", "magnetic")
+    if ori_ref == "magnetic" and decl is not None:
+        return wrap_angle(az + math.radians(decl)), "true"
+    return wrap_angle(az), ori_ref
 
 
 def _orientation(rec, ori, t, reference, decl, notes, skipped):
