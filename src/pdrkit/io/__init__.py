@@ -3,6 +3,16 @@
 :func:`read` sniffs a file, folder or zip and dispatches to the first reader that claims it.
 Each reader module exposes ``NAME`` (format name), ``sniff(path) -> bool`` and
 ``read(path) -> Recording``.
+
+The reader protocol, shared by every reader's ``read``:
+
+* ``path`` (:class:`pathlib.Path`) is the file or folder its ``sniff`` accepted (a zip is
+  extracted by :func:`read` first);
+* it returns a :class:`~pdrkit.recording.Recording` built with
+  :func:`~pdrkit.recording.build_recording`: streams in package units and Android axes on one
+  ``t_s`` base, GPS fixes, ``reference`` data (landmarks, waypoints, the phone's own step counts)
+  and ``metadata["notes"]`` on what could not be read; each module's docstring gives its translation;
+* damaged or empty input raises :class:`~pdrkit.errors.RecordingError` naming the file and the problem.
 """
 
 from __future__ import annotations

@@ -53,21 +53,8 @@ def sniff(path: Path) -> bool:
 def read(path: Path) -> Recording:
     """Read a GetSensorData logfile.
 
-    Parameters
-    ----------
-    path : Path
-        The file or folder :func:`sniff` accepted.
-
-    Returns
-    -------
-    Recording
-        Streams in package units and axes on one ``t_s`` base (see the module docstring for the
-        translation), GPS, ``reference`` data and ``metadata["notes"]`` on what could not be read.
-
-    Raises
-    ------
-    RecordingError
-        Damaged or empty input; the message names the file and the problem.
+    The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
+    RecordingError naming the file); the translation is in the module docstring.
     """
     import pandas as pd
 

@@ -63,22 +63,10 @@ def _is_timetable_csv(path: Path) -> bool:
 def read(path: Path) -> Recording:
     """Read a MATLAB Mobile ``.mat``, one CSV export of a timetable, or a folder of them.
 
-    Parameters
-    ----------
-    path : Path
-        The file or folder :func:`sniff` accepted.
-
-    Returns
-    -------
-    Recording
-        ``accelerometer`` (m/s^2 with gravity), ``gyroscope`` (rad/s), ``magnetometer`` (uT),
-        ``orientation`` (rad) from whichever timetables are present, GPS from ``Position``;
-        ``metadata["notes"]`` names what was absent or ignored.
-
-    Raises
-    ------
-    RecordingError
-        Damaged input, or no sensor timetable; the message names the file and the problem.
+    The reader protocol of :mod:`pdrkit.io`.  ``accelerometer`` (m/s^2 with gravity),
+    ``gyroscope`` (rad/s), ``magnetometer`` (uT) and ``orientation`` (rad) come from whichever
+    timetables are present, GPS from ``Position``; ``metadata["notes"]`` names what was absent or
+    ignored; no sensor timetable at all is a RecordingError.
     """
     notes: list[str] = []
     if path.is_dir():
