@@ -1,4 +1,5 @@
-"""numpy-only equivalents of the few :mod:`scipy.signal` functions pdrkit's pipeline uses.
+"""numpy-only equivalents of the few :mod:`scipy.signal` (and one :mod:`scipy.integrate`) functions
+pdrkit's pipeline uses.
 
 ``import scipy.signal`` costs about a second (it imports scipy.stats, interpolate, optimize, ...), a
 third of the time budget of ``pdrkit run`` on an hour of data.  This module imports numpy only and
@@ -12,6 +13,7 @@ reproduces, with the same semantics as scipy 1.17:
 :func:`find_peaks`         ``scipy.signal.find_peaks(x, height=, distance=, prominence=)``
 :func:`hann_periodic`      ``scipy.signal.get_window("hann", n)``
 :func:`resample_poly_up`   ``scipy.signal.resample_poly(x, up, 1)`` (Kaiser 5.0 window)
+:func:`cumulative_trapezoid` ``scipy.integrate.cumulative_trapezoid(y, t, axis=0, initial=0)``
 =========================  ====================================================================
 
 How the IIR filters avoid a per-sample loop
@@ -58,6 +60,7 @@ __all__ = [
     "find_peaks",
     "hann_periodic",
     "resample_poly_up",
+    "cumulative_trapezoid",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -984,6 +987,18 @@ def resample_poly_up(x, up) -> np.ndarray:
         c = np.convolve(a, h[phase::up])
         full[: c.size, phase] = c
     return full.reshape(-1)[half_len: half_len + n * up].copy()
+
+
+def cumulative_trapezoid(y, t) -> np.ndarray:
+    """``scipy.integrate.cumulative_trapezoid(y, t, axis=0, initial=0)``: the running trapezoid
+    integral of ``y`` (shape (n,) or (n, k)) over the times ``t`` (shape (n,)), 0 at the first
+    sample (importing scipy.integrate alone costs about 0.5 s)."""
+    y = np.asarray(y, dtype=float)
+    t = np.asarray(t, dtype=float)
+    dt = np.diff(t)[:, None] if y.ndim == 2 else np.diff(t)
+    out = np.zeros_like(y)
+    np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0, out=out[1:])
+    return out
 
 
 def _is_positive_finite(v) -> bool:

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ._dsp import cumulative_trapezoid
 from .errors import PdrkitError, RecordingError
 from .fusion import HeadingKalmanSettings, fuse_heading, load_noise, wrap_angle
 from .magnetometer import MagneticCalibration, calibrate_magnetometer
@@ -772,7 +773,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     if gyro is not None:
         bias = _gyro_bias(gyro, settings, noise_obj, notes)
         rate_h = -np.einsum("ij,ij->i", gyro.values - bias, up_gyro)
-        g_t = np.concatenate([[0.0], np.cumsum(0.5 * (rate_h[1:] + rate_h[:-1]) * np.diff(gyro.t_s))])
+        g_t = cumulative_trapezoid(rate_h, gyro.t_s)
         gyro_heading = np.interp(t, gyro.t_s, g_t)
     else:
         skipped.append("gyroscope heading: no gyroscope stream")
@@ -842,10 +843,11 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
                 reference = "relative"
                 skipped[:] = [x for x in skipped if not x.startswith("true north:")]
                 dropped = len(skipped) - 1
-    if gyro_heading is not None and compass is None and settings.orientation_north and ori is not None and len(ori) >= 2:
+    ori_az = _orientation_azimuth(rec, ori, t, decl) if ori is not None and len(ori) >= 2 else None
+    if gyro_heading is not None and compass is None and settings.orientation_north and ori_az is not None:
         # No usable magnetometer: the phone's own orientation (its fusion runs on the phone's
         # calibrated magnetometer) is screened and fused the same way, as the compass.
-        az, oref = _orientation_north(rec, ori, t, decl)
+        az, oref = wrap_angle(ori_az[0]), ori_az[1]
         ov = ~turning
         ofit = compass_gyro_offset(
             t, az, gyro_heading, ov, knot_s=settings.offset_knot_s, bias_prior_radps=settings.bias_prior_radps,
@@ -926,7 +928,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     mag_out = _unwrap(compass) if compass is not None and north_source != "orientation" else None
 
     # --- the phone's own orientation
-    ori_out = _orientation(rec, ori, t, reference, decl, notes, skipped)
+    ori_out = _orientation(ori_az, reference, notes, skipped)
 
     return HeadingEstimate(
         t_s=t,
@@ -1061,30 +1063,26 @@ def _fill_rejected(t, h, valid):
     return np.interp(t, t[valid], h[valid])
 
 
-def _orientation_north(rec, ori, t, decl):
-    """The phone's orientation azimuth on the grid ``t`` as a compass: (heading rad wrapped to
-    (-pi, pi], "true" or "magnetic")."""
+def _orientation_azimuth(rec, ori, t, decl):
+    """The phone's orientation azimuth on the grid ``t``, unwrapped, referred to true north when the
+    declination is known: (rad, "true" or "magnetic")."""
     az = np.interp(t, ori.t_s, _unwrap(ori.values[:, 0]))
     ori_ref = rec.metadata.get("orientation_reference", "magnetic")
     if ori_ref == "magnetic" and decl is not None:
-        return wrap_angle(az + math.radians(decl)), "true"
-    return wrap_angle(az), ori_ref
+        return az + math.radians(decl), "true"
+    return az, ori_ref
 
 
-def _orientation(rec, ori, t, reference, decl, notes, skipped):
-    if ori is None or len(ori) < 2:
+def _orientation(ori_az, reference, notes, skipped):
+    """The orientation heading of the estimate (``_orientation_azimuth``'s result, or None), with a
+    note where its north is not the other headings'.  (A "true" estimate always has the
+    declination, so the azimuth is then referred to true north; a "magnetic" one never has it.)"""
+    if ori_az is None:
         skipped.append("orientation heading: no orientation stream")
         return None
-    az = np.interp(t, ori.t_s, _unwrap(ori.values[:, 0]))
-    ori_ref = rec.metadata.get("orientation_reference", "magnetic")
-    if reference == "true" and ori_ref == "magnetic":
-        az = az + math.radians(decl)
-    elif reference == "magnetic" and ori_ref == "true":
+    az, oref = ori_az
+    if reference == "magnetic" and oref == "true":
         notes.append("the phone's orientation is referred to true north; the other headings to magnetic north")
     elif reference == "relative":
-        if ori_ref == "magnetic" and decl is not None:
-            az = az + math.radians(decl)
-            notes.append("the phone's orientation is absolute (true north); the other headings are relative")
-        else:
-            notes.append(f"the phone's orientation is absolute ({ori_ref} north); the other headings are relative")
+        notes.append(f"the phone's orientation is absolute ({oref} north); the other headings are relative")
     return az

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._dsp import cumulative_trapezoid
 from .errors import PdrkitError
 
 __all__ = [
@@ -164,8 +165,7 @@ def _interval_mean_heading(step_t, t0, ht, hu, max_interval_s):
     """Mean of the unwrapped heading over each step's interval (exact integral of the linear interpolant)."""
     # Cumulative trapezoid integral of the unwrapped heading, evaluated at arbitrary times by
     # integrating the piecewise-linear interpolant exactly.
-    seg = 0.5 * (hu[1:] + hu[:-1]) * np.diff(ht)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    cum = cumulative_trapezoid(hu, ht)
 
     def integral(x):
         x = np.clip(x, ht[0], ht[-1])

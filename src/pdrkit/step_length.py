@@ -345,15 +345,6 @@ def _pendulum_chord(h_m: np.ndarray, leg_m: float) -> np.ndarray:
     return 2.0 * np.sqrt(2.0 * leg_m * h - h * h)
 
 
-def _cumulative_trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``scipy.integrate.cumulative_trapezoid(y, t, axis=0, initial=0)`` in numpy (importing
-    scipy.integrate alone costs about 0.5 s, more than the integration of an hour of samples)."""
-    dt = np.diff(t)[:, None] if y.ndim == 2 else np.diff(t)
-    out = np.zeros_like(y)
-    np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0, out=out[1:])
-    return out
-
-
 def integrated_distance(t_s, acc_mps2):
     """Distance by double integration of acceleration (the seed's algorithm 3); it drifts.
 
@@ -383,8 +374,10 @@ def integrated_distance(t_s, acc_mps2):
     if t.size < 2:
         return t, np.zeros_like(t)
     lin = a - np.median(a, axis=0)
-    v = _cumulative_trapezoid(lin, t)
-    x = _cumulative_trapezoid(v, t)
+    from ._dsp import cumulative_trapezoid
+
+    v = cumulative_trapezoid(lin, t)
+    x = cumulative_trapezoid(v, t)
     seg = np.linalg.norm(np.diff(x, axis=0), axis=1)
     return t, np.concatenate([[0.0], np.cumsum(seg)])
 

@@ -105,10 +105,10 @@ def mask_runs(x, mask, min_gap: float = 0.0):
     m = np.asarray(mask, dtype=bool)
     if m.size == 0 or not m.any():
         return np.empty((0, 2))
-    d = np.diff(np.r_[0, m.astype(np.int8), 0])
-    s = np.flatnonzero(d == 1)
-    e = np.flatnonzero(d == -1) - 1
-    runs = np.column_stack([x[s], x[e]])
+    from ..metrics import _runs
+
+    s, e = _runs(m)
+    runs = np.column_stack([x[s], x[e - 1]])
     if min_gap > 0 and len(runs) > 1:
         keep = np.r_[True, runs[1:, 0] - runs[:-1, 1] > min_gap]
         runs = np.column_stack([runs[keep, 0], np.maximum.reduceat(runs[:, 1], np.flatnonzero(keep))])
