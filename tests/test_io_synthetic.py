@@ -224,11 +224,15 @@ def test_empty_folder(tmp_path):
         pdrkit.read(tmp_path)
 
 
-def test_truncated_xml(tmp_path):
-    src = corpus_path("ipin2019-xml/weixijia-1.xml").read_bytes()
-    p = tmp_path / "cut.xml"
+@pytest.mark.parametrize("rel, match", [
+    ("ipin2019-xml/weixijia-1.xml", "truncated"),
+    ("phyphox/adtngrha-android/My Experiment adit 2023-04-16 18-40-30.xls", "truncated or damaged"),
+])
+def test_truncated_file(tmp_path, rel, match):
+    src = corpus_path(rel).read_bytes()
+    p = tmp_path / ("cut" + rel[rel.rindex("."):])
     p.write_bytes(src[: len(src) // 2])
-    with pytest.raises(RecordingError, match="truncated") as e:
+    with pytest.raises(RecordingError, match=match) as e:
         pdrkit.read(p)
     assert str(p) in str(e.value)
 
@@ -244,15 +248,6 @@ def test_truncated_zip(tmp_path):
     with pytest.raises(RecordingError, match="zip") as e:
         pdrkit.read(z)
     assert str(z) in str(e.value)
-
-
-def test_truncated_excel(tmp_path):
-    src = corpus_path("phyphox/adtngrha-android/My Experiment adit 2023-04-16 18-40-30.xls").read_bytes()
-    p = tmp_path / "cut.xls"
-    p.write_bytes(src[: len(src) // 2])
-    with pytest.raises(RecordingError, match="truncated or damaged") as e:
-        pdrkit.read(p)
-    assert str(p) in str(e.value)
 
 
 def test_damaged_json(tmp_path):
