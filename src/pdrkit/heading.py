@@ -656,6 +656,12 @@ def _interp_rows(t_out, t, v):
 # ----------------------------------------------------------------------------------------------
 
 
+def heading_streams(rec):
+    """(gyroscope, magnetometer) streams of ``rec`` that a heading can use: each None when absent
+    or with fewer than 2 samples."""
+    return tuple(s if s is not None and len(s) >= 2 else None for s in (rec.gyroscope, rec.magnetometer))
+
+
 def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None, declination_deg: float | None = None, location=None, noise=None, settings: HeadingSettings | None = None) -> HeadingEstimate:
     """Fused, magnetometer, gyroscope and orientation headings of a recording.
 
@@ -704,11 +710,8 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
             raise PdrkitError(f"'location' must be (lat_deg, lon_deg); got {location!r}") from e
         location = (lat, lon)
 
-    gyro, mag, acc, ori = rec.gyroscope, rec.magnetometer, rec.accelerometer, rec.orientation
-    if gyro is not None and len(gyro) < 2:
-        gyro = None
-    if mag is not None and len(mag) < 2:
-        mag = None
+    gyro, mag = heading_streams(rec)
+    acc, ori = rec.accelerometer, rec.orientation
     if gyro is None and mag is None:
         raise RecordingError(rec.source, "no gyroscope or magnetometer samples: heading cannot be estimated")
     notes: list[str] = []

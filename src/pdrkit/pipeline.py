@@ -139,16 +139,12 @@ def run(
 
 
 def _heading_stage(res: RunResult, options: dict) -> None:
+    from .heading import estimate_heading, heading_streams
+
     rec = res.recording
-
-    def usable(stream):
-        return stream is not None and len(stream.t_s) >= 2
-
-    if not (usable(rec.gyroscope) or usable(rec.magnetometer)):
+    if all(s is None for s in heading_streams(rec)):
         res.skipped.append("heading: the recording has no gyroscope or magnetometer stream of 2 samples or more")
         return
-    from .heading import estimate_heading
-
     res.heading = estimate_heading(rec, **options)
     res.skipped.extend(getattr(res.heading, "skipped", []) or [])
 
