@@ -460,6 +460,21 @@ class TestUnusableCompass:
         err = np.degrees(wrap_angle(est.fused_rad - np.interp(est.t_s, w.t_s, w.heading_rad)))
         assert _rms(err) < 3.0  # as good as with a clean compass (test_lead_simulator_walk: 3 deg)
 
+    def test_rejected_compass_without_declination_takes_north_from_the_phone_orientation(self):
+        # No declination (no GPS): a "true north" skipped entry precedes the magnetometer's; every
+        # compass sample is rejected (field magnitude alternating 0.3x / 3x), and the phone's
+        # orientation gives magnetic north.  The magnetometer's entry must say so.
+        w = self._walk()
+        factor = np.where((w.t_s.astype(int) % 2) == 0, 0.3, 3.0)[:, None]
+        rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps),
+                               "magnetometer": (w.t_s, w.mag_uT * factor), "orientation": (w.t_s, w.orientation_rad)},
+                              source="sim", metadata={"orientation_reference": "magnetic"})
+        est = estimate_heading(rec, settings=HeadingSettings(self_calibrate=False))
+        assert est.reference == "magnetic"
+        mag_entries = [s for s in est.skipped if s.startswith("magnetometer heading")]
+        assert len(mag_entries) == 1 and mag_entries[0].endswith("north from the phone's orientation instead")
+        assert any(s.startswith("true north") for s in est.skipped)  # magnetic north: still no declination
+
     def test_true_compass_is_still_fused(self):
         w = self._walk()
         rec = build_recording({"accelerometer": (w.t_s, w.acc_mps2), "gyroscope": (w.t_s, w.gyro_radps),

@@ -814,6 +814,18 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
         yaw_rate[0] = 0.0
         yaw_rate[1:] = np.diff(gyro_heading) / np.diff(t)
         turning = np.abs(_moving_average(yaw_rate, settings.turn_window_s * rate)) > settings.max_compass_rate_radps
+
+    def fit_offset(north_rad, usable):
+        return compass_gyro_offset(
+            t, north_rad, gyro_heading, usable, knot_s=settings.offset_knot_s, bias_prior_radps=settings.bias_prior_radps,
+            bias_walk_radps_per_sqrt_s=settings.bias_walk_radps_per_sqrt_s, scale_prior=settings.gyro_scale_prior,
+        )
+
+    def drop_compass(why):
+        """Say the magnetometer gives no north; the index of that skipped entry."""
+        skipped.append(f"magnetometer heading: {why}: the heading is the gyroscope's, relative to the start")
+        return len(skipped) - 1
+
     if gyro_heading is not None and compass is not None:
         if turning.any():
             notes.append(
@@ -822,40 +834,26 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
             )
             valid = valid & ~turning
         if not valid.any():
-            dropped = len(skipped)
-            skipped.append("magnetometer heading: no compass sample passed the disturbance, upright and turning checks: "
-                           "the heading is the gyroscope's, relative to the start")
+            dropped = drop_compass("no compass sample passed the disturbance, upright and turning checks")
             compass = north_source = None  # valid stays: all False, no compass sample used
             reference = "relative"
-            skipped[:] = [x for x in skipped if not x.startswith("true north:")]
         else:
-            fit = compass_gyro_offset(
-                t, compass, gyro_heading, valid, knot_s=settings.offset_knot_s,
-                bias_prior_radps=settings.bias_prior_radps, bias_walk_radps_per_sqrt_s=settings.bias_walk_radps_per_sqrt_s,
-                scale_prior=settings.gyro_scale_prior,
-            )
+            fit = fit_offset(compass, valid)
             if math.isfinite(fit.spread_rad) and fit.spread_rad > settings.max_compass_spread_rad:
-                dropped = len(skipped)
-                skipped.append(
-                    f"magnetometer heading: the compass is unusable in this recording (its spread about the "
-                    f"gyroscope-propagated heading is {math.degrees(fit.spread_rad):.0f} deg, above "
-                    f"{math.degrees(settings.max_compass_spread_rad):.0f}): the heading is the gyroscope's, relative to the start"
+                dropped = drop_compass(
+                    f"the compass is unusable in this recording (its spread about the gyroscope-propagated heading "
+                    f"is {math.degrees(fit.spread_rad):.0f} deg, above {math.degrees(settings.max_compass_spread_rad):.0f})"
                 )
                 compass = fit = north_source = None
                 valid = np.zeros_like(valid)  # no compass sample used
                 reference = "relative"
-                skipped[:] = [x for x in skipped if not x.startswith("true north:")]
-                dropped = len(skipped) - 1
     ori_az = _orientation_azimuth(rec, ori, t, decl) if ori is not None and len(ori) >= 2 else None
     if gyro_heading is not None and compass is None and settings.orientation_north and ori_az is not None:
         # No usable magnetometer: the phone's own orientation (its fusion runs on the phone's
         # calibrated magnetometer) is screened and fused the same way, as the compass.
         az, oref = wrap_angle(ori_az[0]), ori_az[1]
         ov = ~turning
-        ofit = compass_gyro_offset(
-            t, az, gyro_heading, ov, knot_s=settings.offset_knot_s, bias_prior_radps=settings.bias_prior_radps,
-            bias_walk_radps_per_sqrt_s=settings.bias_walk_radps_per_sqrt_s, scale_prior=settings.gyro_scale_prior,
-        ) if ov.any() else None
+        ofit = fit_offset(az, ov) if ov.any() else None
         if ofit is not None and math.isfinite(ofit.spread_rad) and ofit.spread_rad <= settings.max_compass_spread_rad:
             compass, valid, fit, reference, north_source = az, ov, ofit, oref, "orientation"
             why = "unusable" if mag is not None else "absent"
@@ -864,11 +862,11 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
             if dropped is not None:
                 skipped[dropped] = skipped[dropped].replace(
                     "the heading is the gyroscope's, relative to the start", "north from the phone's orientation instead")
-            if oref == "true":
-                skipped[:] = [x for x in skipped if not x.startswith("true north:")]
         elif ofit is not None:
             skipped.append(f"orientation north: the phone's orientation is unusable too (spread "
                            f"{math.degrees(ofit.spread_rad):.0f} deg about the gyroscope)")
+    if reference != "magnetic":  # the "headings are magnetic" entry holds only while they are
+        skipped[:] = [x for x in skipped if not x.startswith("true north:")]
     if gyro_heading is not None and compass is not None:
         kal_used = kalman
         r_compass = kalman.compass_variance_rad2
