@@ -192,7 +192,8 @@ class TestSyntheticRecording:
         rec = _recording(disturbance=(33.0, 38.0, np.array([25.0, 10.0, -5.0])))
         window = None
         for gate, rejected, max_err in ((math.radians(15.0), True, 8.0), (math.inf, False, None)):
-            est = estimate_heading(rec, declination_deg=DECL_DEG, location=MELBOURNE, settings=HeadingSettings(consistency_gate_rad=gate))
+            est = estimate_heading(rec, declination_deg=DECL_DEG, location=MELBOURNE,
+                                   settings=HeadingSettings(consistency_gate_rad=gate, smoother=None))
             window = (est.t_s > 33.2) & (est.t_s < 37.8)
             assert np.max(np.abs(_err_deg(est.magnetometer_rad, est.t_s)[window])) > 40.0
             err = np.max(np.abs(_err_deg(est.fused_rad, est.t_s)[window]))
@@ -203,6 +204,14 @@ class TestSyntheticRecording:
             else:  # the gate is what does it: without it the field checks alone let the compass pull
                 assert est.compass_valid[window].mean() > 0.5
                 assert err > 20.0
+        # The default smoother, even without the gate, fuses the compass as one independent heading per
+        # 5 s against the gyroscope's whole-recording bias, so the 5 s patch (68 deg swing) moves it
+        # little: measured 6.6 deg, where the filter without the gate was pulled by more than 20.
+        est = estimate_heading(rec, declination_deg=DECL_DEG, location=MELBOURNE,
+                               settings=HeadingSettings(consistency_gate_rad=math.inf))
+        window = (est.t_s > 33.2) & (est.t_s < 37.8)
+        assert est.method == "rts smoother" and est.compass_valid[window].mean() > 0.5
+        assert np.max(np.abs(_err_deg(est.fused_rad, est.t_s)[window])) < 8.0
 
     def test_no_magnetometer_takes_north_from_the_phone_orientation(self):
         # The phone's orientation azimuth is absolute (its own fusion, on its calibrated
@@ -332,25 +341,28 @@ class TestNevaTableTurns:
     the phone's own orientation disagrees with both gyroscope and compass by up to 25 deg per turn."""
 
     @pytest.mark.parametrize(
-        "name",
+        "name, smoother",
         [
-            "heading_north.mat",
+            ("heading_north.mat", True),
+            ("heading_north.mat", False),
+            ("heading_test.mat", True),
             pytest.param(
-                "heading_test.mat",
+                "heading_test.mat", False,
                 marks=pytest.mark.xfail(
                     strict=True,
-                    reason="indoor field: the compass turns 139-253 deg for the gyroscope's 91-189 (a heading-"
+                    reason="causal filter, indoor field: the compass turns 139-253 deg for the gyroscope's 91-189 (a heading-"
                     "dependent distortion the calibration does not remove); magnitude and dip pass the checks, and "
                     "the gyroscope consistency gate (15 deg) passes most of it, so the last turn is 194 deg, gyroscope "
-                    "189 (was 203 before the gate)",
+                    "189 (was 203 before the gate); the default smoother keeps it within 5 deg",
                 ),
             ),
         ],
     )
-    def test_fused_turns_agree_with_gyroscope(self, name):
+    def test_fused_turns_agree_with_gyroscope(self, name, smoother):
         from pdrkit.io import read
 
-        est = estimate_heading(read(corpus_path(f"matlab-mobile/neva-y/{name}")))
+        settings = HeadingSettings() if smoother else HeadingSettings(smoother=None)
+        est = estimate_heading(read(corpus_path(f"matlab-mobile/neva-y/{name}")), settings=settings)
         assert any("bias" in n and "still" in n for n in est.notes)
         fused, gyro = _turns(est), _turns(est, "gyroscope")
         assert len(fused) >= 4

@@ -15,8 +15,12 @@ from pdrkit.heading import HeadingSettings, HeadingSmootherSettings, estimate_he
 from pdrkit.heading_cv import candidate_settings, route_of, score_loop
 from pdrkit.pipeline import run
 
-FILTER = HeadingSettings()  # the default: the causal filter
-SMOOTHER = replace(HeadingSettings(), smoother=HeadingSmootherSettings())
+FILTER = replace(HeadingSettings(), smoother=None)  # the causal filter
+SMOOTHER = HeadingSettings()  # the default: the smoother
+
+
+def test_the_default_is_the_smoother_with_its_documented_settings():
+    assert SMOOTHER.smoother == HeadingSmootherSettings()
 #: Issue 12: on no dev loop may the fused track be worse than the gyroscope-only track by more than this, aligned.
 WORSE_THAN_GYRO_M = 0.3
 
@@ -77,7 +81,7 @@ def test_the_grid_has_the_filter_and_names_every_candidate_once():
     assert len(c) == 1 + 36 + 4 + 12
 
 
-def test_run_smoother_flag_gives_the_smoother(tmp_path):
+def test_run_causal_flag_gives_the_filter(tmp_path):
     import json
     import subprocess
     import sys
@@ -85,7 +89,7 @@ def test_run_smoother_flag_gives_the_smoother(tmp_path):
     sim = tmp_path / "sim"
     subprocess.run([sys.executable, "-m", "pdrkit", "simulate", "--duration", "30", "--rate", "50", "--out", str(sim)],
                    check=True, capture_output=True)
-    for flag, method in (([], "kalman filter"), (["--smoother"], "rts smoother")):
+    for flag, method in (([], "rts smoother"), (["--smoother"], "rts smoother"), (["--causal"], "kalman filter")):
         out = tmp_path / ("o" + "".join(flag))
         subprocess.run([sys.executable, "-m", "pdrkit", "run", str(sim / "walk.csv"), "--out", str(out), "--no-figures", *flag],
                        check=True, capture_output=True)

@@ -39,11 +39,17 @@ def add_heading_arguments(parser: argparse.ArgumentParser) -> None:
         help="recording of the phone lying still (or 'pdrkit noise --json' output) giving the "
         "heading filter's Q and R; default: documented defaults",
     )
-    g.add_argument(
+    m = g.add_mutually_exclusive_group()
+    m.add_argument(
         "--smoother",
         action="store_true",
-        help="fuse the heading with the whole-recording RTS smoother over [heading, yaw bias] instead of "
-        "the causal Kalman filter (the default); summary.json says which under heading_method",
+        help="fuse the heading with the whole-recording RTS smoother over [heading, yaw bias] (the default)",
+    )
+    m.add_argument(
+        "--causal",
+        action="store_true",
+        help="fuse the heading with the causal Kalman filter instead of the smoother (what 'pdrkit live' "
+        "streams); summary.json says which under heading_method",
     )
 
 
@@ -86,10 +92,10 @@ def heading_options(args) -> dict:
         from ..heading import load_noise
 
         opts["noise"] = load_noise(args.noise)
-    if getattr(args, "smoother", False):
-        from ..heading import HeadingSettings, HeadingSmootherSettings
+    if getattr(args, "causal", False):
+        from ..heading import HeadingSettings
 
-        opts["settings"] = HeadingSettings(smoother=HeadingSmootherSettings())
+        opts["settings"] = HeadingSettings(smoother=None)
     return opts
 
 

@@ -138,10 +138,10 @@ class HeadingSettings:
     smoother : HeadingSmootherSettings or None
         Fuse with the whole-recording RTS smoother over [heading, yaw bias]
         (:mod:`pdrkit.heading.rts`: quasi-static field test, the phone's orientation as a second
-        reference, building-direction prior) after the causal filter's screening; None (default):
-        the causal Kalman filter (a live mode's).  Not the default: held out on the IPIN 2023 dev
-        loops it is better (``docs/accuracy.md``), but on the IPIN 2019 rectangle, another
-        building whose compass is usable only in the first 40 s, it is four times worse.
+        reference, building-direction prior) after the causal filter's screening (default:
+        ``HeadingSmootherSettings()``, the settings chosen by leave-one-route-out cross-validation on
+        the IPIN 2023 dev loops and checked on every other source with position truth,
+        ``docs/accuracy.md``); None: the causal Kalman filter (what a live mode has).
     """
 
     gravity_cutoff_hz: float = 0.5
@@ -164,7 +164,7 @@ class HeadingSettings:
     grid_rate_hz: float | None = None
     self_calibrate: bool = True
     gyro_attitude: str = "vertical"
-    smoother: HeadingSmootherSettings | None = None
+    smoother: HeadingSmootherSettings | None = field(default_factory=HeadingSmootherSettings)
 
     def __post_init__(self) -> None:
         if self.smoother is not None and not isinstance(self.smoother, HeadingSmootherSettings):
