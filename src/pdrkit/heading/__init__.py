@@ -15,7 +15,7 @@ radians clockwise from north (Android's azimuth convention).  One module per job
 * :mod:`~pdrkit.heading.diagnostics`: the typed log of what an estimate did;
 * :mod:`~pdrkit.heading.smoother`, :mod:`~pdrkit.heading.rts`: the [heading, yaw bias] RTS smoother
   and its glue (quasi-static field test :mod:`~pdrkit.heading.field_consistency`, building directions
-  :mod:`~pdrkit.heading.building_directions`), an option (``HeadingSettings.smoother``);
+  :mod:`~pdrkit.heading.building_directions`), the default (``HeadingSettings.smoother``; None: the causal filter);
 * :mod:`~pdrkit.heading.estimate`: :func:`estimate_heading`, the named steps in order.
 """
 

@@ -1,8 +1,8 @@
 """The whole-recording heading: RTS smoother over [heading, yaw bias] with up to three absolute references.
 
 :func:`smoothed_heading` is what :func:`pdrkit.heading.estimate_heading` calls when
-``HeadingSettings.smoother`` is set (``pdrkit run`` sees the whole recording, so it can smooth; a live
-mode would keep the causal filter).  On a coarse grid of ``node_s`` it fuses, around the integrated
+``HeadingSettings.smoother`` is set, as it is by default (``pdrkit run`` sees the whole recording, so
+it can smooth; ``pdrkit live`` streams the causal filter).  On a coarse grid of ``node_s`` it fuses, around the integrated
 gyroscope (:mod:`pdrkit.heading.smoother`):
 
 1. the compass, where its samples passed the magnitude, dip, upright, turning and consistency checks
