@@ -62,9 +62,15 @@ class TestSynthetic:
         assert L.sum() < 0.9 * walk.distance_m  # the default model is short for this walker
         cal = fit_gps_gain(st.t_s, L, _fixes(walk))
         assert cal.trusted, cal.reason
-        assert cal.gain * L.sum() == pytest.approx(walk.distance_m, rel=SIM_TOL)
+        assert cal.gps_gain * L.sum() == pytest.approx(walk.distance_m, rel=SIM_TOL)
         assert cal.gain_sd < 0.04 * cal.gain
         assert cal.n_stretches >= 3
+        # the gain used is the GPS's combined with the default's (1) by their uncertainties: between
+        # the two, and nearer the GPS's, which is the more certain
+        w = 0.13 ** 2 / (0.13 ** 2 + cal.gps_gain_sd ** 2)
+        assert cal.gain == pytest.approx(1 + w * (cal.gps_gain - 1), rel=1e-12)
+        assert 1 < cal.gain < cal.gps_gain and w > 0.9
+        assert cal.gain_sd < cal.gps_gain_sd < 0.13
 
     def test_pipeline_reports_the_source(self, walk, tmp_path):
         path = write_simulation(walk, tmp_path)

@@ -15,16 +15,28 @@ walker's **gain** on the default step model, ``L_i = gain * model_i``, from the 
    stretch's start to its end, and the polyline through those points is the stretch's GPS distance.
    Positions, not the receiver's speed: the Doppler speed is smoothed by the receiver and cuts
    corners; differenced raw fixes add their noise.
-3. **Robust fit** (:func:`fit_gps_gain`): a stretch's ratio GPS distance / model distance; stretches
+3. **Fit** (:func:`fit_gps_gain`): a stretch's ratio GPS distance / model distance; stretches
    whose implied GPS speed is not a walk's (over ``max_speed_mps``) or whose ratio is more than
-   ``outlier_mads`` scaled MADs from the median are dropped (what remains of a jump or a teleport);
-   the gain is the accuracy-weighted ratio estimator ``sum(w G) / sum(w M)`` over the rest, with
-   ``w = 1 / (mean accuracy)^2``, and its standard error from the weighted residuals.
-4. **Trust**: the gain is used only when enough stretches (``min_stretches``) and GPS distance
-   (``min_distance_m``) back it, its relative standard error is at most ``max_relative_sd``, and it
-   lies within ``gain_range`` of the default (a step 0.6-1.6 times the model's).  Indoors the phone
-   still reports 4-6 m "accuracy" while its positions wander and stall (the IPIN 2023 museum logs):
-   the per-stretch ratios scatter and the gain is far below any walker's, so it is not trusted and
+   ``outlier_mads`` scaled MADs from the median are dropped (what remains of a jump or a teleport).
+   The rest are fitted together, ``G_k = gain * M_k + error``, by generalised least squares with the
+   errors **propagated from the fixes' stated accuracy** (:func:`stretch_covariance`): a stretch's
+   GPS distance is in error by the position errors of its two end vertices along its direction,
+   each of per-axis standard deviation ``accuracy / 1.51`` (Android's accuracy is the 68 %
+   radius; for a circular normal error that radius is ``sqrt(-2 ln 0.32) = 1.51`` sigma), taken independent between
+   vertices a stretch apart (conservative: GPS errors are correlated in time, which makes a
+   displacement more accurate, not less); two consecutive stretches of a bout share a vertex, so
+   their errors are anti-correlated and the sum over a bout has only its two ends' errors.  The
+   gain's standard error follows; when the stretches scatter more than the stated accuracy
+   allows (``chi^2 / dof > 1``) it is inflated by ``sqrt(chi^2 / dof)``.
+4. **Combine and trust**: the default model's own uncertainty for a walker it has not seen is
+   ``prior_sd`` (its leave-one-source-out RMS error); the gain used is the minimum-variance
+   combination of the GPS gain and the default (gain 1), ``1 + w (g - 1)`` with
+   ``w = prior_sd^2 / (prior_sd^2 + sd^2)``.  It is used (``trusted``) only when the GPS says more
+   than the default does (``sd <= prior_sd``), at least ``min_stretches`` stretches and
+   ``min_distance_m`` of GPS distance back it, and the GPS gain lies within ``gain_range`` (a step
+   0.6-1.6 times the model's).  Indoors the phone still reports 4-6 m "accuracy" while its
+   positions wander and stall (the IPIN 2023 museum logs): the GPS gain is far below any walker's,
+   or the stretches scatter far beyond their stated accuracy, so it is not trusted and
    :attr:`GpsCalibration.reason` says why.
 
 Units: metres, seconds; the gain is dimensionless.
@@ -36,6 +48,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import chdtrc
 
 from .errors import PdrkitError
 from .geo import geodetic2local
@@ -86,13 +99,23 @@ class GpsCalibrationSettings:
         Stretches whose ratio lies further from the median ratio than this many scaled MADs
         (``1.4826 * MAD``, at least ``0.05 * median``) are dropped.  Default 3.
     min_stretches : int
-        Stretches needed for a trusted gain.  Default 3.
+        Stretches needed for a trusted gain.  Default 2: the least with a degree of freedom to
+        test their scatter against the stated accuracy (the standard error comes from the accuracy,
+        not from the scatter, so more are not needed for it to mean something).
     min_distance_m, min_distance_accuracies : float
         GPS distance over the stretches used needed for a trusted gain: at least ``min_distance_m``
         and at least ``min_distance_accuracies`` times the median reported accuracy (a distance
         of ten accuracies has its two end errors at about a tenth of it).  Default 40 m and 10.
-    max_relative_sd : float
-        Largest relative standard error of a trusted gain.  Default 0.04 (4 %).
+    min_chi2_p : float
+        The stretches' scatter about the gain must be at least this probable under the stated
+        accuracy (chi-square survival with ``k - 1`` degrees of freedom); below it the fixes are
+        worse than they say (a stale fix repeated, positions wandering) and the gain is not
+        trusted.  Default 0.01.
+    prior_sd : float
+        Relative uncertainty of the default model for a walker it was not fitted on: 0.13, the RMS
+        of its leave-one-source-out errors on the dev corpus (30 walks, 6 sources, 13.1 %;
+        ``benchmarks/step_length_models.py``).  The GPS gain is combined with the default by their
+        uncertainties and used only when its standard error is at most this.
     gain_range : tuple of float
         Plausible gains (the walker's steps relative to the default model's); a gain outside is
         not trusted.  Default (0.6, 1.6).
@@ -107,15 +130,16 @@ class GpsCalibrationSettings:
     max_step_gap_s: float = 2.0
     max_speed_mps: float = 3.5
     outlier_mads: float = 3.0
-    min_stretches: int = 3
+    min_stretches: int = 2
     min_distance_m: float = 40.0
     min_distance_accuracies: float = 10.0
-    max_relative_sd: float = 0.04
+    min_chi2_p: float = 0.01
+    prior_sd: float = 0.13
     gain_range: tuple = (0.6, 1.6)
 
     def __post_init__(self):
         for name in ("max_accuracy_m", "assumed_accuracy_m", "jump_sigma", "smoothing_s", "stretch_s",
-                     "max_step_gap_s", "max_speed_mps", "outlier_mads", "max_relative_sd"):
+                     "max_step_gap_s", "max_speed_mps", "outlier_mads", "min_chi2_p", "prior_sd"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
@@ -173,10 +197,11 @@ class GpsCalibration:
     Attributes
     ----------
     gain : float
-        The walker's factor on the model's step lengths (dimensionless); nan when no stretch was
-        usable.
+        The walker's factor on the model's step lengths (dimensionless), the one to use: the GPS
+        gain combined with the default's (1) by their uncertainties (``prior_sd``); nan when no
+        stretch was usable.
     gain_sd : float
-        Its standard error (1 sigma, dimensionless); nan with fewer than two stretches.
+        Its standard error (1 sigma, dimensionless); nan when no stretch was usable.
     trusted : bool
         Whether the gain passed every check of :class:`GpsCalibrationSettings` (then the pipeline
         uses it).
@@ -198,6 +223,12 @@ class GpsCalibration:
         heading), or the GPS displacement with the dead-reckoned displacement (with the steps'
         headings: a corner cuts both chords alike, while the smoothed GPS path cuts it and the
         summed steps do not).
+    gps_gain, gps_gain_sd : float
+        The GPS alone: the generalised-least-squares gain over the stretches and its standard
+        error propagated from the fixes' stated accuracy (inflated when they scatter more).
+    chi2_dof : float
+        The stretches' scatter about ``gps_gain`` against the stated accuracy (chi-square per
+        degree of freedom; about 1 or less when the accuracy is honest); nan with one stretch.
     """
 
     gain: float
@@ -211,6 +242,9 @@ class GpsCalibration:
     median_accuracy_m: float
     fixes: ScreenedFixes | None = None
     measure: str = "path"
+    gps_gain: float = float("nan")
+    gps_gain_sd: float = float("nan")
+    chi2_dof: float = float("nan")
 
     @property
     def n_stretches(self) -> int:
@@ -225,7 +259,7 @@ class GpsCalibration:
         """One line for ``notes``: the gain, its uncertainty and the stretches, or why it was not used."""
         if self.trusted:
             return (f"distance: GPS-calibrated, gain {self.gain:.3f} +- {self.gain_sd:.3f} on the default model "
-                    f"from {self.n_stretches} walking stretches ({self.gps_distance_m:.0f} m of GPS {self.measure}, "
+                    f"(GPS alone {self.gps_gain:.3f} +- {self.gps_gain_sd:.3f}) from {self.n_stretches} walking stretches ({self.gps_distance_m:.0f} m of GPS {self.measure}, "
                     f"median accuracy {self.median_accuracy_m:.1f} m; {self.n_stretches_rejected} stretches left out)")
         return f"distance: not GPS-calibrated: {self.reason}"
 
@@ -413,9 +447,19 @@ def gps_displacement(fixes: ScreenedFixes, t0_s: float, t1_s: float, *, smoothin
     return float(np.hypot(e[1] - e[0], n[1] - n[0])), float(np.mean(a))
 
 
+#: Per-axis standard deviation of a position error whose 68 % radius (Android's ``accuracy``) is 1:
+#: for a circular normal error ``P(r < R) = 1 - exp(-R^2 / 2 sigma^2) = 0.68``.
+SIGMA_PER_ACCURACY = 1.0 / np.sqrt(-2.0 * np.log(0.32))
+
+#: Columns of the per-stretch table of :func:`_stretch_rows`.
+_T0, _T1, _GPS, _MODEL, _ACC, _ACC0, _ACC1, _U0E, _U0N, _U1E, _U1N, _FIRST, _LAST = range(13)
+
+
 def _stretch_rows(t, L, heading, fixes, stretches, s: GpsCalibrationSettings) -> np.ndarray:
-    """Per stretch: start, end (s), GPS distance, model distance (m), accuracy (m).  Path lengths,
-    or displacements when the steps' headings are given."""
+    """Per stretch: start, end (s), GPS distance, model distance (m), mean accuracy, accuracy at the
+    start and end vertex (m), unit direction of the GPS path leaving the start and reaching the end
+    (east, north), first and last step index.  Path lengths, or displacements (chords) when the
+    steps' headings are given."""
     rows = []
     cum = np.concatenate([[0.0], np.cumsum(L)])
     if heading is not None:
@@ -423,29 +467,78 @@ def _stretch_rows(t, L, heading, fixes, stretches, s: GpsCalibrationSettings) ->
         cn = np.concatenate([[0.0], np.cumsum(L * np.cos(heading))])
     for a, b in stretches:
         if heading is None:
-            d_gps, acc = gps_path_length(fixes, t[a], t[b], smoothing_s=s.smoothing_s)
+            vt = _vertex_times(t[a], t[b], s.smoothing_s)
             d_model = cum[b + 1] - cum[a + 1]
         else:
-            d_gps, acc = gps_displacement(fixes, t[a], t[b], smoothing_s=s.smoothing_s)
+            vt = np.array([t[a], t[b]])
             d_model = float(np.hypot(ce[b + 1] - ce[a + 1], cn[b + 1] - cn[a + 1]))
-        rows.append((t[a], t[b], d_gps, d_model, acc))
-    return np.array(rows, float).reshape(-1, 5)
+        e, n, acc, count = _smoothed(fixes, vt, s.smoothing_s / 2)
+        if np.any(count == 0):
+            rows.append((t[a], t[b], np.nan, d_model, np.nan, np.nan, np.nan, 0, 0, 0, 0, a, b))
+            continue
+        de, dn = np.diff(e), np.diff(n)
+        seg = np.maximum(np.hypot(de, dn), 1e-9)
+        rows.append((t[a], t[b], float(np.sum(np.hypot(de, dn))), d_model, float(np.mean(acc)), acc[0], acc[-1],
+                     de[0] / seg[0], dn[0] / seg[0], de[-1] / seg[-1], dn[-1] / seg[-1], a, b))
+    return np.array(rows, float).reshape(-1, 13)
 
 
-def _robust_ratio(gps_m, model_m, acc_m, s: GpsCalibrationSettings):
-    """Inliers, gain and its standard error of the per-stretch ratios."""
+def stretch_covariance(rows: np.ndarray) -> np.ndarray:
+    """Covariance of the stretches' GPS distances propagated from the fixes' stated accuracy, m^2.
+
+    Stretch ``k`` runs from vertex ``v0`` to ``v1``; to first order its GPS distance is in error by
+    ``u1 . e(v1) - u0 . e(v0)``, with ``u0``, ``u1`` the directions of its path at the two vertices
+    and ``e`` a vertex's position error, per-axis standard deviation ``SIGMA_PER_ACCURACY *
+    accuracy``, independent between vertices.  So the variance is ``sigma0^2 + sigma1^2`` and two
+    consecutive stretches of a bout (the end of one is the start of the next) covary by
+    ``-(u1_k . u0_(k+1)) sigma^2`` of their shared vertex.
+
+    Parameters
+    ----------
+    rows : ndarray, shape (k, 13)
+        The per-stretch table of the fit (times, distances, end accuracies, end directions, step
+        indices).
+
+    Returns
+    -------
+    ndarray, shape (k, k)
+        Symmetric, tridiagonal.
+    """
+    s0 = SIGMA_PER_ACCURACY * rows[:, _ACC0]
+    s1 = SIGMA_PER_ACCURACY * rows[:, _ACC1]
+    cov = np.diag(s0 ** 2 + s1 ** 2)
+    shared = rows[:-1, _LAST] == rows[1:, _FIRST]
+    cos = rows[:-1, _U1E] * rows[1:, _U0E] + rows[:-1, _U1N] * rows[1:, _U0N]
+    sv2 = (0.5 * (s1[:-1] + s0[1:])) ** 2
+    off = np.where(shared, -cos * sv2, 0.0)
+    i = np.arange(off.size)
+    cov[i, i + 1] = off
+    cov[i + 1, i] = off
+    return cov
+
+
+def _outliers(gps_m, model_m, s: GpsCalibrationSettings) -> np.ndarray:
+    """Inliers of the per-stretch ratios (within ``outlier_mads`` scaled MADs of their median)."""
     r = gps_m / model_m
     med = float(np.median(r))
     scale = max(1.4826 * float(np.median(np.abs(r - med))), 0.05 * abs(med))
-    inl = np.abs(r - med) <= s.outlier_mads * scale
-    w = 1.0 / acc_m[inl] ** 2
-    g, m = gps_m[inl], model_m[inl]
-    gain = float(np.sum(w * g) / np.sum(w * m))
-    k = int(np.count_nonzero(inl))
+    return np.abs(r - med) <= s.outlier_mads * scale
+
+
+def _gls_gain(rows: np.ndarray):
+    """Generalised least squares of ``G = gain * M`` with :func:`stretch_covariance`; (gain, its
+    standard error inflated by ``sqrt(chi^2 / dof)`` when that exceeds 1, chi^2 / dof)."""
+    g, m = rows[:, _GPS], rows[:, _MODEL]
+    cov = stretch_covariance(rows)
+    ci_m = np.linalg.solve(cov, m)
+    info = float(m @ ci_m)
+    gain = float(ci_m @ g) / info
+    k = g.size
     if k < 2:
-        return inl, gain, float("nan")
-    var = np.sum((w * (g - gain * m)) ** 2) / np.sum(w * m) ** 2 * k / (k - 1)
-    return inl, gain, float(np.sqrt(var))
+        return gain, float(np.sqrt(1.0 / info)), float("nan")
+    r = g - gain * m
+    chi2_dof = float(r @ np.linalg.solve(cov, r)) / (k - 1)
+    return gain, float(np.sqrt(max(1.0, chi2_dof) / info)), chi2_dof
 
 
 def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsCalibrationSettings | None = None,
@@ -507,20 +600,24 @@ def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsC
         return fail(f"{len(fixes)} of {fixes.n_input} GPS fixes usable ({_dropped_text(fixes)})", fixes)
     st = walking_stretches(t, stretch_s=s.stretch_s, max_step_gap_s=s.max_step_gap_s)
     rows = _stretch_rows(t, L, h, fixes, st, s)
-    usable = np.isfinite(rows[:, 2]) & (rows[:, 3] > 0)
-    usable &= rows[:, 2] <= s.max_speed_mps * (rows[:, 1] - rows[:, 0])
+    usable = np.isfinite(rows[:, _GPS]) & (rows[:, _MODEL] > 0)
+    usable &= rows[:, _GPS] <= s.max_speed_mps * (rows[:, _T1] - rows[:, _T0])
     rows_u = rows[usable]
     rejected = int(rows.shape[0] - rows_u.shape[0])
     if rows_u.shape[0] < 2:
         return fail(f"{rows_u.shape[0]} walking stretch(es) of about {s.stretch_s:g} s with GPS fixes "
                     f"(of {rows.shape[0]}; fixes: {_dropped_text(fixes)})", fixes, rejected)
-    inl, gain, sd = _robust_ratio(rows_u[:, 2], rows_u[:, 3], rows_u[:, 4], s)
+    inl = _outliers(rows_u[:, _GPS], rows_u[:, _MODEL], s)
     used = rows_u[inl]
     rejected += int(np.count_nonzero(~inl))
+    g_gps, sd_gps, chi2_dof = _gls_gain(used)
+    # the minimum-variance combination with the default model (gain 1, relative sd prior_sd)
+    w = s.prior_sd ** 2 / (s.prior_sd ** 2 + sd_gps ** 2)
+    gain, sd = 1.0 + w * (g_gps - 1.0), float(np.sqrt(w) * sd_gps)
     med_acc = float(np.median(fixes.accuracy_m))
-    reason = _distrust(gain, sd, used, med_acc, s)
-    return GpsCalibration(gain, sd, not reason, reason, used[:, :2], used[:, 2], used[:, 3], rejected, med_acc, fixes,
-                          measure)
+    reason = _distrust(g_gps, sd_gps, chi2_dof, used, med_acc, s) or _not_moving(gps, used, t, L, s)
+    return GpsCalibration(gain, sd, not reason, reason, used[:, :2], used[:, _GPS], used[:, _MODEL], rejected, med_acc,
+                          fixes, measure, g_gps, sd_gps, chi2_dof)
 
 
 def _dropped_text(fixes: ScreenedFixes) -> str:
@@ -528,22 +625,52 @@ def _dropped_text(fixes: ScreenedFixes) -> str:
     return "dropped " + ", ".join(parts) if parts else "none dropped"
 
 
-def _distrust(gain, sd, used, med_acc, s: GpsCalibrationSettings) -> str:
-    """Why a fitted gain is not to be used ('' when it is)."""
+def _not_moving(gps: GpsFixes, used: np.ndarray, t, L, s: GpsCalibrationSettings) -> str:
+    """'' unless the receiver's own (Doppler) speed over the stretches used says the phone was not
+    moving at the steps' pace (less than ``gain_range[0]`` of it): indoors a phone keeps reporting
+    positions of a few metres' "accuracy" while its speed is 0 and the steps go on (the IPIN 2023
+    logs).  Fixes without a speed are not judged."""
+    ft = np.asarray(gps.t_s, float)
+    sp = np.asarray(gps.speed_mps, float)
+    inside = np.zeros(ft.size, bool)
+    cum = np.concatenate([[0.0], np.cumsum(L)])
+    walked = 0.0
+    for t0, t1, a, b in used[:, [_T0, _T1, _FIRST, _LAST]]:
+        inside |= (ft >= t0) & (ft <= t1)
+        walked += cum[int(b) + 1] - cum[int(a) + 1]
+    with np.errstate(invalid="ignore"):
+        sp = sp[inside & np.isfinite(sp) & (sp >= 0) & (sp < 1e3)]
+    if sp.size < 2:
+        return ""
+    pace = walked / float(np.sum(used[:, _T1] - used[:, _T0]))
+    receiver = float(np.median(sp))
+    if receiver < s.gain_range[0] * pace:
+        return (f"the receiver's own speed (median {receiver:.2f} m/s over the walking stretches) is not the "
+                f"steps' pace ({pace:.2f} m/s): its positions do not track the walk")
+    return ""
+
+
+def _distrust(gain, sd, chi2_dof, used, med_acc, s: GpsCalibrationSettings) -> str:
+    """Why a fitted GPS gain is not to be used ('' when it is)."""
     lo, hi = s.gain_range
-    dist = float(np.sum(used[:, 2]))
+    dist = float(np.sum(used[:, _GPS]))
     if used.shape[0] < s.min_stretches:
         return f"{used.shape[0]} consistent walking stretches with GPS, {s.min_stretches} needed"
     need = max(s.min_distance_m, s.min_distance_accuracies * med_acc)
     if dist < need:
         return (f"{dist:.0f} m of GPS path over the walking stretches, {need:.0f} m needed "
                 f"(median accuracy {med_acc:.1f} m)")
-    if not (np.isfinite(sd) and sd <= s.max_relative_sd * gain):
-        return (f"gain {gain:.3f} +- {sd:.3f} too uncertain (more than {100 * s.max_relative_sd:g} %; "
-                f"median accuracy {med_acc:.1f} m)")
     if not (lo <= gain <= hi):
         return (f"gain {gain:.3f} outside the plausible {lo:g}-{hi:g} (GPS positions do not follow the steps; "
                 f"median accuracy {med_acc:.1f} m)")
+    dof = used.shape[0] - 1
+    if dof >= 1 and chdtrc(dof, chi2_dof * dof) < s.min_chi2_p:
+        return (f"the walking stretches scatter {np.sqrt(chi2_dof):.1f} x what the fixes' stated accuracy allows "
+                f"(chi-square {chi2_dof * dof:.1f} on {dof} degrees of freedom; median accuracy {med_acc:.1f} m)")
+    if not (np.isfinite(sd) and sd <= s.prior_sd):
+        scatter = f", stretches scatter {np.sqrt(chi2_dof):.1f} x the stated accuracy" if chi2_dof > 1 else ""
+        return (f"GPS gain {gain:.3f} +- {sd:.3f} no better than the default model's +- {s.prior_sd:g} "
+                f"(median accuracy {med_acc:.1f} m over {dist:.0f} m{scatter})")
     return ""
 
 
