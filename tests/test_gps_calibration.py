@@ -13,7 +13,8 @@ import pytest
 
 import pdrkit
 from pdrkit.errors import PdrkitError
-from pdrkit.gps_calibration import (GpsCalibrationSettings, choose_lengths, fit_gps_gain, gps_path_length,
+from pdrkit.gps_calibration import (SIGMA_PER_ACCURACY, GpsCalibrationSettings, choose_lengths, fit_gps_gain,
+                                    gps_path_length, stretch_covariance,
                                     screen_fixes, walking_stretches)
 from pdrkit.recording import GpsFixes
 from pdrkit.simulate import simulate_walk, write_simulation
@@ -155,6 +156,20 @@ class TestBadGps:
         cal = fit_gps_gain(st.t_s, L, _fixes(walk, lat_deg=np.asarray(g["lat_deg"])[idx],
                                              lon_deg=np.asarray(g["lon_deg"])[idx]))
         assert not cal.trusted, cal.gain
+        assert "scatter" in cal.reason and cal.chi2_dof > 3  # far beyond the stated 4 m accuracy
+
+    def test_receiver_standing_still_is_not_calibrated(self, walk, walk_steps):
+        """Indoors (the IPIN logs) positions of a few metres' accuracy come with a receiver speed of
+        about 0 while the steps go on: the receiver is not tracking the walk."""
+        st, L = walk_steps
+        n = len(walk.gps["t_s"])
+        clean = fit_gps_gain(st.t_s, L, _fixes(walk))
+        still = fit_gps_gain(st.t_s, L, _fixes(walk, speed_mps=np.full(n, 0.3)))
+        assert clean.trusted and not still.trusted
+        assert still.reason.startswith("the receiver's own speed (median 0.30 m/s")
+        assert still.gps_gain == clean.gps_gain  # the positions are the same; only the trust differs
+        no_speed = fit_gps_gain(st.t_s, L, _fixes(walk, speed_mps=np.full(n, np.nan)))
+        assert no_speed.trusted  # without a speed column the check is not made
 
     @pytest.mark.parametrize("kind", ["nan", "+1e308", "jumps", "teleport"])
     def test_bad_gps_in_a_file(self, walk, tmp_path, kind):
@@ -183,6 +198,23 @@ class TestParts:
         assert np.all((spans >= 5) & (spans <= 15))
         assert not np.any((t[st[:, 0]] < 35) & (t[st[:, 1]] > 35))  # never across a pause
         assert not np.any(t[st[:, 1]] > 58)  # the 2 s bout is too short
+
+    def test_stretch_covariance_telescopes_along_a_straight_bout(self):
+        """Consecutive stretches share a vertex: along a straight line the error of their sum is that
+        of the bout's two ends alone, and stretches of different bouts are independent."""
+        acc = np.array([4.0, 6.0, 8.0, 5.0, 3.0])
+        rows = np.zeros((4, 13))
+        rows[:, 5], rows[:, 6] = acc[:-1], acc[1:]  # start and end vertex accuracy
+        rows[:, 7], rows[:, 9] = 1.0, 1.0  # heading east at both ends
+        rows[:, 11], rows[:, 12] = [0, 10, 20, 35], [10, 20, 30, 45]  # the 4th starts a new bout
+        cov = stretch_covariance(rows)
+        sig = SIGMA_PER_ACCURACY * acc
+        ones = np.r_[1.0, 1.0, 1.0, 0.0]
+        assert ones @ cov @ ones == pytest.approx(sig[0] ** 2 + sig[3] ** 2)
+        assert cov[2, 3] == 0 and cov[3, 3] == pytest.approx(sig[3] ** 2 + sig[4] ** 2)
+        assert SIGMA_PER_ACCURACY == pytest.approx(1 / 1.5096, rel=1e-4)  # 68 % radius of a circular normal
+        rows[1, 9], rows[1, 10] = 0.0, 1.0  # stretch 2 ends heading north: a right angle at vertex 2
+        assert stretch_covariance(rows)[1, 2] == pytest.approx(0.0)
 
     def test_path_length_of_a_straight_walk(self):
         t = np.arange(0.0, 61.0)

@@ -62,6 +62,8 @@ __all__ = [
     "walking_stretches",
     "gps_path_length",
     "gps_displacement",
+    "SIGMA_PER_ACCURACY",
+    "stretch_covariance",
     "window_medians",
     "fit_gps_gain",
     "fit_walker_gain",
