@@ -63,15 +63,10 @@ class TestSynthetic:
         assert L.sum() < 0.9 * walk.distance_m  # the default model is short for this walker
         cal = fit_gps_gain(st.t_s, L, _fixes(walk))
         assert cal.trusted, cal.reason
-        assert cal.gps_gain * L.sum() == pytest.approx(walk.distance_m, rel=SIM_TOL)
+        assert cal.gain * L.sum() == pytest.approx(walk.distance_m, rel=SIM_TOL)
         assert cal.gain_sd < 0.04 * cal.gain
         assert cal.n_stretches >= 3
-        # the gain used is the GPS's combined with the default's (1) by their uncertainties: between
-        # the two, and nearer the GPS's, which is the more certain
-        w = 0.13 ** 2 / (0.13 ** 2 + cal.gps_gain_sd ** 2)
-        assert cal.gain == pytest.approx(1 + w * (cal.gps_gain - 1), rel=1e-12)
-        assert 1 < cal.gain < cal.gps_gain and w > 0.9
-        assert cal.gain_sd < cal.gps_gain_sd < 0.13
+        assert cal.chi2_dof < 1  # the simulated noise (2 m a fix, averaged) is within the stated 4 m
 
     def test_pipeline_reports_the_source(self, walk, tmp_path):
         path = write_simulation(walk, tmp_path)
@@ -167,7 +162,7 @@ class TestBadGps:
         still = fit_gps_gain(st.t_s, L, _fixes(walk, speed_mps=np.full(n, 0.3)))
         assert clean.trusted and not still.trusted
         assert still.reason.startswith("the receiver's own speed (median 0.30 m/s")
-        assert still.gps_gain == clean.gps_gain  # the positions are the same; only the trust differs
+        assert still.gain == clean.gain  # the positions are the same; only the trust differs
         no_speed = fit_gps_gain(st.t_s, L, _fixes(walk, speed_mps=np.full(n, np.nan)))
         assert no_speed.trusted  # without a speed column the check is not made
 

@@ -28,16 +28,19 @@ walker's **gain** on the default step model, ``L_i = gain * model_i``, from the 
    their errors are anti-correlated and the sum over a bout has only its two ends' errors.  The
    gain's standard error follows; when the stretches scatter more than the stated accuracy
    allows (``chi^2 / dof > 1``) it is inflated by ``sqrt(chi^2 / dof)``.
-4. **Combine and trust**: the default model's own uncertainty for a walker it has not seen is
-   ``prior_sd`` (its leave-one-source-out RMS error); the gain used is the minimum-variance
-   combination of the GPS gain and the default (gain 1), ``1 + w (g - 1)`` with
-   ``w = prior_sd^2 / (prior_sd^2 + sd^2)``.  It is used (``trusted``) only when the GPS says more
+4. **Trust**: the default model's own uncertainty for a walker it has not seen is ``prior_sd``
+   (its leave-one-source-out RMS error); the GPS gain is used (``trusted``) only when it says more
    than the default does (``sd <= prior_sd``), at least ``min_stretches`` stretches and
-   ``min_distance_m`` of GPS distance back it, and the GPS gain lies within ``gain_range`` (a step
-   0.6-1.6 times the model's).  Indoors the phone still reports 4-6 m "accuracy" while its
-   positions wander and stall (the IPIN 2023 museum logs): the GPS gain is far below any walker's,
-   or the stretches scatter far beyond their stated accuracy, so it is not trusted and
-   :attr:`GpsCalibration.reason` says why.
+   ``min_distance_m`` of GPS distance back it, it lies within ``gain_range`` (a step 0.6-1.6
+   times the model's), the stretches scatter no more than the stated accuracy allows
+   (``min_chi2_p``), and the receiver's own (Doppler) speed says the phone moved at the steps'
+   pace.  Indoors the phone still reports 4-6 m "accuracy" while its positions wander and stall
+   and its speed stays near 0 (the IPIN 2023 museum logs), so it is not trusted and
+   :attr:`GpsCalibration.reason` says why.  (A minimum-variance combination of the GPS gain with
+   the default's, ``1 +- prior_sd``, was tried: on the half-walk test it helped little, 7.2 to
+   6.5 % median, and it pulled the outdoor walkers, whose GPS gains average 1.1, towards a default
+   fitted on indoor waypoint distances, the whole-walk worst 3.7 to 9.7 %; the GPS gain is used as
+   it is.)
 
 Units: metres, seconds; the gain is dimensionless.
 """
@@ -116,8 +119,8 @@ class GpsCalibrationSettings:
     prior_sd : float
         Relative uncertainty of the default model for a walker it was not fitted on: 0.13, the RMS
         of its leave-one-source-out errors on the dev corpus (30 walks, 6 sources, 13.1 %;
-        ``benchmarks/step_length_models.py``).  The GPS gain is combined with the default by their
-        uncertainties and used only when its standard error is at most this.
+        ``benchmarks/step_length_models.py``).  The GPS gain is used only when its standard error
+        is at most this.
     gain_range : tuple of float
         Plausible gains (the walker's steps relative to the default model's); a gain outside is
         not trusted.  Default (0.6, 1.6).
@@ -199,11 +202,11 @@ class GpsCalibration:
     Attributes
     ----------
     gain : float
-        The walker's factor on the model's step lengths (dimensionless), the one to use: the GPS
-        gain combined with the default's (1) by their uncertainties (``prior_sd``); nan when no
-        stretch was usable.
+        The walker's factor on the model's step lengths (dimensionless): the generalised-least-
+        squares gain over the stretches; nan when no stretch was usable.
     gain_sd : float
-        Its standard error (1 sigma, dimensionless); nan when no stretch was usable.
+        Its standard error (1 sigma, dimensionless), propagated from the fixes' stated accuracy and
+        inflated by ``sqrt(chi2_dof)`` when that exceeds 1; nan when no stretch was usable.
     trusted : bool
         Whether the gain passed every check of :class:`GpsCalibrationSettings` (then the pipeline
         uses it).
@@ -225,11 +228,8 @@ class GpsCalibration:
         heading), or the GPS displacement with the dead-reckoned displacement (with the steps'
         headings: a corner cuts both chords alike, while the smoothed GPS path cuts it and the
         summed steps do not).
-    gps_gain, gps_gain_sd : float
-        The GPS alone: the generalised-least-squares gain over the stretches and its standard
-        error propagated from the fixes' stated accuracy (inflated when they scatter more).
     chi2_dof : float
-        The stretches' scatter about ``gps_gain`` against the stated accuracy (chi-square per
+        The stretches' scatter about ``gain`` against the stated accuracy (chi-square per
         degree of freedom; about 1 or less when the accuracy is honest); nan with one stretch.
     """
 
@@ -244,8 +244,6 @@ class GpsCalibration:
     median_accuracy_m: float
     fixes: ScreenedFixes | None = None
     measure: str = "path"
-    gps_gain: float = float("nan")
-    gps_gain_sd: float = float("nan")
     chi2_dof: float = float("nan")
 
     @property
@@ -261,7 +259,7 @@ class GpsCalibration:
         """One line for ``notes``: the gain, its uncertainty and the stretches, or why it was not used."""
         if self.trusted:
             return (f"distance: GPS-calibrated, gain {self.gain:.3f} +- {self.gain_sd:.3f} on the default model "
-                    f"(GPS alone {self.gps_gain:.3f} +- {self.gps_gain_sd:.3f}) from {self.n_stretches} walking stretches ({self.gps_distance_m:.0f} m of GPS {self.measure}, "
+                    f"from {self.n_stretches} walking stretches ({self.gps_distance_m:.0f} m of GPS {self.measure}, "
                     f"median accuracy {self.median_accuracy_m:.1f} m; {self.n_stretches_rejected} stretches left out)")
         return f"distance: not GPS-calibrated: {self.reason}"
 
@@ -612,14 +610,11 @@ def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsC
     inl = _outliers(rows_u[:, _GPS], rows_u[:, _MODEL], s)
     used = rows_u[inl]
     rejected += int(np.count_nonzero(~inl))
-    g_gps, sd_gps, chi2_dof = _gls_gain(used)
-    # the minimum-variance combination with the default model (gain 1, relative sd prior_sd)
-    w = s.prior_sd ** 2 / (s.prior_sd ** 2 + sd_gps ** 2)
-    gain, sd = 1.0 + w * (g_gps - 1.0), float(np.sqrt(w) * sd_gps)
+    gain, sd, chi2_dof = _gls_gain(used)
     med_acc = float(np.median(fixes.accuracy_m))
-    reason = _distrust(g_gps, sd_gps, chi2_dof, used, med_acc, s) or _not_moving(gps, used, t, L, s)
+    reason = _distrust(gain, sd, chi2_dof, used, med_acc, s) or _not_moving(gps, used, t, L, s)
     return GpsCalibration(gain, sd, not reason, reason, used[:, :2], used[:, _GPS], used[:, _MODEL], rejected, med_acc,
-                          fixes, measure, g_gps, sd_gps, chi2_dof)
+                          fixes, measure, chi2_dof)
 
 
 def _dropped_text(fixes: ScreenedFixes) -> str:

@@ -196,8 +196,7 @@ def floor_stage(rec: Recording, steps: StepDetection | None):
 def _calibration_summary(cal: GpsCalibration, source) -> dict:
     """The ``gps_calibration`` block of ``summary.json``."""
     return {"used": source == "gps-calibrated", "trusted": bool(cal.trusted), "reason": cal.reason,
-            "gain": cal.gain, "gain_sd": cal.gain_sd, "gps_gain": cal.gps_gain, "gps_gain_sd": cal.gps_gain_sd,
-            "chi2_dof": cal.chi2_dof, "stretches": cal.n_stretches,
+            "gain": cal.gain, "gain_sd": cal.gain_sd, "chi2_dof": cal.chi2_dof, "stretches": cal.n_stretches,
             "stretches_rejected": cal.n_stretches_rejected, "gps_distance_m": cal.gps_distance_m,
             "stretches_t_s": [[round(float(a), 3), round(float(b), 3)] for a, b in cal.stretches_t_s],
             "median_accuracy_m": cal.median_accuracy_m, "measure": cal.measure,

@@ -30,8 +30,8 @@ def gps_walk(path, rec):
     cal = fit_gps_gain(st.t_s, lengths, rec.gps)
     if not cal.trusted:
         raise PdrkitError(f"{path}: GPS cannot calibrate this walk: {cal.reason}")
-    dist = cal.gps_gain * float(lengths.sum())  # the GPS alone: the profile fitted on it replaces the default
-    msg = (f"{path}: {st.count} steps, {dist:.2f} m from GPS (gain {cal.gps_gain:.3f} +- {cal.gps_gain_sd:.3f} on the "
+    dist = cal.gain * float(lengths.sum())
+    msg = (f"{path}: {st.count} steps, {dist:.2f} m from GPS (gain {cal.gain:.3f} +- {cal.gain_sd:.3f} on the "
            f"default model, {cal.n_stretches} stretches, {cal.gps_distance_m:.0f} m of GPS path)")
     return st, dist, msg
 
