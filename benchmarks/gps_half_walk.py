@@ -93,7 +93,8 @@ def _markdown(rows: dict, command: str) -> str:
         "## GPS self-calibration: half-walk test",
         "",
         f"`{command}`. Gain fitted on the first half's steps and GPS (20 s walking stretches; displacements, "
-        "else path lengths, as `pdrkit run` does), second half "
+        "else path lengths, as `pdrkit run` does; generalised least squares with the errors propagated from the "
+        "fixes' stated accuracy, `docs/metrics.md`), second half "
         "predicted; reference: the second half's GPS path length (`docs/metrics.md`). A first half whose fit is "
         "not trusted predicts with the default model (as `pdrkit run` would).",
         "",
@@ -127,7 +128,8 @@ def _markdown(rows: dict, command: str) -> str:
                      f"{r['full_default_m']:.1f} ({100 * (r['full_default_m'] - ref) / ref:+.1f}) | "
                      f"{r['full_pred_m']:.1f} ({100 * (r['full_pred_m'] - ref) / ref:+.1f}) |")
     if errs:
-        lines += ["", f"Walks ({len(errs)}; the run `oldengrun` not included): median absolute error "
+        n_trusted = sum(1 for rel, r in rows.items() if rel in WALKS and r.get("trusted"))
+        lines += ["", f"Walks ({len(errs)}; the run `oldengrun` not included; {n_trusted} first halves trusted): median absolute error "
                   f"{np.median(errs):.1f} % calibrated (worst {np.max(errs):.1f} %), {np.median(errs_default):.1f} % "
                   f"default (worst {np.max(errs_default):.1f} %)."]
     return "\n".join(lines) + "\n"

@@ -29,18 +29,29 @@ from pdrkit.step_length import step_features
 
 #: name -> (equation, basis functions of the step features)
 CANDIDATES = {
-    "fixed": ("L = c", lambda A, f, m: [np.ones_like(A)]),
-    "weinberg (default)": ("L = K A^(1/4)  (Weinberg 2002)", lambda A, f, m: [A ** 0.25]),
-    "kim": ("L = K m^(1/3)  (Kim et al. 2004)", lambda A, f, m: [m ** (1 / 3)]),
-    "cadence": ("L = c0 + c1 f", lambda A, f, m: [np.ones_like(A), f]),
-    "weinberg, frequency-dependent gain": ("L = (k0 + k1 f) A^(1/4)", lambda A, f, m: [A ** 0.25, f * A ** 0.25]),
-    "weinberg, log-frequency gain": ("L = (k0 + k1 ln f) A^(1/4)", lambda A, f, m: [A ** 0.25, np.log(f) * A ** 0.25]),
-    "weinberg + offset": ("L = c0 + K A^(1/4)", lambda A, f, m: [np.ones_like(A), A ** 0.25]),
-    "frequency + amplitude": ("L = c0 + c1 f + c2 A^(1/4)", lambda A, f, m: [np.ones_like(A), f, A ** 0.25]),
-    "frequency + amplitude, no offset": ("L = c1 f + c2 A^(1/4)", lambda A, f, m: [f, A ** 0.25]),
-    "speed-like weinberg": ("L = K A^(1/4) f^(1/2)", lambda A, f, m: [A ** 0.25 * np.sqrt(f)]),
+    "fixed": ("L = c", lambda A, f, m, s: [np.ones_like(A)]),
+    "weinberg (default)": ("L = K A^(1/4)  (Weinberg 2002)", lambda A, f, m, s: [A ** 0.25]),
+    "kim": ("L = K m^(1/3)  (Kim et al. 2004)", lambda A, f, m, s: [m ** (1 / 3)]),
+    "cadence": ("L = c0 + c1 f  (a height-free Renaudin-type frequency model)", lambda A, f, m, s: [np.ones_like(A), f]),
+    "weinberg, frequency-dependent gain": ("L = (k0 + k1 f) A^(1/4)", lambda A, f, m, s: [A ** 0.25, f * A ** 0.25]),
+    "weinberg, log-frequency gain": ("L = (k0 + k1 ln f) A^(1/4)", lambda A, f, m, s: [A ** 0.25, np.log(f) * A ** 0.25]),
+    "weinberg + offset": ("L = c0 + K A^(1/4)", lambda A, f, m, s: [np.ones_like(A), A ** 0.25]),
+    "frequency + amplitude": ("L = c0 + c1 f + c2 A^(1/4)", lambda A, f, m, s: [np.ones_like(A), f, A ** 0.25]),
+    "frequency + amplitude, no offset": ("L = c1 f + c2 A^(1/4)", lambda A, f, m, s: [f, A ** 0.25]),
+    "speed-like weinberg": ("L = K A^(1/4) f^(1/2)", lambda A, f, m, s: [A ** 0.25 * np.sqrt(f)]),
     "Ladetto-type": ("L = c0 + c1 f + c2 m  (Ladetto 2000, m for the variance term)",
-                     lambda A, f, m: [np.ones_like(A), f, m]),
+                     lambda A, f, m, s: [np.ones_like(A), f, m]),
+    "Scarlett-type": ("L = K s, s = (mean - min) / (max - min) over the step  (Scarlett 2007)",
+                      lambda A, f, m, s: [s]),
+    "pendulum-like": ("L = K (A / f^2)^(1/4)  (vertical excursion ~ A / f^2)",
+                      lambda A, f, m, s: [(A / f ** 2) ** 0.25]),
+    "velocity-like": ("L = K (A / f)^(1/4)", lambda A, f, m, s: [(A / f) ** 0.25]),
+}
+
+#: Models with one exponent chosen on the training sources (grid, least squares), not fixed.
+FITTED_EXPONENT = {
+    "weinberg, exponent fitted": ("L = K A^p, p in 0..0.6 fitted on the training sources",
+                                  lambda A, f, m, s, p: [A ** p], np.round(np.arange(0.0, 0.601, 0.01), 2)),
 }
 
 
@@ -58,17 +69,40 @@ def collect_walks(corpus):
     return walks
 
 
-def loso_errors(walks, basis) -> np.ndarray:
-    """Absolute percent error of every walk predicted from the other sources' fit."""
-    feats = [step_features(w.steps) for w in walks]
-    X = np.array([[b.sum() for b in basis(f.amplitude_mps2, 1.0 / f.duration_s, f.mean_abs_mps2)] for f in feats])
+def _scarlett(steps) -> np.ndarray:
+    """``(mean - min) / (max - min)`` of the band-passed magnitude over each step's window (the
+    window of :func:`pdrkit.step_length.step_features`' mean, half a step either side of the toe)."""
+    x = np.asarray(steps.signal_mps2, float)
+    half = np.maximum((steps.duration_s * steps.rate_hz / 2).astype(int), 1)
+    lo = np.clip(steps.toe_idx - half, 0, x.size - 1)
+    hi = np.clip(steps.toe_idx + half, lo + 1, x.size)
+    out = np.empty(steps.count)
+    for i, (a, b) in enumerate(zip(lo, hi)):
+        w = x[a:b]
+        out[i] = (w.mean() - w.min()) / max(w.max() - w.min(), 1e-6)
+    return out
+
+
+def _features(walks):
+    return [(f.amplitude_mps2, 1.0 / f.duration_s, f.mean_abs_mps2, _scarlett(w.steps))
+            for f, w in ((step_features(w.steps), w) for w in walks)]
+
+
+def loso_errors(walks, basis, feats=None, exponents=None) -> np.ndarray:
+    """Absolute percent error of every walk predicted from the other sources' fit.  With
+    ``exponents``, ``basis`` takes a last argument ``p`` and the ``p`` of least training squared
+    error is chosen in each fold, on the training sources only."""
+    feats = feats if feats is not None else _features(walks)
     d = np.array([w.distance_m for w in walks])
     src = np.array([w.source for w in walks])
+    grid = [None] if exponents is None else list(exponents)
+    X = {p: np.array([[b.sum() for b in (basis(*f) if p is None else basis(*f, p))] for f in feats]) for p in grid}
     err = np.empty(len(walks))
     for i in range(len(walks)):
         train = src != src[i]
-        theta = np.linalg.lstsq(X[train], d[train], rcond=None)[0]
-        err[i] = 100 * abs(X[i] @ theta - d[i]) / d[i]
+        fits = [(np.linalg.lstsq(X[p][train], d[train], rcond=None), p) for p in grid]
+        (theta, *_), p = min(fits, key=lambda fp: float(np.sum((X[fp[1]][train] @ fp[0][0] - d[train]) ** 2)))
+        err[i] = 100 * abs(X[p][i] @ theta - d[i]) / d[i]
     return err
 
 
@@ -81,10 +115,18 @@ def markdown(walks) -> str:
              "least-squares fit on the other sources' walks; absolute distance error, percent.", "",
              "| model | equation | median | worst | " + " | ".join(sources) + " |",
              "|---|---|---|---|" + "---|" * len(sources)]
-    for name, (eq, basis) in CANDIDATES.items():
-        e = loso_errors(walks, basis)
+    feats = _features(walks)
+    rows = [(name, eq, loso_errors(walks, basis, feats)) for name, (eq, basis) in CANDIDATES.items()]
+    rows += [(name, eq, loso_errors(walks, basis, feats, grid)) for name, (eq, basis, grid) in FITTED_EXPONENT.items()]
+    for name, eq, e in rows:
         cells = " | ".join(f"{np.median(e[src == s]):.1f}" for s in sources)
         lines.append(f"| {name} | `{eq}` | {np.median(e):.1f} | {e.max():.1f} | {cells} |")
+    e = dict((r[0], r[2]) for r in rows)["weinberg (default)"]
+    lines += ["", "The default's worst held-out walks (steps, true distance, metres a step, cadence, mean amplitude):"]
+    for i in np.argsort(-e)[:4]:
+        w, (A, f, _, _) = walks[i], feats[i]
+        lines.append(f"- `{w.name}` ({w.source}): {e[i]:.1f} %; {w.steps.count} steps, {w.distance_m:.1f} m, "
+                     f"{w.distance_m / w.steps.count:.2f} m/step, {np.mean(f):.2f} Hz, A {np.mean(A):.2f} m/s^2")
     return "\n".join(lines) + "\n"
 
 
