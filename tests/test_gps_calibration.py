@@ -165,6 +165,8 @@ class TestBadGps:
         assert still.gain == clean.gain  # the positions are the same; only the trust differs
         no_speed = fit_gps_gain(st.t_s, L, _fixes(walk, speed_mps=np.full(n, np.nan)))
         assert no_speed.trusted  # without a speed column the check is not made
+        zeros = fit_gps_gain(st.t_s, L, _fixes(walk, speed_mps=np.zeros(n)))
+        assert zeros.trusted  # nor with zeros only (a phone that writes 0 for "no Doppler speed")
 
     @pytest.mark.parametrize("kind", ["nan", "+1e308", "jumps", "teleport"])
     def test_bad_gps_in_a_file(self, walk, tmp_path, kind):

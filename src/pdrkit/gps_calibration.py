@@ -22,8 +22,8 @@ walker's **gain** on the default step model, ``L_i = gain * model_i``, from the 
    errors **propagated from the fixes' stated accuracy** (:func:`stretch_covariance`): a stretch's
    GPS distance is in error by the position errors of its two end vertices along its direction,
    each of per-axis standard deviation ``accuracy / 1.51`` (Android's accuracy is the 68 %
-   radius; for a circular normal error that radius is ``sqrt(-2 ln 0.32) = 1.51`` sigma), taken independent between
-   vertices a stretch apart (conservative: GPS errors are correlated in time, which makes a
+   radius; for a circular normal error that radius is ``sqrt(-2 ln 0.32) = 1.51`` sigma), taken
+   independent between vertices a stretch apart (conservative: GPS errors are correlated in time, which makes a
    displacement more accurate, not less); two consecutive stretches of a bout share a vertex, so
    their errors are anti-correlated and the sum over a bout has only its two ends' errors.  The
    gain's standard error follows; when the stretches scatter more than the stated accuracy
@@ -626,7 +626,8 @@ def _not_moving(gps: GpsFixes, used: np.ndarray, t, L, s: GpsCalibrationSettings
     """'' unless the receiver's own (Doppler) speed over the stretches used says the phone was not
     moving at the steps' pace (less than ``gain_range[0]`` of it): indoors a phone keeps reporting
     positions of a few metres' "accuracy" while its speed is 0 and the steps go on (the IPIN 2023
-    logs).  Fixes without a speed are not judged."""
+    logs).  Fixes without a speed are not judged, nor a speed that is 0 at every fix (some phones
+    write 0 when they have no Doppler speed)."""
     ft = np.asarray(gps.t_s, float)
     sp = np.asarray(gps.speed_mps, float)
     inside = np.zeros(ft.size, bool)
@@ -637,7 +638,7 @@ def _not_moving(gps: GpsFixes, used: np.ndarray, t, L, s: GpsCalibrationSettings
         walked += cum[int(b) + 1] - cum[int(a) + 1]
     with np.errstate(invalid="ignore"):
         sp = sp[inside & np.isfinite(sp) & (sp >= 0) & (sp < 1e3)]
-    if sp.size < 2:
+    if sp.size < 2 or not np.any(sp > 0):
         return ""
     pace = walked / float(np.sum(used[:, _T1] - used[:, _T0]))
     receiver = float(np.median(sp))
