@@ -14,7 +14,7 @@ import pytest
 import pdrkit
 from pdrkit.errors import PdrkitError
 from pdrkit.gps_calibration import (SIGMA_PER_ACCURACY, GpsCalibrationSettings, choose_lengths, fit_gps_gain,
-                                    gps_path_length, stretch_covariance,
+                                    chi2_survival, gps_path_length, stretch_covariance,
                                     screen_fixes, walking_stretches)
 from pdrkit.recording import GpsFixes
 from pdrkit.simulate import simulate_walk, write_simulation
@@ -212,6 +212,15 @@ class TestParts:
         assert SIGMA_PER_ACCURACY == pytest.approx(1 / 1.5096, rel=1e-4)  # 68 % radius of a circular normal
         rows[1, 9], rows[1, 10] = 0.0, 1.0  # stretch 2 ends heading north: a right angle at vertex 2
         assert stretch_covariance(rows)[1, 2] == pytest.approx(0.0)
+
+    @pytest.mark.parametrize("dof", [1, 2, 3, 4, 7, 12, 40, 1799, 4000])
+    def test_chi2_survival_equals_scipy(self, dof):
+        from scipy.special import chdtrc
+
+        for x in (0.0, 0.01, 0.5, dof - 0.5, dof, 1.1 * dof, 2.0 * dof, 5.0 * dof + 10, 300.0):
+            assert chi2_survival(x, dof) == pytest.approx(chdtrc(dof, x), rel=1e-9, abs=1e-300)
+        with pytest.raises(PdrkitError, match="'dof'"):
+            chi2_survival(1.0, 0)
 
     def test_path_length_of_a_straight_walk(self):
         t = np.arange(0.0, 61.0)

@@ -48,10 +48,10 @@ Units: metres, seconds; the gain is dimensionless.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtrc
 
 from .errors import PdrkitError
 from .geo import geodetic2local
@@ -67,6 +67,7 @@ __all__ = [
     "gps_displacement",
     "SIGMA_PER_ACCURACY",
     "stretch_covariance",
+    "chi2_survival",
     "window_medians",
     "fit_gps_gain",
     "fit_walker_gain",
@@ -517,6 +518,36 @@ def stretch_covariance(rows: np.ndarray) -> np.ndarray:
     return cov
 
 
+def chi2_survival(x: float, dof: int) -> float:
+    """``P(X >= x)`` for ``X`` chi-square distributed with ``dof`` degrees of freedom.
+
+    The closed form of the regularised upper incomplete gamma function at half-integer order:
+    ``exp(-x/2) sum_(i < dof/2) (x/2)^i / i!`` for even ``dof``; for odd ``dof``,
+    ``erfc(sqrt(x/2))`` plus ``exp(-x/2) sum_(i < (dof-1)/2) (x/2)^(i+1/2) / Gamma(i + 3/2)``.
+    (``scipy.special.chdtrc`` computes the same, and the tests pin it to that; it is written out
+    here because ``pdrkit run`` does not import scipy, `tests/test_cli.py`.)
+
+    Parameters
+    ----------
+    x : float
+        Chi-square value, >= 0.
+    dof : int
+        Degrees of freedom, >= 1.
+    """
+    if not (isinstance(dof, (int, np.integer)) and dof >= 1):
+        raise PdrkitError(f"'dof' must be an integer >= 1; got {dof!r}")
+    h = max(float(x), 0.0) / 2.0
+    if dof % 2 == 0:
+        if h == 0:
+            return 1.0
+        # each term is a Poisson probability (<= 1): summed in that form, no overflow at any dof
+        return float(min(1.0, sum(math.exp(i * math.log(h) - math.lgamma(i + 1) - h) for i in range(dof // 2))))
+    if h == 0:
+        return 1.0
+    terms = (math.exp((i + 0.5) * math.log(h) - math.lgamma(i + 1.5) - h) for i in range((dof - 1) // 2))
+    return float(min(1.0, math.erfc(math.sqrt(h)) + sum(terms)))
+
+
 def _outliers(gps_m, model_m, s: GpsCalibrationSettings) -> np.ndarray:
     """Inliers of the per-stretch ratios (within ``outlier_mads`` scaled MADs of their median)."""
     r = gps_m / model_m
@@ -662,7 +693,7 @@ def _distrust(gain, sd, chi2_dof, used, med_acc, s: GpsCalibrationSettings) -> s
         return (f"gain {gain:.3f} outside the plausible {lo:g}-{hi:g} (GPS positions do not follow the steps; "
                 f"median accuracy {med_acc:.1f} m)")
     dof = used.shape[0] - 1
-    if dof >= 1 and chdtrc(dof, chi2_dof * dof) < s.min_chi2_p:
+    if dof >= 1 and chi2_survival(chi2_dof * dof, dof) < s.min_chi2_p:
         return (f"the walking stretches scatter {np.sqrt(chi2_dof):.1f} x what the fixes' stated accuracy allows "
                 f"(chi-square {chi2_dof * dof:.1f} on {dof} degrees of freedom; median accuracy {med_acc:.1f} m)")
     if not (np.isfinite(sd) and sd <= s.prior_sd):
