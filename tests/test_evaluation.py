@@ -318,3 +318,32 @@ def test_mocap_clock_found_by_rotation_rate(rel, expected_lag_s):
     # A 2-minute walk around a motion-capture room of about 4.5 m x 5 m.
     assert np.ptp(ref.en_m[:, 0]) < 6 and np.ptp(ref.en_m[:, 1]) < 6
     assert 30 < evaluation.mocap_path_length_m(ref) < 100
+
+
+def test_heading_by_route_table():
+    # Three loops of two routes (IPIN names) and one other walk: medians per route and the count of loops
+    # whose fused track is worse than the gyroscope-only one by more than 0.3 m aligned.
+    rows = [
+        dict(path="x/IPIN2023_T3_TrainingTrial04_repetition01.txt", pos_p75_m=3.0, aligned_p75_m=2.0, aligned_p75_gyroscope_m=1.5),
+        dict(path="x/IPIN2023_T3_TrainingTrial04_repetition02.txt", pos_p75_m=5.0, aligned_p75_m=2.4, aligned_p75_gyroscope_m=2.3),
+        dict(path="x/IPIN2023_T3_TrainingTrial21_repetition01.txt", pos_p75_m=4.0, aligned_p75_m=1.0, aligned_p75_gyroscope_m=2.0),
+        dict(path="ms/trace.txt", pos_p75_m=1.0, aligned_p75_m=1.0, aligned_p75_gyroscope_m=1.0),
+    ]
+    df = pd.DataFrame([{**r, "pos_p75_orientation_m": np.nan, "aligned_p75_orientation_m": np.nan,
+                        "heading_method": "rts smoother"} for r in rows])
+    lines = evaluation._summary_routes(df)
+    table = [ln for ln in lines if ln.startswith("| ") and not ln.startswith("| route")]
+    assert table == [
+        "| 04 | 2 | rts smoother | 4.00 | 2.20 | 1.90 | - / - | 1 |",
+        "| 21 | 1 | rts smoother | 4.00 | 1.00 | 2.00 | - / - | 0 |",
+        "| **all** | 3 | rts smoother | 4.00 | 2.00 | 2.00 | - / - | 1 |",
+    ]
+    assert evaluation._summary_routes(df.iloc[3:]) == []
+    assert evaluation.route_of("IPIN2023_T3_TrainingTrial04_repetition01.txt") == "04"
+    assert evaluation.route_of("fieldwalk3.mat") is None
+
+
+def test_results_say_which_heading_method(evaluated):
+    _, df, _ = evaluated
+    ok = df[df["status"] == "ok"]
+    assert set(ok["heading_method"]) == {"rts smoother"}

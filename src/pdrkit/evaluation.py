@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -73,7 +74,7 @@ PLACEMENT_GROUPS = {"inhand": "hand", "frontpocket": "pocket", "backpocket": "po
 #: Columns every ``results.csv`` has, in this order (more columns follow: one per phone step counter).
 BASE_COLUMNS = [
     "path", "source", "format", "placement", "activity", "reference", "status", "error",
-    "duration_s", "elapsed_s", "heading_reference", "skipped",
+    "duration_s", "elapsed_s", "heading_reference", "heading_method", "skipped",
     "steps_true", "steps_est", "steps_error", "steps_error_pct",
     "distance_true_m", "distance_ref", "distance_steps",
 ]
@@ -608,6 +609,7 @@ def evaluate_recording(path, truth: dict | None = None, *, source: str = "", rel
         notes.append(f"heading: {_error_text(e)}")
     if heading is not None:
         row["heading_reference"] = heading[2] or ""
+        row["heading_method"] = getattr(res.heading, "method", "") or ""
 
     def block(name, fn, *args):
         try:
@@ -853,6 +855,7 @@ def summary_markdown(df, *, command: str = "") -> str:
     lines += _summary_distance(ok)
     lines += _summary_step_counters(df, ok)
     lines += _summary_positions(ok)
+    lines += _summary_routes(ok)
     lines += _summary_orientation(ok)
     lines += _summary_worst_steps(ok)
     lines += _summary_failed(df)
@@ -949,6 +952,47 @@ def _summary_positions(ok) -> list:
                     "(as is, or after alignment when as-is is undefined); ATE = RoNIN's, after alignment.",
                     ["recording", "frame", "n", "heading", "p75 as is", "max as is", "p75 aligned", "max aligned",
                      "rot deg", "drift %", "ATE m", "p75 aligned, heading from mag / gyro / phone"], rows)
+
+
+#: A route of the IPIN 2023 dev loops is the trial number of ``...Trial<NN>_repetition<MM>...``.
+ROUTE_PATTERN = re.compile(r"Trial(\d+)_repetition(\d+)")
+
+
+def route_of(path) -> str | None:
+    """Route (trial number, e.g. ``"04"``) of an IPIN 2023 loop's file name, or None."""
+    m = ROUTE_PATTERN.search(Path(str(path)).name)
+    return None if m is None else m.group(1)
+
+
+def _summary_routes(ok) -> list:
+    """Landmark errors of the IPIN-style loops by route: fused against gyroscope-only and orientation-only."""
+    pos = ok[ok["aligned_p75_m"].notna()].copy()
+    pos["route"] = [route_of(p) for p in pos["path"]]
+    pos = pos[pos["route"].notna()]
+    if not len(pos):
+        return []
+    pos["worse"] = _numeric(pos["aligned_p75_m"]) - _numeric(pos["aligned_p75_gyroscope_m"])
+    rows = []
+    for route, g in list(pos.groupby("route", sort=True)) + [("**all**", pos)]:
+        methods = ", ".join(sorted({str(m) for m in g["heading_method"] if str(m)})) or "-"
+        rows.append(f"| {route} | {len(g)} | {methods} | {_fmt(g['pos_p75_m'].median(), '.2f')} | "
+                    f"{_fmt(g['aligned_p75_m'].median(), '.2f')} | {_fmt(g['aligned_p75_gyroscope_m'].median(), '.2f')} | "
+                    f"{_fmt(g['pos_p75_orientation_m'].median(), '.2f')} / {_fmt(g['aligned_p75_orientation_m'].median(), '.2f')} | "
+                    f"{int((g['worse'] > 0.3).sum())} |")
+    return _section("Heading by route (loops named `Trial<NN>_repetition<MM>`)",
+                    "Landmark 75th-percentile error, metres, medians over each route's loops, with the heading the run used "
+                    "(`heading method`; by default `HeadingSettings()`, the RTS smoother whose settings `pdrkit heading-cv` chose by "
+                    "leave-one-route-out cross-validation; `docs/accuracy.md`). Last column: loops where the fused "
+                    "track is worse than the gyroscope-only track by more than 0.3 m aligned.",
+                    ["route", "loops", "heading method", "fused as is", "fused aligned", "gyroscope only aligned",
+                     "orientation only as is / aligned", "fused worse than gyroscope"], rows)
+
+
+def _numeric(series):
+    """``series`` as floats (non-numbers NaN)."""
+    import pandas as pd
+
+    return pd.to_numeric(series, errors="coerce")
 
 
 def _summary_orientation(ok) -> list:

@@ -17,7 +17,6 @@ Steps and step lengths come from one default run per loop (they do not depend on
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import pandas as pd
 
 from .errors import PdrkitError
 from .evaluation import find_recordings, load_truth, truth_waypoints, waypoint_metrics
+from .evaluation import route_of as evaluation_route_of
 from .heading import HeadingSettings, estimate_heading
 from .io import read
 from .pipeline import run
@@ -35,7 +35,6 @@ from .heading.smoother import SmootherSettings
 
 __all__ = ["candidate_settings", "route_of", "LoopScore", "score_loop", "cross_validate", "cv_markdown"]
 
-_ROUTE = re.compile(r"Trial(\d+)_repetition(\d+)")
 #: The folder of the dev loops below a corpus root.
 DEV_FOLDER = "getsensordata/ipin2023"
 _SOURCES = ("fused", "gyroscope", "orientation")
@@ -43,10 +42,10 @@ _SOURCES = ("fused", "gyroscope", "orientation")
 
 def route_of(path) -> str:
     """Route (trial number, e.g. ``"04"``) of an IPIN 2023 loop file name."""
-    m = _ROUTE.search(Path(path).name)
-    if m is None:
+    route = evaluation_route_of(path)
+    if route is None:
         raise PdrkitError(f"{path}: not an IPIN 2023 'Trial<NN>_repetition<MM>' file name")
-    return m.group(1)
+    return route
 
 
 def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=False, offset=False):
