@@ -339,6 +339,9 @@ def test_heading_by_route_table():
         "| **all** | 3 | rts smoother | 4.00 | 2.00 | 2.00 | - / - | 1 |",
     ]
     assert evaluation._summary_routes(df.iloc[3:]) == []
+    # loops without an orientation stream (and so no orientation columns) and without a method
+    bare = df.drop(columns=["pos_p75_orientation_m", "aligned_p75_orientation_m"]).assign(heading_method=np.nan)
+    assert "| 04 | 2 | - | 4.00 | 2.20 | 1.90 | - / - | 1 |" in evaluation._summary_routes(bare)
     assert evaluation.route_of("IPIN2023_T3_TrainingTrial04_repetition01.txt") == "04"
     assert evaluation.route_of("fieldwalk3.mat") is None
 

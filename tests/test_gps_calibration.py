@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import glob
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -32,9 +33,9 @@ WALKER_GAIN = 1.2
 #: path) and the stretch noise; 3 % is the issue's calibrated target.
 SIM_TOL = 0.03
 #: Bad fixes are dropped, and dropping fixes changes which noisy fixes the moving means average;
-#: the scale of that change is the gain's own standard error (1.8 % here), so a corrupted walk's
-#: gain must lie within two standard errors of the clean walk's (measured: at most 1.0 %, for 10 %
-#: of the fixes gone).
+#: the scale of that change is the gain's own standard error (0.032, 2.7 % here, from the fixes' stated
+#: 4 m accuracy), so a corrupted walk's gain must lie within two standard errors of the clean walk's
+#: (measured: at most 1.0 %, for 10 % of the fixes gone).
 BAD_FIX_SDS = 2.0
 
 
@@ -221,6 +222,7 @@ class TestParts:
             assert chi2_survival(x, dof) == pytest.approx(chdtrc(dof, x), rel=1e-9, abs=1e-300)
         with pytest.raises(PdrkitError, match="'dof'"):
             chi2_survival(1.0, 0)
+        assert chi2_survival(math.inf, dof) == 0.0 and math.isnan(chi2_survival(math.nan, dof))
 
     def test_path_length_of_a_straight_walk(self):
         t = np.arange(0.0, 61.0)

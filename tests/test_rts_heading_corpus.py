@@ -10,8 +10,8 @@ import pytest
 
 from conftest import corpus_path, truth
 from pdrkit import read
-from pdrkit.evaluation import truth_waypoints
-from pdrkit.heading import HeadingSettings, HeadingSmootherSettings, estimate_heading
+from pdrkit.evaluation import WORSE_THAN_GYRO_M, truth_waypoints
+from pdrkit.heading import HeadingSettings, estimate_heading
 from pdrkit.heading_cv import candidate_settings, route_of, score_loop
 from pdrkit.pipeline import run
 
@@ -19,10 +19,9 @@ FILTER = replace(HeadingSettings(), smoother=None)  # the causal filter
 SMOOTHER = HeadingSettings()  # the default: the smoother
 
 
-def test_the_default_is_the_smoother_with_its_documented_settings():
-    assert SMOOTHER.smoother == HeadingSmootherSettings()
-#: Issue 12: on no dev loop may the fused track be worse than the gyroscope-only track by more than this, aligned.
-WORSE_THAN_GYRO_M = 0.3
+def test_the_default_is_the_cross_validated_choice():
+    # every route held out chose this candidate of the grid (docs/accuracy.md, heading-cv block)
+    assert SMOOTHER.smoother == candidate_settings()["rts t1 c5 gate5"].smoother
 
 
 class TestStillPhone:

@@ -74,9 +74,9 @@ PLACEMENT_GROUPS = {"inhand": "hand", "frontpocket": "pocket", "backpocket": "po
 #: Columns every ``results.csv`` has, in this order (more columns follow: one per phone step counter).
 BASE_COLUMNS = [
     "path", "source", "format", "placement", "activity", "reference", "status", "error",
-    "duration_s", "elapsed_s", "heading_reference", "heading_method", "skipped",
+    "duration_s", "elapsed_s", "heading_reference", "skipped",
     "steps_true", "steps_est", "steps_error", "steps_error_pct",
-    "distance_true_m", "distance_ref", "distance_steps",
+    "distance_true_m", "distance_ref", "distance_steps", "heading_method",
 ]
 
 
@@ -958,6 +958,13 @@ def _summary_positions(ok) -> list:
 ROUTE_PATTERN = re.compile(r"Trial(\d+)_repetition(\d+)")
 
 
+#: Issue 12's check: a fused track worse than the gyroscope-only track by more than this, aligned, m.
+WORSE_THAN_GYRO_M = 0.3
+#: The columns the route table reads.
+ROUTE_COLUMNS = ("pos_p75_m", "aligned_p75_m", "aligned_p75_gyroscope_m", "pos_p75_orientation_m",
+                 "aligned_p75_orientation_m", "heading_method")
+
+
 def route_of(path) -> str | None:
     """Route (trial number, e.g. ``"04"``) of an IPIN 2023 loop's file name, or None."""
     m = ROUTE_PATTERN.search(Path(str(path)).name)
@@ -971,19 +978,21 @@ def _summary_routes(ok) -> list:
     pos = pos[pos["route"].notna()]
     if not len(pos):
         return []
+    # the per-source columns exist only when some recording had that source
+    pos = pos.reindex(columns=[*pos.columns, *(c for c in ROUTE_COLUMNS if c not in pos.columns)])
     pos["worse"] = _numeric(pos["aligned_p75_m"]) - _numeric(pos["aligned_p75_gyroscope_m"])
     rows = []
     for route, g in list(pos.groupby("route", sort=True)) + [("**all**", pos)]:
-        methods = ", ".join(sorted({str(m) for m in g["heading_method"] if str(m)})) or "-"
+        methods = ", ".join(sorted({str(m) for m in g["heading_method"].dropna() if str(m)})) or "-"
         rows.append(f"| {route} | {len(g)} | {methods} | {_fmt(g['pos_p75_m'].median(), '.2f')} | "
                     f"{_fmt(g['aligned_p75_m'].median(), '.2f')} | {_fmt(g['aligned_p75_gyroscope_m'].median(), '.2f')} | "
                     f"{_fmt(g['pos_p75_orientation_m'].median(), '.2f')} / {_fmt(g['aligned_p75_orientation_m'].median(), '.2f')} | "
-                    f"{int((g['worse'] > 0.3).sum())} |")
+                    f"{int((g['worse'] > WORSE_THAN_GYRO_M).sum())} |")
     return _section("Heading by route (loops named `Trial<NN>_repetition<MM>`)",
                     "Landmark 75th-percentile error, metres, medians over each route's loops, with the heading the run used "
                     "(`heading method`; by default `HeadingSettings()`, the RTS smoother whose settings `pdrkit heading-cv` chose by "
                     "leave-one-route-out cross-validation; `docs/accuracy.md`). Last column: loops where the fused "
-                    "track is worse than the gyroscope-only track by more than 0.3 m aligned.",
+                    f"track is worse than the gyroscope-only track by more than {WORSE_THAN_GYRO_M:g} m aligned.",
                     ["route", "loops", "heading method", "fused as is", "fused aligned", "gyroscope only aligned",
                      "orientation only as is / aligned", "fused worse than gyroscope"], rows)
 

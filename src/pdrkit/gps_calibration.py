@@ -494,6 +494,14 @@ def stretch_covariance(rows: np.ndarray) -> np.ndarray:
     consecutive stretches of a bout (the end of one is the start of the next) covary by
     ``-(u1_k . u0_(k+1)) sigma^2`` of their shared vertex.
 
+    Left out, for path lengths: each interior vertex moves the length by ``(u_in - u_out) . e``, which
+    adds ``|u_in - u_out|^2 sigma^2`` (0 on a straight stretch, ``2 sigma^2`` at a sharp right angle).
+    The true path's bends are unknown and the smoothed fixes' bends are mostly their noise (a straight
+    walk's noisy vertices bend at every vertex, a stalled fix's staircase at every step of it), so
+    taking them from the fixes would make the scatter test blind to stale fixes; the path-length
+    standard error is therefore an underestimate on stretches that turn (chords, the measure used
+    with a heading, have no interior vertex).
+
     Parameters
     ----------
     rows : ndarray, shape (k, 13)
@@ -536,6 +544,10 @@ def chi2_survival(x: float, dof: int) -> float:
     """
     if not (isinstance(dof, (int, np.integer)) and dof >= 1):
         raise PdrkitError(f"'dof' must be an integer >= 1; got {dof!r}")
+    if math.isnan(x):
+        return math.nan
+    if math.isinf(x) and x > 0:
+        return 0.0
     h = max(float(x), 0.0) / 2.0
     if dof % 2 == 0:
         if h == 0:
@@ -693,7 +705,7 @@ def _distrust(gain, sd, chi2_dof, used, med_acc, s: GpsCalibrationSettings) -> s
         return (f"gain {gain:.3f} outside the plausible {lo:g}-{hi:g} (GPS positions do not follow the steps; "
                 f"median accuracy {med_acc:.1f} m)")
     dof = used.shape[0] - 1
-    if dof >= 1 and chi2_survival(chi2_dof * dof, dof) < s.min_chi2_p:
+    if dof >= 1 and not chi2_survival(chi2_dof * dof, dof) >= s.min_chi2_p:  # a non-finite chi-square fails too
         return (f"the walking stretches scatter {np.sqrt(chi2_dof):.1f} x what the fixes' stated accuracy allows "
                 f"(chi-square {chi2_dof * dof:.1f} on {dof} degrees of freedom; median accuracy {med_acc:.1f} m)")
     if not (np.isfinite(sd) and sd <= s.prior_sd):

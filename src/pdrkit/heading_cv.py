@@ -25,6 +25,7 @@ import pandas as pd
 
 from .errors import PdrkitError
 from .evaluation import find_recordings, load_truth, truth_waypoints, waypoint_metrics
+from .evaluation import WORSE_THAN_GYRO_M
 from .evaluation import route_of as evaluation_route_of
 from .heading import HeadingSettings, estimate_heading
 from .io import read
@@ -62,7 +63,7 @@ def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=F
 
 
 def candidate_settings() -> dict:
-    """Name -> HeadingSettings: the causal filter (today's default) and a grid of smoother settings.
+    """Name -> HeadingSettings: the causal filter (the estimator before issue 12) and a grid of smoother settings.
 
     Full grid over turn noise (1, 2, 4 deg)^2 per rad turned, compass correlation 1 or 5 s, the phone's
     orientation (not fused; fused with north from the compass; fused with north halfway) and the
@@ -206,8 +207,8 @@ def _f(x) -> str:
 def _held_line(held, label: str) -> str:
     worse = held["fused_aligned_p75_m"] - held["gyroscope_aligned_p75_m"]
     return (f"{label}: fused **{_f(held['fused_p75_m'].median())} m as is, {_f(held['fused_aligned_p75_m'].median())} m "
-            f"aligned** (medians over {len(held)} held-out loops); fused worse than gyroscope only by more than 0.3 m "
-            f"aligned on {int((worse > 0.3).sum())} of {len(held)} loops (largest {_f(worse.max())} m).")
+            f"aligned** (medians over {len(held)} held-out loops); fused worse than gyroscope only by more than {WORSE_THAN_GYRO_M:g} m "
+            f"aligned on {int((worse > WORSE_THAN_GYRO_M).sum())} of {len(held)} loops (largest {_f(worse.max())} m).")
 
 
 def cv_markdown(rows, *, command: str = "") -> str:
@@ -235,8 +236,8 @@ def cv_markdown(rows, *, command: str = "") -> str:
               f"- Gyroscope only aligned {_f(held['gyroscope_aligned_p75_m'].median())} m; orientation only "
               f"{_f(held['orientation_p75_m'].median())} / {_f(held['orientation_aligned_p75_m'].median())} m.",
               f"- The causal filter (before issue 12) on the same loops: {_f(base['fused_p75_m'].median())} m as is, "
-              f"{_f(base['fused_aligned_p75_m'].median())} m aligned; worse than gyroscope only by more than 0.3 m on "
-              f"{int((bw > 0.3).sum())} loops.",
+              f"{_f(base['fused_aligned_p75_m'].median())} m aligned; worse than gyroscope only by more than {WORSE_THAN_GYRO_M:g} m on "
+              f"{int((bw > WORSE_THAN_GYRO_M).sum())} loops.",
               "- In-sample ranking of the default's grid (objective = mean over all 16 loops of the mean of the as-is "
               "and aligned errors; optimistic, for reference; the first is the default): "
               + "; ".join(f"`{k}` {v:.2f}" for k, v in insample.head(4).items() if k != "filter")

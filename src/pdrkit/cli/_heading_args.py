@@ -1,7 +1,7 @@
 """Heading options shared by subcommands (``pdrkit run``): magnetometer calibration, north, filter noise.
 
 ``add_heading_arguments(parser)`` adds ``--mag-calibration REC``, ``--declination DEG``,
-``--location LAT,LON`` and ``--noise REC``; ``heading_options(args)`` turns them into keyword
+``--location LAT,LON``, ``--noise REC`` and ``--smoother`` (the default) / ``--causal``; ``heading_options(args)`` turns them into keyword
 arguments for :func:`pdrkit.heading.estimate_heading`.
 """
 

@@ -1,4 +1,5 @@
-"""Heading of the phone: tilt-compensated compass, gyroscope integration and their Kalman fusion.
+"""Heading of the phone: tilt-compensated compass, gyroscope integration and their fusion (an RTS
+smoother by default, the causal Kalman filter on request).
 
 Heading is the direction of the device's y axis (up the screen) projected on the horizontal plane, in
 radians clockwise from north (Android's azimuth convention).  One module per job:

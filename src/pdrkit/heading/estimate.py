@@ -1,4 +1,4 @@
-"""The heading estimator: every heading of a recording on one grid, and their Kalman fusion.
+"""The heading estimator: every heading of a recording on one grid, and their fusion (RTS smoother by default).
 
 Heading is the direction of the device's y axis (up the screen) projected on the horizontal plane,
 in radians clockwise from north (Android's azimuth convention).  ``estimate_heading(rec)`` puts every
@@ -20,7 +20,9 @@ measured rates, over the span both cover) and computes
   ``consistency_gate_rad`` off it are dropped.  The compass variance R is raised to the compass's
   measured spread about that offset and scaled by the number of grid samples in its error
   correlation time, so a disturbed compass (indoors) pulls the heading slowly and the gyroscope
-  carries it;
+  carries it; by default (``HeadingSettings.smoother``) the whole-recording RTS smoother over
+  [heading, yaw bias] (:mod:`pdrkit.heading.rts`) then replaces the filter's heading, on the
+  compass samples the filter's screening accepted;
 * the phone's own **orientation** azimuth, for comparison.
 
 Headings are referred to true north when the declination is known (World Magnetic Model at the

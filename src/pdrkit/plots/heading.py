@@ -11,7 +11,7 @@ import numpy as np
 from ._common import envelope, mask_runs, new_figure, save
 
 _STYLE = {
-    "fused": dict(label="Kalman fused", color="black", lw=1.8, zorder=4),
+    "fused": dict(label="fused", color="black", lw=1.8, zorder=4),
     "magnetometer": dict(label="magnetometer (tilt-compensated)", color="tab:blue", lw=0.9, alpha=0.8, zorder=2),
     "gyroscope": dict(label="gyroscope (integrated)", color="tab:orange", lw=1.1, zorder=3),
     "orientation": dict(label="phone orientation", color="tab:green", lw=1.0, ls="--", zorder=1),
@@ -49,6 +49,8 @@ def plot_heading(estimate, path, *, title: str | None = None) -> Path:
         if which != "fused" and deg.size:
             k = np.round(np.median(deg - (fused - shift)) / 360.0)
             deg = deg - 360.0 * k
+        if which == "fused":  # which estimator fused it: "rts smoother", "kalman filter", ...
+            style = {**style, "label": f"fused ({getattr(estimate, 'method', None) or 'fused'})"}
         ax.plot(*envelope(t, deg), **style)
     if estimate.compass_valid is not None and t.size > 1 and not estimate.compass_valid.all():
         # Runs closer than a pixel column merge: a few rectangles instead of one per sample.
