@@ -33,7 +33,7 @@ from pdrkit.live.stream import StreamingPipeline, StreamSettings  # noqa: E402
 from pdrkit.pipeline import run  # noqa: E402
 from pdrkit.simulate import simulate_walk  # noqa: E402
 
-from conftest import corpus_path  # noqa: E402
+from conftest import chromium_driver, corpus_path  # noqa: E402
 
 #: Bounded waits, s.
 START_TIMEOUT_S = 20.0
@@ -398,3 +398,62 @@ def test_events_stream_lists_the_session_and_its_track(tmp_path):
     assert s["session_id"] == "sse" and s["steps_live"] > 10
     assert len(s["track"]["east_m"]) == s["steps_live"] + 1
     assert all(math.isfinite(x) for x in s["track"]["north_m"])
+
+
+# -- the live page in headless Chromium while a replay runs -----------------------------------
+
+_PAGE_STATE_JS = """
+const rows = [...document.querySelectorAll('#sessions tr.session')].map(tr =>
+    [...tr.children].map(td => td.textContent));
+const svgs = [...document.querySelectorAll('#tracks svg')].map(s => Number(s.dataset.points));
+return {conn: document.getElementById('conn').textContent, rows: rows, points: svgs};
+"""
+
+
+@pytest.mark.corpus
+def test_live_page_in_headless_chromium_shows_the_session_and_its_track_growing(tmp_path):
+    """`pdrkit live` in a subprocess (real uvicorn), its page opened in Debian's headless Chromium
+    (the report test's driver, conftest.chromium_driver; host names blocked, the server reached by
+    its loopback address) while a Sensor Logger walk is replayed at 2x real time: the page lists no
+    session before the replay, then the session, with its step count and track points growing
+    between reads while the replay runs, and finally the offline step count of `pdrkit run`."""
+    rel = "sensorlogger/inhand-28-steps-Ido"
+    rec = read(corpus_path(rel))
+    offline = run(rec).summary()["steps"]
+    msgs = push_messages(rec, batch_s=1.0, device_id="phone", session_id="page")
+    driver = chromium_driver(offline=False, page_load_timeout_s=30.0)
+    proc, base = _start_cli(tmp_path / "out", "--idle-s", "60")
+    reads, errors = [], []
+    try:
+        driver.get(base + "/")
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not driver.execute_script(_PAGE_STATE_JS)["conn"].startswith("samples stored"):
+            assert time.monotonic() < deadline, "the page's event stream did not connect"
+            time.sleep(0.1)
+        before = driver.execute_script(_PAGE_STATE_JS)
+        sender = threading.Thread(target=lambda: errors.append(send(msgs, base + "/push", speed=2.0)), daemon=True)
+        sender.start()
+        deadline = time.monotonic() + FINISH_TIMEOUT_S
+        while True:
+            state = driver.execute_script(_PAGE_STATE_JS)
+            reads.append((sender.is_alive(), state))
+            if state["rows"] and state["rows"][0][2] in ("done", "failed"):
+                break
+            assert time.monotonic() < deadline, f"the page never showed the session done: {state}"
+            time.sleep(0.25)
+        sender.join(10)
+        console = [e["message"] for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+    finally:
+        driver.quit()
+        _stop_cli(proc)
+    assert before["rows"] == [] and before["points"] == []
+    during = [s for alive, s in reads if alive and s["rows"]]
+    assert during, "the session did not appear while the replay ran"
+    assert during[0]["rows"][0][:2] == ["phone", "page"]
+    steps = [int(s["rows"][0][5]) for s in during]
+    points = [s["points"][0] for s in during if s["points"]]
+    assert steps[-1] > steps[0] and points[-1] > points[0], (steps, points)  # it grew while the replay ran
+    assert len(set(points)) >= 3, points  # over several updates, not in one jump
+    final = reads[-1][1]["rows"][0]
+    assert final[2] == "done" and int(final[7]) == offline, final
+    assert console == []

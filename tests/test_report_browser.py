@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 import time
 from pathlib import Path
 
@@ -25,18 +24,13 @@ from pdrkit.outputs import write_outputs
 from pdrkit.report import write_report
 from pdrkit.report.html import TILES
 
-from conftest import corpus_path
+from conftest import chromium_driver, corpus_path
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMEDRIVER = Path("/usr/bin/chromedriver")
 RECORDINGS = {
     "fieldwalk3": "seed/fieldwalk3.mat",
     "ipin_loop": "getsensordata/ipin2023/IPIN2023_T3_TrainingTrial01_repetition02.txt",
     "sensorlogger": "sensorlogger/inhand-20-steps-Zyf",
 }
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--window-size=1400,1000", "--host-resolver-rules=MAP * ~NOTFOUND"]
 #: Page load budget on a loaded 2-core machine (a generous bound, not the 3 s benchmark: that is
 #: measured by benchmarks/report_size.py).
 LOAD_TIMEOUT_S = 90.0
@@ -66,37 +60,9 @@ return [box.left + view.frame.x_scale.compute(d.x[i]), box.top + view.frame.y_sc
 """
 
 
-def _need_browser():
-    missing = [str(p) for p in (CHROMIUM, CHROMEDRIVER) if not p.exists()]
-    try:
-        import selenium  # noqa: F401
-    except ImportError:
-        missing.append("the selenium package")
-    if missing:
-        msg = (f"real-browser test needs {', '.join(missing)} (bash .ci/run installs Debian's chromium and "
-               "chromium-driver)")
-        if os.environ.get("CI", "").lower() == "true":  # CI must run it: a missing browser is a failure
-            pytest.fail(msg)
-        pytest.skip(msg)
-
-
 @pytest.fixture(scope="module")
 def browser():
-    _need_browser()
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = str(CHROMIUM)
-    profile = tempfile.mkdtemp(prefix="pdrkit-chromium-")
-    for a in CHROMIUM_ARGS + [f"--user-data-dir={profile}"]:
-        opts.add_argument(a)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
-    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
-    driver.set_page_load_timeout(LOAD_TIMEOUT_S)
-    driver.execute_cdp_cmd("Network.enable", {})
-    driver.execute_cdp_cmd("Network.emulateNetworkConditions",
-                           {"offline": True, "latency": 0, "downloadThroughput": -1, "uploadThroughput": -1})
+    driver = chromium_driver(offline=True, page_load_timeout_s=LOAD_TIMEOUT_S)
     yield driver
     driver.quit()
 

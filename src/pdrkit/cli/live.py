@@ -1,4 +1,4 @@
-"""``pdrkit live --out DIR [--host 127.0.0.1] [--port 8000] [--token T] [--idle-s S] [--no-figures]``."""
+"""``pdrkit live --out DIR [--host 127.0.0.1] [--port 8000] [--token T] [--idle-s S] [--phyphox URL] [--no-figures]``."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ def register(sub) -> None:
                                    "generated and printed when binding beyond loopback without one")
     p.add_argument("--idle-s", type=float, default=30.0, help="a session without a message this long ends (s)")
     p.add_argument("--max-body-mb", type=float, default=4.0, help="larger request bodies get 413 (MiB)")
+    p.add_argument("--phyphox", action="append", default=[], metavar="URL",
+                   help="also poll this phyphox phone's remote access (http://PHONE:8080, as the app shows it); repeatable")
     p.add_argument("--no-figures", action="store_true", help="a session's final outputs without the PNG figures")
     p.set_defaults(func=main)
 
@@ -46,10 +48,13 @@ def main(args) -> int:
         token = secrets.token_urlsafe(16)
     try:
         settings = ServerSettings(token=token, idle_s=args.idle_s, max_body_bytes=int(args.max_body_mb * 2**20),
-                                  figures=not args.no_figures)
+                                  figures=not args.no_figures, phyphox=tuple(args.phyphox))
     except ValueError as e:
         raise PdrkitError(f"--idle-s/--max-body-mb: {e}") from None
-    server = LiveServer(args.out, settings)
+    try:
+        server = LiveServer(args.out, settings)
+    except ValueError as e:  # a --phyphox URL that is not http://HOST[:PORT]
+        raise PdrkitError(str(e)) from None
     family = socket.AF_INET6 if ":" in args.host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -63,6 +68,8 @@ def main(args) -> int:
     print(f"pdrkit live: push URL http://{shown}:{port}/push{query}", flush=True)
     print(f"pdrkit live: live page http://{shown}:{port}/{query}", flush=True)
     print(f"pdrkit live: sessions under {args.out}; {len(server.sessions)} found there", flush=True)
+    for p in server.pollers:
+        print(f"pdrkit live: polling phyphox at {p.url} (sessions under {args.out}/{p.device_id}/)", flush=True)
     config = uvicorn.Config(server.app, log_level="warning", timeout_graceful_shutdown=5)
     uvicorn.Server(config).run(sockets=[sock])
     print("pdrkit live: stopped", file=sys.stderr)

@@ -1,7 +1,7 @@
 """The live page served at ``GET /``: the sessions and their growing tracks, from ``/events``."""
 
 LIVE_PAGE = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>pdrkit live</title>
+<html lang="en"><head><meta charset="utf-8"><title>pdrkit live</title><link rel="icon" href="data:,">
 <style>
 body { font-family: sans-serif; margin: 1em; }
 table { border-collapse: collapse; } td, th { border: 1px solid #ccc; padding: 2px 6px; }

@@ -11,6 +11,10 @@ Routes (every one checks the token when the server has one: ``?token=T`` or
 * ``GET /``: the live page; ``GET /events``: its server-sent events (a snapshot of the sessions and
   their live tracks every ``event_period_s``).
 
+With ``phyphox`` URLs, each phone's remote-access interface is polled every ``phyphox_period_s``
+(:mod:`pdrkit.live.phyphox`) and its samples go through the same store and streaming pipeline,
+under ``out/phyphox-<host>-<port>/phyphox-<phyphox session>/``.
+
 A session ends on a message with ``"end": true`` or after ``idle_s`` without a message; then the
 offline pipeline (:func:`pdrkit.pipeline.run`, :func:`pdrkit.outputs.write_outputs`) runs on the
 stored recording, in a worker thread, and writes its outputs into the session folder.
@@ -22,6 +26,7 @@ import asyncio
 import contextlib
 import hmac
 import json
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -35,8 +40,9 @@ from starlette.routing import Route
 from ..io import read
 from ..outputs import write_outputs
 from ..pipeline import run
-from .messages import SENSOR_FIELDS, PushError, parse_message
+from .messages import SENSOR_FIELDS, PushError, PushMessage, parse_message
 from .page import LIVE_PAGE
+from .phyphox import PhyphoxError, PhyphoxPoller
 from .store import ENDED_MARK, SessionStore, existing_sessions
 from .stream import StreamSettings
 from .worker import STREAM_SENSORS, StreamWorker
@@ -60,6 +66,10 @@ class ServerSettings:
         Period of the live page's server-sent events, s.
     stream : StreamSettings
         The streaming pipeline's settings.
+    phyphox : tuple of str
+        phyphox phones to poll (``http://HOST:PORT``), :mod:`pdrkit.live.phyphox`.
+    phyphox_period_s : float
+        Time between two polls of a phone, s.
     """
 
     token: str | None = None
@@ -68,8 +78,12 @@ class ServerSettings:
     figures: bool = True
     event_period_s: float = 1.0
     stream: StreamSettings = field(default_factory=StreamSettings)
+    phyphox: tuple = ()
+    phyphox_period_s: float = 0.5
 
     def __post_init__(self):
+        if not self.phyphox_period_s > 0:
+            raise ValueError(f"phyphox_period_s must be > 0 s; got {self.phyphox_period_s!r}")
         if not self.idle_s > 0:
             raise ValueError(f"idle_s must be > 0 s; got {self.idle_s!r}")
         if not self.max_body_bytes > 0:
@@ -142,6 +156,8 @@ class LiveServer:
         self.samples_received = 0
         self.stopping = False
         self._tasks: set = set()
+        self.pollers = [PhyphoxPoller(u) for u in self.settings.phyphox]
+        self.poll_errors: dict = {}
         # One worker process runs every session's streaming pipeline, in arrival order, off the
         # request path: a push is answered once its samples are on disk.
         self.worker = StreamWorker(self.settings.stream)
@@ -166,14 +182,16 @@ class LiveServer:
 
     @contextlib.asynccontextmanager
     async def _lifespan(self, app):
-        watcher = asyncio.create_task(self._idle_watcher())
+        loops = [asyncio.create_task(self._idle_watcher())]
+        loops += [asyncio.create_task(self._poll_phyphox(p)) for p in self.pollers]
         try:
             yield
         finally:
             self.stopping = True
-            watcher.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await watcher
+            for task in loops:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
             if self._tasks:
                 await asyncio.wait(self._tasks, timeout=60)
             self.worker.close()
@@ -186,6 +204,40 @@ class LiveServer:
             for s in list(self.sessions.values()):
                 if s.state == "live" and now - s.last_seen > self.settings.idle_s:
                     self._end(s)
+
+    async def _poll_phyphox(self, poller: PhyphoxPoller) -> None:
+        """Poll one phone every ``phyphox_period_s`` and store what it measured."""
+        while True:
+            try:
+                msg = await asyncio.to_thread(poller.poll)
+                if msg is not None:
+                    self.ingest_polled(msg, poller)
+            except (PhyphoxError, OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+                # The phone is unreachable or answered something unexpected: said once, retried.
+                text = str(e) if isinstance(e, PhyphoxError) else f"{poller.url}: {type(e).__name__}: {e}"
+                if self.poll_errors.get(poller.url) != text:
+                    print(f"pdrkit live: phyphox {text}", file=sys.stderr, flush=True)
+                self.poll_errors[poller.url] = text
+            else:
+                self.poll_errors.pop(poller.url, None)
+            await asyncio.sleep(self.settings.phyphox_period_s)
+
+    def ingest_polled(self, msg: PushMessage, poller: PhyphoxPoller) -> None:
+        """Store a polled message: numbered after the session's stored ones, and without the rows
+        already on disk (a restarted server reads the phone's buffers from the start again); a
+        session that has ended (idle) is followed by a new one."""
+        s = self.sessions.get((msg.device_id, msg.session_id))
+        if s is not None and s.state != "live":
+            poller.new_session()
+            s = None
+        rows, mid = msg.rows, 0
+        if s is not None:
+            last = s.store.last_time_ns
+            rows = {n: [r for r in rr if r[0] > last.get(n, -1)] for n, rr in msg.rows.items()}
+            rows = {n: rr for n, rr in rows.items() if rr}
+            mid = max(s.store.message_ids, default=-1) + 1
+        if rows:
+            self.ingest(PushMessage(mid, poller.session_id, msg.device_id, rows, {}))
 
     def _end(self, s: Session) -> None:
         s.state = "finishing"
@@ -257,13 +309,26 @@ class LiveServer:
         except PushError as e:
             return self._reject(e.reason, 400, str(e))
         self.unknown_sensors.update(msg.unknown)
+        stored = self.ingest(msg)
+        if stored is None:
+            return self._reject("session_ended", 409, f"session {msg.session_id} has ended")
+        return JSONResponse({"stored": stored, "samples": msg.n_samples})
+
+    def ingest(self, msg: PushMessage) -> bool | None:
+        """Store a validated message in its session (created when new) and stream it.
+
+        Returns
+        -------
+        bool or None
+            True when stored, False for a repeat (dropped), None when its session has ended.
+        """
         key = (msg.device_id, msg.session_id)
         s = self.sessions.get(key)
         if s is None:
             s = Session(SessionStore(self.out, *key), time.monotonic())
             self.sessions[key] = s
         if s.state != "live":
-            return self._reject("session_ended", 409, f"session {msg.session_id} has ended")
+            return None
         s.last_seen = time.monotonic()
         self.samples_received += msg.n_samples
         s.samples_received += msg.n_samples
@@ -275,7 +340,7 @@ class LiveServer:
             s.duplicates += 1
         if msg.end:
             self._end(s)
-        return JSONResponse({"stored": stored, "samples": msg.n_samples})
+        return stored
 
     def _poll_live(self) -> dict:
         latest = self.worker.poll()
@@ -294,6 +359,9 @@ class LiveServer:
             "duplicates": int(sum(s["duplicates"] for s in sessions)),
             "rejections": dict(self.rejections),
             "unknown_sensors": dict(self.unknown_sensors),
+            "phyphox": [{"url": p.url, "device_id": p.device_id, "session_id": p.session_id, "polls": p.polls,
+                         "samples": p.samples, "measuring": p.measuring, "error": self.poll_errors.get(p.url)}
+                        for p in self.pollers],
         }
 
     async def status(self, request: Request) -> JSONResponse:

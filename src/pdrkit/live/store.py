@@ -68,6 +68,8 @@ class SessionStore:
         Messages stored (read back from ``messages.log`` when the session already exists).
     samples_stored : dict of str to int
         Rows on disk per sensor.
+    last_time_ns : dict of str to int
+        Latest sample time on disk per sensor, UTC epoch ns.
     """
 
     def __init__(self, root, device_id: str, session_id: str):
@@ -76,6 +78,7 @@ class SessionStore:
         self.recording = self.path / RECORDING_DIR
         self.message_ids: set[int] = set()
         self.samples_stored: dict[str, int] = {}
+        self.last_time_ns: dict[str, int] = {}
         log = self.path / MESSAGES_LOG
         if log.is_file():
             self.message_ids = {int(x) for x in log.read_text().split() if x.strip().isdigit()}
@@ -83,7 +86,11 @@ class SessionStore:
             f = self.recording / fname
             if f.is_file():
                 with open(f, "rb") as fh:
-                    self.samples_stored[name] = max(sum(1 for _ in fh) - 1, 0)
+                    next(fh, None)
+                    times = [int(t) for t in (line.split(b",", 1)[0] for line in fh if line.strip()) if t.isdigit()]
+                self.samples_stored[name] = len(times)
+                if times:
+                    self.last_time_ns[name] = max(times)
 
     @property
     def ended(self) -> bool:
@@ -104,6 +111,8 @@ class SessionStore:
                     fh.write(",".join(("time", *fields)) + "\n")
                 fh.write("\n".join(lines) + "\n")
             self.samples_stored[name] = self.samples_stored.get(name, 0) + len(rows)
+            newest = max(r[0] for r in rows)
+            self.last_time_ns[name] = max(self.last_time_ns.get(name, newest), newest)
         with open(self.path / MESSAGES_LOG, "a", encoding="ascii") as fh:
             fh.write(f"{msg.message_id}\n")
         self.message_ids.add(msg.message_id)
