@@ -173,6 +173,36 @@ def test_streaming_steps_match_truth_with_bounded_latency():
     assert p.steps == len(p.track.step_t_s)
 
 
+@pytest.mark.corpus
+def test_streaming_count_is_reconciled_with_the_whole_session():
+    """An IPIN 2023 loop starts with a minute of magnetometer calibration and standing: a 60 s
+    window holding only that motion cannot tell that it is weak and irregular next to the walk
+    (the offline detector drops it), and the windowed count alone ended 9 steps over `pdrkit run`.
+    Fed in 1 s batches, the live count just before the end is within the issue's tolerance (2 %
+    or 2 steps) of the offline count, it equals it after the end (the last run covers the whole
+    session), and the whole-session reruns follow a geometric schedule (few, not one per batch)."""
+    rec = read(corpus_path("getsensordata/ipin2023/IPIN2023_T3_TrainingTrial04_repetition01.txt"))
+    offline = run(rec).summary()["steps"]
+    p = StreamingPipeline()
+    msgs = push_messages(rec, batch_s=1.0, end=False)
+    for m in msgs:
+        by = {}
+        for e in m["payload"]:
+            v = e["values"]
+            if "x" in v:
+                by.setdefault(e["name"], []).append((e["time"], v["z"], v["y"], v["x"]))
+        for name in ("totalacceleration", "magnetometer", "gyroscope"):
+            p.add(name, by.get(name))
+    assert abs(p.steps - offline) <= max(2, 0.02 * offline), (p.steps, offline)
+    s = StreamSettings()
+    span = msgs[-1]["t_end_s"]
+    bound = 1 + math.log(span / s.reconcile_min_s) / math.log(1 + s.reconcile_growth) + span / s.reconcile_min_s / 4
+    assert 2 <= p.track.reconciled <= bound, (p.track.reconciled, bound)
+    p.flush()
+    assert p.steps == offline
+    assert len(p.positions()[0]) == offline + 1
+
+
 # -- a real server: replays of corpus walks --------------------------------------------------
 
 WALKS = ["sensorlogger/inhand-20-steps-Zyf", "seed/capstonewalk2_22steps.mat"]

@@ -1,22 +1,36 @@
 """The streaming pipeline of one live session: steps, step lengths, a causal heading, the track.
 
-Steps: the offline detector (:func:`pdrkit.steps.detect_steps`) is rerun on the last
-``window_s`` seconds of gravity-inclusive acceleration after each batch.  A step it finds becomes
-*final* once it is ``window_s / 2`` old (the detector has then seen it with half a window of
-context on each side, and it is never recounted: the next final step must be ``min_step_gap_s``
-later); the newer steps of the latest run, up to ``latency_s`` before the newest sample, are
-*provisional*.  The live count is final plus provisional steps, so it is shown ``latency_s`` plus
-at most one batch period after a step for steady walking (the first steps of a bout wait until
-the detector has a sequence, ``StepSettings.min_sequence``), and it can go down when a later run
-drops a provisional step.  At the end of a session :meth:`StreamingPipeline.flush` counts every
-step of the last run.  A recording shorter than ``window_s / 2`` is thus counted exactly as the
-offline detector counts it.
+Steps, in two tiers:
+
+* *fast*: the offline detector (:func:`pdrkit.steps.detect_steps`) is rerun on the last
+  ``window_s`` seconds of gravity-inclusive acceleration after each batch.  A step it finds becomes
+  *final* once it is ``window_s / 2`` old (the detector has then seen it with half a window of
+  context on each side; the next final step must be ``min_step_gap_s`` later); the newer steps of
+  the latest run, up to ``latency_s`` before the newest sample, are *provisional*.  A step is thus
+  shown ``latency_s`` plus at most one batch period after it happened for steady walking (the
+  first steps of a bout wait until the detector has a sequence, ``StepSettings.min_sequence``).
+* *reconciled*: the offline detector's rules are not all local: the band-pass is centred on the
+  recording's dominant step frequency, and a bout is dropped when it is weak and irregular next to
+  the recording's typical step (handling the phone, a magnetometer calibration before the walk),
+  which a window holding only that bout cannot tell.  So the detector is also rerun on the
+  session's whole acceleration so far (at most ``history_s``) whenever it has grown by
+  ``reconcile_growth`` of its span (and ``reconcile_min_s``) since the last such run: its steps up
+  to ``window_s / 2`` before the end of that data replace the final steps there.  The cost stays
+  proportional to the data (a geometric schedule), off the request path (the server runs this in
+  its worker process).
+
+The live count is final plus provisional steps; it can go down when a later run drops a
+provisional step or a reconciliation drops final ones.  At the end of a session
+:meth:`StreamingPipeline.flush` runs the detector on the whole history and counts every step: the
+count of the offline detector on the samples received (within ``history_s``).
 
 Heading: :class:`pdrkit.heading.kalman.HeadingKalman` propagated with the gyroscope's rate about
 the vertical (the up direction is the accelerometer low-passed causally, an exponential mean of
 time constant ``gravity_tau_s``), started at the first tilt-compensated compass heading when a
 magnetometer streams (magnetic, uncalibrated), else at 0 (relative).  No compass corrections are
 applied live: the offline run at the end of the session calibrates the magnetometer and fuses it.
+The heading is kept at most every ``heading_keep_s`` for ``history_s``, so a reconciled step is
+placed with the heading of its time.
 
 Track: each counted step moves ``step_length_m`` (the default profile's fixed length) along the
 heading at its time, from (0, 0), east/north metres.
@@ -45,7 +59,7 @@ class StreamSettings:
     Parameters
     ----------
     window_s : float
-        Acceleration kept and rerun through the detector, s.
+        Acceleration rerun through the detector after each batch, s.
     latency_s : float
         A step is counted once the data reach this far past it, s.
     min_step_gap_s : float
@@ -54,6 +68,15 @@ class StreamSettings:
         Length of each live step, m.
     gravity_tau_s : float
         Time constant of the causal low-pass giving the up direction, s.
+    reconcile_growth : float
+        The detector reruns on the whole history when it has grown by this fraction of its span...
+    reconcile_min_s : float
+        ... and by at least this many seconds, s.
+    history_s : float
+        Acceleration and heading kept for the reconciliation and the track, s (a longer session
+        is reconciled over its last ``history_s``).
+    heading_keep_s : float
+        The heading history keeps one value per this interval, s.
     """
 
     window_s: float = 60.0
@@ -61,31 +84,89 @@ class StreamSettings:
     min_step_gap_s: float = 0.25
     step_length_m: float = StepLengthProfile().fixed_length_m
     gravity_tau_s: float = 0.5
+    reconcile_growth: float = 0.25
+    reconcile_min_s: float = 10.0
+    history_s: float = 3600.0
+    heading_keep_s: float = 0.02
 
     def __post_init__(self):
-        for name in ("window_s", "latency_s", "min_step_gap_s", "step_length_m", "gravity_tau_s"):
+        for name in ("window_s", "latency_s", "min_step_gap_s", "step_length_m", "gravity_tau_s",
+                     "reconcile_growth", "reconcile_min_s", "history_s", "heading_keep_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"StreamSettings.{name} must be finite and > 0; got {v!r}")
         if self.window_s < 4 * self.latency_s:
             raise ValueError("StreamSettings.window_s must be at least 4 * latency_s")
+        if self.history_s < self.window_s:
+            raise ValueError("StreamSettings.history_s must be at least window_s")
 
 
 @dataclass
 class LiveTrack:
     """What the live page shows of a session (mutable: it grows).
 
-    ``step_t_s``, ``east_m``, ``north_m`` hold the final steps (positions: one more, the start);
-    ``provisional_t_s`` the newer steps of the latest run; ``latency_s`` the delay, in recording
-    time, between each step and the first batch that counted it.
+    ``step_t_s`` holds the final steps, ``provisional_t_s`` the newer steps of the latest run;
+    ``latency_s`` the delay, in recording time, between each step and the first batch that
+    counted it; ``reconciled`` the number of reruns on the whole history.
     """
 
     step_t_s: list = field(default_factory=list)
-    east_m: list = field(default_factory=lambda: [0.0])
-    north_m: list = field(default_factory=lambda: [0.0])
     provisional_t_s: list = field(default_factory=list)
     latency_s: list = field(default_factory=list)
     heading_reference: str = "relative"
+    reconciled: int = 0
+
+
+class SampleHistory:
+    """Time-ordered samples ``(t, values)`` kept as chunks (appending a batch copies nothing).
+
+    A sample at a time already held is dropped (the first one kept); a batch older than the newest
+    sample is merged in order.
+    """
+
+    def __init__(self):
+        self._t: list = []
+        self._v: list = []
+        self.newest = -math.inf
+
+    def __len__(self) -> int:
+        return sum(len(t) for t in self._t)
+
+    @property
+    def oldest(self) -> float:
+        return float(self._t[0][0]) if self._t else math.inf
+
+    def add(self, t: np.ndarray, v: np.ndarray) -> None:
+        """Add samples; ``t`` sorted (s), ``v`` shape (n, k)."""
+        if len(t) == 0:
+            return
+        if t[0] <= self.newest:
+            t, v = np.concatenate(self._t + [t]), np.concatenate(self._v + [v])
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+            self._t, self._v = [], []
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        self._t.append(t[keep])
+        self._v.append(v[keep])
+        self.newest = float(self._t[-1][-1])
+
+    def since(self, t_min: float) -> tuple[np.ndarray, np.ndarray]:
+        """Samples at or after ``t_min``."""
+        if not self._t:
+            return np.empty(0), np.empty((0, 3))
+        k = len(self._t)
+        while k > 0 and self._t[k - 1][0] > t_min:
+            k -= 1
+        k = max(k - 1, 0)  # the chunk that starts before t_min may hold samples after it
+        t, v = np.concatenate(self._t[k:]), np.concatenate(self._v[k:])
+        sel = t >= t_min
+        return t[sel], v[sel]
+
+    def compact(self, t_min: float) -> None:
+        """Drop the samples before ``t_min`` and hold the rest as one chunk."""
+        if self._t:
+            t, v = self.since(t_min)
+            self._t, self._v = ([t], [v]) if len(t) else ([], [])
 
 
 class StreamingPipeline:
@@ -105,8 +186,9 @@ class StreamingPipeline:
     def __init__(self, settings: StreamSettings | None = None):
         self.settings = settings or StreamSettings()
         self.t0_ns: int | None = None
-        self._acc_t = np.empty(0)
-        self._acc = np.empty((0, 3))
+        self._acc = SampleHistory()
+        self._reconciled_to = -math.inf  # newest acceleration time of the last whole-history run
+        self._settled_to = -math.inf  # ... and the end of the steps it settled
         self._newest_counted = -math.inf
         self._up = None
         self._up_t = -math.inf
@@ -123,16 +205,17 @@ class StreamingPipeline:
 
     def positions(self) -> tuple[list, list]:
         """East and north, m, of the start, the final steps, then the provisional ones."""
-        east, north = list(self.track.east_m), list(self.track.north_m)
-        for ts in self.track.provisional_t_s:
-            h = self._heading_at(ts)
-            east.append(east[-1] + self.settings.step_length_m * math.sin(h))
-            north.append(north[-1] + self.settings.step_length_m * math.cos(h))
-        return east, north
+        ts = np.array(self.track.step_t_s + self.track.provisional_t_s, dtype=float)
+        h = np.interp(ts, self._heading_t, self._heading) if self._heading_t else np.zeros(ts.size)
+        length = self.settings.step_length_m
+        east = np.concatenate([[0.0], np.cumsum(length * np.sin(h))])
+        north = np.concatenate([[0.0], np.cumsum(length * np.cos(h))])
+        return east.tolist(), north.tolist()
 
     def flush(self) -> None:
-        """Count every step of a last detector run (the session has ended: no latency needed)."""
-        self._count_steps(final=True)
+        """Count every step of a run on the whole history (the session has ended: no latency needed)."""
+        if len(self._acc):
+            self._reconcile(final=True)
 
     def _rel(self, times_ns) -> np.ndarray:
         if self.t0_ns is None:
@@ -167,17 +250,11 @@ class StreamingPipeline:
                 v = (1 - a) * self._up + a * ai / max(np.linalg.norm(ai), 1e-9)
                 self._up = v / max(np.linalg.norm(v), 1e-9)
             self._up_t = ti
-        all_t = np.concatenate([self._acc_t, t])
-        all_a = np.concatenate([self._acc, acc])
-        order = np.argsort(all_t, kind="stable")
-        all_t, all_a = all_t[order], all_a[order]
-        keep = np.concatenate([[True], np.diff(all_t) > 0])
-        all_t, all_a = all_t[keep], all_a[keep]
-        lo = all_t[-1] - s.window_s
-        if all_t[0] < lo:
-            all_a, all_t = all_a[all_t >= lo], all_t[all_t >= lo]
-        self._acc_t, self._acc = all_t, all_a
+        self._acc.add(t, acc)
         self._count_steps()
+        span = self._acc.newest - max(self._acc.oldest, self._acc.newest - s.history_s)
+        if self._acc.newest - self._reconciled_to >= max(s.reconcile_min_s, s.reconcile_growth * span):
+            self._reconcile()
 
     def _start_heading(self, heading0: float, reference: str) -> None:
         self._kf = HeadingKalman(initial_heading_rad=heading0)
@@ -188,48 +265,66 @@ class StreamingPipeline:
             return
         if self._kf is None:
             self._start_heading(0.0, "relative")
+        keep = self.settings.heading_keep_s
         for ti, wi in zip(t, w):
             if self._gyro_t is not None and ti <= self._gyro_t:
                 continue
             dt = 0.0 if self._gyro_t is None else ti - self._gyro_t
             yaw_rate = -float(np.dot(wi, self._up))  # counter-clockwise about up -> heading decreases
-            self._heading_t.append(ti)
-            self._heading.append(self._kf.update(yaw_rate, dt))
+            h = self._kf.update(yaw_rate, dt)
+            if len(self._heading_t) >= 2 and ti - self._heading_t[-2] < keep:
+                self._heading_t[-1], self._heading[-1] = ti, h  # the newest sample of its interval
+            else:
+                self._heading_t.append(ti)
+                self._heading.append(h)
             self._gyro_t = ti
-        horizon = self._heading_t[-1] - self.settings.window_s
-        while len(self._heading_t) > 2 and self._heading_t[1] < horizon:
-            del self._heading_t[0], self._heading[0]
+        horizon = self._heading_t[-1] - self.settings.history_s
+        if len(self._heading_t) > 2 and self._heading_t[1] < horizon:
+            k = int(np.searchsorted(self._heading_t, horizon))
+            del self._heading_t[:k - 1], self._heading[:k - 1]
 
-    def _heading_at(self, t: float) -> float:
-        if not self._heading_t:
-            return 0.0
-        return float(np.interp(t, self._heading_t, self._heading))
-
-    def _finalise(self, ts: float) -> None:
-        h = self._heading_at(ts)
-        tr = self.track
-        tr.step_t_s.append(float(ts))
-        tr.east_m.append(tr.east_m[-1] + self.settings.step_length_m * math.sin(h))
-        tr.north_m.append(tr.north_m[-1] + self.settings.step_length_m * math.cos(h))
-
-    def _count_steps(self, final: bool = False) -> None:
+    def _reconcile(self, final: bool = False) -> None:
+        """Rerun the detector on the whole history; its steps replace the final ones up to half a
+        window before its end (all of them when ``final``)."""
         s = self.settings
-        t = self._acc_t
+        lo = self._acc.newest - s.history_s
+        self._acc.compact(lo)
+        t, a = self._acc.since(lo)
+        self._reconciled_to = self._acc.newest
+        self.track.reconciled += 1
         if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
             return
-        det = detect_steps(t, self._acc)
-        settle = math.inf if final else t[-1] - s.window_s / 2
-        hi = math.inf if final else t[-1] - s.latency_s
+        det = detect_steps(t, a).t_s
+        hi = math.inf if final else t[-1] - s.window_s / 2
+        old = self.track.step_t_s
+        before = [x for x in old if x < t[0]]  # older than the history kept
+        after = [] if final else [x for x in old if x > hi]
+        mid = [float(x) for x in det if t[0] <= x <= hi]
+        if after and mid:
+            after = [x for x in after if x > mid[-1] + s.min_step_gap_s]
+        self.track.step_t_s = before + mid + after
+        self._settled_to = hi
+        if final:
+            self.track.provisional_t_s = []
+
+    def _count_steps(self) -> None:
+        s = self.settings
+        t, a = self._acc.since(self._acc.newest - s.window_s)
+        if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
+            return
+        det = detect_steps(t, a)
+        settle = t[-1] - s.window_s / 2
+        hi = t[-1] - s.latency_s
         provisional = []
         for ts in det.t_s.tolist():
             last = self.track.step_t_s[-1] if self.track.step_t_s else -math.inf
-            if ts <= last + s.min_step_gap_s or ts > hi:
+            if ts <= last + s.min_step_gap_s or ts <= self._settled_to or ts > hi:
                 continue
             if ts <= settle:
-                self._finalise(ts)
+                self.track.step_t_s.append(float(ts))
             else:
                 provisional.append(ts)
-            if not final and ts > self._newest_counted + s.min_step_gap_s:
+            if ts > self._newest_counted + s.min_step_gap_s:
                 self.track.latency_s.append(float(t[-1] - ts))
                 self._newest_counted = ts
         self.track.provisional_t_s = provisional
