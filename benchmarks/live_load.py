@@ -10,13 +10,15 @@ simulated walk, so the streaming pipeline does its real work), then ends every s
 for the offline runs.  Prints: messages and samples sent, samples stored (from GET /status and
 counted in the stored files), lost samples, push latency (median, p99, max), the server's peak
 resident memory (VmHWM from /proc, the server process plus its stream worker process) and their
-resident memory at the end.
+resident memory at the end, the CPU time of the server and its worker while the phones pushed, and
+the machine's load average during the run (sampled each second).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import subprocess
 import sys
@@ -83,6 +85,19 @@ def _mem_kb(pid: int) -> dict:
     return total
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of the server and its child processes (the stream worker), s."""
+    pids = [pid] + [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    total = 0.0
+    for p in pids:
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
+
+
 def _status(base):
     with urllib.request.urlopen(base + "/status", timeout=30) as r:
         return json.loads(r.read())
@@ -113,8 +128,11 @@ def main(argv=None) -> int:
         for th in threads:
             th.start()
         peak = 0
+        loads, cpu = [os.getloadavg()[0]], 0.0
         while any(th.is_alive() for th in threads):
             peak = max(peak, _mem_kb(proc.pid).get("VmRSS", 0))
+            cpu = _cpu_s(proc.pid)
+            loads.append(os.getloadavg()[0])
             time.sleep(1.0)
         for th in threads:
             th.join()
@@ -141,9 +159,15 @@ def main(argv=None) -> int:
           f"lost {sent - on_disk}")
     print(f"push latency median {1000 * np.median(lat):.1f} ms, p99 {1000 * lat[int(0.99 * (len(lat) - 1))]:.1f} ms, "
           f"max {1000 * lat[-1]:.1f} ms")
+    h = st.get("push_handler_ms", {})
+    print(f"push handler time in the server (GET /status): median {h.get('median')} ms, p99 {h.get('p99')} ms, "
+          f"max {h.get('max')} ms over {h.get('n')} requests")
     print(f"server memory: peak RSS sampled {peak / 1024:.0f} MiB, VmHWM {mem.get('VmHWM', 0) / 1024:.0f} MiB, "
           f"RSS at end {mem.get('VmRSS', 0) / 1024:.0f} MiB")
     print(f"sessions {len(st['sessions'])}, states {states}, rejections {st['rejections']}")
+    print(f"server CPU (server + stream worker) while the phones pushed: {cpu:.0f} s; machine load average "
+          f"(1 min) at start {loads[0]:.1f}, median {np.median(loads):.1f}, max {max(loads):.1f}, "
+          f"at the end of the pushes {loads[-1]:.1f} ({os.cpu_count()} CPUs)")
     return 0
 
 

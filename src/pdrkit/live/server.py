@@ -7,7 +7,7 @@ Routes (every one checks the token when the server has one: ``?token=T`` or
   401 without the right token, 413 over ``max_body_bytes``, 400 with a one-line reason for a
   malformed message, 409 for a session that has ended; every rejection is counted by reason;
 * ``GET /status``: JSON counters (sessions, samples received and stored, rejections by reason,
-  unknown sensors by name);
+  unknown sensors by name, the push handler's time: median, p99, max);
 * ``GET /``: the live page; ``GET /events``: its server-sent events (a snapshot of the sessions and
   their live tracks every ``event_period_s``).
 
@@ -28,7 +28,7 @@ import hmac
 import json
 import sys
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -121,6 +121,20 @@ class Session:
         return d
 
 
+#: Push handling times kept for ``GET /status`` (the last ones).
+PUSH_TIMES_KEPT = 100_000
+
+
+def _percentiles_ms(times_s) -> dict:
+    """Count, median, p99 and max of handling times (s), in ms; the time a push spends in the
+    server's handler once it runs (not its wait for the event loop, nor the network)."""
+    x = sorted(times_s)
+    if not x:
+        return {"n": 0}
+    at = lambda q: round(1000 * x[min(len(x) - 1, int(q * (len(x) - 1)))], 3)  # noqa: E731
+    return {"n": len(x), "median": at(0.5), "p99": at(0.99), "max": at(1.0)}
+
+
 def _stored_rows(store: SessionStore) -> dict:
     """A restarted session's stored samples of the streaming sensors, for a new streaming pipeline."""
     out = {}
@@ -158,6 +172,7 @@ class LiveServer:
         self._tasks: set = set()
         self.pollers = [PhyphoxPoller(u) for u in self.settings.phyphox]
         self.poll_errors: dict = {}
+        self.push_handler_s: deque = deque(maxlen=PUSH_TIMES_KEPT)
         # One worker process runs every session's streaming pipeline, in arrival order, off the
         # request path: a push is answered once its samples are on disk.
         self.worker = StreamWorker(self.settings.stream)
@@ -200,6 +215,7 @@ class LiveServer:
         period = min(1.0, self.settings.idle_s / 4)
         while True:
             await asyncio.sleep(period)
+            self._poll_live()  # the worker's snapshots do not pile up when no page is open
             now = time.monotonic()
             for s in list(self.sessions.values()):
                 if s.state == "live" and now - s.last_seen > self.settings.idle_s:
@@ -299,6 +315,13 @@ class LiveServer:
         return b"".join(chunks)
 
     async def push(self, request: Request) -> JSONResponse:
+        tick = time.perf_counter()
+        try:
+            return await self._push(request)
+        finally:
+            self.push_handler_s.append(time.perf_counter() - tick)
+
+    async def _push(self, request: Request) -> JSONResponse:
         if not self._authorised(request):
             return self._reject("unauthorized", 401, "missing or wrong token")
         body = await self._body(request)
@@ -359,6 +382,7 @@ class LiveServer:
             "duplicates": int(sum(s["duplicates"] for s in sessions)),
             "rejections": dict(self.rejections),
             "unknown_sensors": dict(self.unknown_sensors),
+            "push_handler_ms": _percentiles_ms(self.push_handler_s),
             "phyphox": [{"url": p.url, "device_id": p.device_id, "session_id": p.session_id, "polls": p.polls,
                          "samples": p.samples, "measuring": p.measuring, "error": self.poll_errors.get(p.url)}
                         for p in self.pollers],

@@ -117,6 +117,12 @@ class LiveTrack:
     reconciled: int = 0
 
 
+def rows_to_arrays(rows) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``(time_ns, z, y, x)`` as times (int64 ns, shape (n,)) and values (shape (n, 3))."""
+    return (np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows)),
+            np.array([r[1:4] for r in rows], dtype=float).reshape(len(rows), 3))
+
+
 class SampleHistory:
     """Time-ordered samples ``(t, values)`` kept as chunks (appending a batch copies nothing).
 
@@ -219,16 +225,21 @@ class StreamingPipeline:
 
     def _rel(self, times_ns) -> np.ndarray:
         if self.t0_ns is None:
-            self.t0_ns = int(min(times_ns))
+            self.t0_ns = int(np.min(times_ns))
         return (np.asarray(times_ns, dtype=np.int64) - self.t0_ns) / 1e9
 
     def add(self, name: str, rows) -> None:
         """Add rows ``(time_ns, z, y, x)`` of ``totalacceleration``, ``gyroscope`` or ``magnetometer``
         (other sensors are ignored)."""
-        if not rows or name not in ("totalacceleration", "gyroscope", "magnetometer"):
+        if rows:
+            self.add_arrays(name, *rows_to_arrays(rows))
+
+    def add_arrays(self, name: str, times_ns: np.ndarray, zyx: np.ndarray) -> None:
+        """:meth:`add` with the rows as arrays (:func:`rows_to_arrays`)."""
+        if not len(times_ns) or name not in ("totalacceleration", "gyroscope", "magnetometer"):
             return
-        arr = np.array([r[1:4] for r in rows], dtype=float)[:, ::-1]  # z, y, x -> x, y, z
-        t = self._rel([r[0] for r in rows])
+        arr = np.asarray(zyx, dtype=float)[:, ::-1]  # z, y, x -> x, y, z
+        t = self._rel(times_ns)
         order = np.argsort(t, kind="stable")
         t, arr = t[order], arr[order]
         if name == "totalacceleration":

@@ -3,17 +3,19 @@
 The detector reruns hold the interpreter for tens of milliseconds per batch; in the server's own
 process they stalled every push (20 phones: p99 push latency 0.5-1.4 s, measured with
 ``benchmarks/live_load.py``).  The server sends each stored message's rows here through a queue
-and reads back, per session, a small snapshot (count, track, latency) after each batch.
+and reads back, per session, a small snapshot (count, track, latency) at most every 0.5 s while
+its batches come in (the server drains them every second).
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import queue
 import signal
 import time
 
-from .stream import StreamingPipeline, StreamSettings
+from .stream import StreamingPipeline, StreamSettings, rows_to_arrays
 
 #: Sensors the streaming pipeline uses, in the order they are fed.
 STREAM_SENSORS = ("totalacceleration", "magnetometer", "gyroscope")
@@ -29,21 +31,39 @@ def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
             "flushed": flushed}
 
 
-def _worker_main(settings: StreamSettings, inq, outq) -> None:
+def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
+    """Run the pipelines; send a session's snapshot at most every ``period_s`` while batches come
+    in, when the input is idle for ``period_s``, and at once on a flush (so what waits in the
+    output queue stays bounded, whether or not anyone reads it)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops this process
     pipelines: dict = {}
+    dirty: set = set()
+    sent_at: dict = {}
     while True:
-        item = inq.get()
+        try:
+            item = inq.get(timeout=period_s if dirty else None)
+        except queue.Empty:
+            for key in dirty:
+                outq.put((key, _snapshot(pipelines[key], False)))
+                sent_at[key] = time.monotonic()
+            dirty.clear()
+            continue
         if item is None:
             return
         kind, key, rows = item
         p = pipelines.setdefault(key, StreamingPipeline(settings))
         if kind == "feed":
             for name in STREAM_SENSORS:
-                p.add(name, rows.get(name))
+                if name in rows:
+                    p.add_arrays(name, *rows[name])
+            dirty.add(key)
+            if time.monotonic() - sent_at.get(key, -math.inf) < period_s:
+                continue
         else:
             p.flush()
         outq.put((key, _snapshot(p, kind == "flush")))
+        sent_at[key] = time.monotonic()
+        dirty.discard(key)
 
 
 class StreamWorker:
@@ -52,19 +72,22 @@ class StreamWorker:
     Parameters
     ----------
     settings : StreamSettings
+    snapshot_period_s : float
+        A session's snapshot is sent back at most this often while its batches come in, s.
     """
 
-    def __init__(self, settings: StreamSettings):
+    def __init__(self, settings: StreamSettings, snapshot_period_s: float = 0.5):
         ctx = multiprocessing.get_context("spawn")
         self._in, self._out = ctx.Queue(), ctx.Queue()
-        self._proc = ctx.Process(target=_worker_main, args=(settings, self._in, self._out),
+        self._proc = ctx.Process(target=_worker_main, args=(settings, self._in, self._out, snapshot_period_s),
                                  name="pdrkit-live-stream", daemon=True)
         self._proc.start()
         self.latest: dict = {}
 
     def feed(self, key, rows: dict) -> None:
-        """Queue a message's rows (sensor name -> rows ``(time_ns, ...)``) for session ``key``."""
-        self._in.put(("feed", key, {k: rows[k] for k in STREAM_SENSORS if k in rows}))
+        """Queue a message's rows (sensor name -> rows ``(time_ns, z, y, x)``) for session ``key``,
+        as arrays (a few objects to pickle, not one per sample)."""
+        self._in.put(("feed", key, {k: rows_to_arrays(rows[k]) for k in STREAM_SENSORS if rows.get(k)}))
 
     def flush(self, key) -> None:
         """Queue the end of session ``key`` (its last detector run counts every step)."""
