@@ -136,9 +136,11 @@ def main(argv=None) -> int:
             time.sleep(1.0)
         for th in threads:
             th.join()
+        peak_live, t_end = peak, time.monotonic()
         while any(s["state"] in ("live", "finishing") for s in _status(base)["sessions"]):
             peak = max(peak, _mem_kb(proc.pid).get("VmRSS", 0))
             time.sleep(1.0)
+        finish_s = time.monotonic() - t_end
         st = _status(base)
         mem = _mem_kb(proc.pid)
     finally:
@@ -162,9 +164,13 @@ def main(argv=None) -> int:
     h = st.get("push_handler_ms", {})
     print(f"push handler time in the server (GET /status): median {h.get('median')} ms, p99 {h.get('p99')} ms, "
           f"max {h.get('max')} ms over {h.get('n')} requests")
-    print(f"server memory: peak RSS sampled {peak / 1024:.0f} MiB, VmHWM {mem.get('VmHWM', 0) / 1024:.0f} MiB, "
-          f"RSS at end {mem.get('VmRSS', 0) / 1024:.0f} MiB")
-    print(f"sessions {len(st['sessions'])}, states {states}, rejections {st['rejections']}")
+    print(f"server memory: peak RSS sampled {peak / 1024:.0f} MiB ({peak_live / 1024:.0f} MiB while the phones pushed), "
+          f"VmHWM {mem.get('VmHWM', 0) / 1024:.0f} MiB, RSS at end {mem.get('VmRSS', 0) / 1024:.0f} MiB; "
+          f"the sessions' offline runs took {finish_s:.0f} s after the last push")
+    lag = [s["max_step_latency_s"] for s in st["sessions"] if s.get("max_step_latency_s") is not None]
+    print(f"sessions {len(st['sessions'])}, states {states}, rejections {st['rejections']}; "
+          f"live step latency (recording time from a step to the batch that first counted it), worst session "
+          f"{max(lag) if lag else float('nan'):.2f} s")
     print(f"server CPU (server + stream worker) while the phones pushed: {cpu:.0f} s; machine load average "
           f"(1 min) at start {loads[0]:.1f}, median {np.median(loads):.1f}, max {max(loads):.1f}, "
           f"at the end of the pushes {loads[-1]:.1f} ({os.cpu_count()} CPUs)")

@@ -17,7 +17,8 @@ under ``out/phyphox-<host>-<port>/phyphox-<phyphox session>/``.
 
 A session ends on a message with ``"end": true`` or after ``idle_s`` without a message; then the
 offline pipeline (:func:`pdrkit.pipeline.run`, :func:`pdrkit.outputs.write_outputs`) runs on the
-stored recording, in a worker thread, and writes its outputs into the session folder.
+stored recording, in a worker thread (one session at a time), and writes its outputs into the
+session folder.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import json
 import sys
 import time
 from collections import Counter, deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -173,6 +175,9 @@ class LiveServer:
         self.pollers = [PhyphoxPoller(u) for u in self.settings.phyphox]
         self.poll_errors: dict = {}
         self.push_handler_s: deque = deque(maxlen=PUSH_TIMES_KEPT)
+        # Sessions' offline runs one at a time: many sessions ending together (the end of a class
+        # walk) would otherwise hold one recording's whole pipeline in memory each, at once.
+        self._finish_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdrkit-finish")
         # One worker process runs every session's streaming pipeline, in arrival order, off the
         # request path: a push is answered once its samples are on disk.
         self.worker = StreamWorker(self.settings.stream)
@@ -209,6 +214,7 @@ class LiveServer:
                     await task
             if self._tasks:
                 await asyncio.wait(self._tasks, timeout=60)
+            self._finish_pool.shutdown(wait=False, cancel_futures=True)
             self.worker.close()
 
     async def _idle_watcher(self) -> None:
@@ -268,7 +274,7 @@ class LiveServer:
         deadline = time.monotonic() + 30.0  # the live count's last update, before the state says done
         while not self._poll_live().get(key, {}).get("flushed") and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-        await asyncio.to_thread(self._finalise, s)
+        await asyncio.get_running_loop().run_in_executor(self._finish_pool, self._finalise, s)
 
     def _finalise(self, s: Session) -> None:
         """The offline pipeline on the stored recording, outputs into the session folder."""

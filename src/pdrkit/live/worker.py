@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 import queue
 import signal
 import time
+
+import numpy as np
 
 from .stream import StreamingPipeline, StreamSettings, rows_to_arrays
 
@@ -21,6 +24,10 @@ from .stream import StreamingPipeline, StreamSettings, rows_to_arrays
 STREAM_SENSORS = ("totalacceleration", "magnetometer", "gyroscope")
 #: Longest track sent back (the last positions), points.
 MAX_TRACK_POINTS = 2000
+#: Niceness added to the worker process (lower priority than the server's request path).
+WORKER_NICE = 10
+#: Most queued items taken at once (batches of one session among them are fed as one).
+MAX_COALESCED = 200
 
 
 def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
@@ -31,39 +38,82 @@ def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
             "flushed": flushed}
 
 
+def _merge(feeds: list) -> dict:
+    """The rows of several batches of one session as one batch (sensor -> (times, values))."""
+    out = {}
+    for name in STREAM_SENSORS:
+        parts = [f[name] for f in feeds if name in f]
+        if parts:
+            out[name] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+    return out
+
+
+def _drain(inq, first, max_items: int) -> list:
+    """``first`` and whatever else is already waiting (at most ``max_items``)."""
+    items = [first]
+    while first is not None and len(items) < max_items:
+        try:
+            items.append(inq.get_nowait())
+        except queue.Empty:
+            break
+        if items[-1] is None:
+            break
+    return items
+
+
 def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     """Run the pipelines; send a session's snapshot at most every ``period_s`` while batches come
     in, when the input is idle for ``period_s``, and at once on a flush (so what waits in the
-    output queue stays bounded, whether or not anyone reads it)."""
+    output queue stays bounded, whether or not anyone reads it).
+
+    The worker runs at a lower priority than the server (``os.nice``): storing a push comes before
+    its live view.  When batches wait in the queue (the machine is busy), each session's waiting
+    batches are fed as one, so the detector reruns once for them: the live view falls behind by
+    the wait, instead of the queue growing.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops this process
+    if hasattr(os, "nice"):
+        os.nice(WORKER_NICE)
     pipelines: dict = {}
     dirty: set = set()
     sent_at: dict = {}
     while True:
         try:
-            item = inq.get(timeout=period_s if dirty else None)
+            first = inq.get(timeout=period_s if dirty else None)
         except queue.Empty:
             for key in dirty:
                 outq.put((key, _snapshot(pipelines[key], False)))
                 sent_at[key] = time.monotonic()
             dirty.clear()
             continue
-        if item is None:
-            return
-        kind, key, rows = item
-        p = pipelines.setdefault(key, StreamingPipeline(settings))
-        if kind == "feed":
-            for name in STREAM_SENSORS:
-                if name in rows:
-                    p.add_arrays(name, *rows[name])
-            dirty.add(key)
-            if time.monotonic() - sent_at.get(key, -math.inf) < period_s:
+        pending: dict = {}  # session -> its batches waiting, in arrival order
+        for item in _drain(inq, first, MAX_COALESCED):
+            if item is None:
+                return
+            kind, key, rows = item
+            p = pipelines.setdefault(key, StreamingPipeline(settings))
+            if kind == "feed":
+                pending.setdefault(key, []).append(rows)
                 continue
-        else:
+            if key in pending:
+                _feed(p, _merge(pending.pop(key)))
             p.flush()
-        outq.put((key, _snapshot(p, kind == "flush")))
-        sent_at[key] = time.monotonic()
-        dirty.discard(key)
+            outq.put((key, _snapshot(p, True)))
+            sent_at[key] = time.monotonic()
+            dirty.discard(key)
+        for key, feeds in pending.items():
+            _feed(pipelines[key], _merge(feeds) if len(feeds) > 1 else feeds[0])
+            dirty.add(key)
+            if time.monotonic() - sent_at.get(key, -math.inf) >= period_s:
+                outq.put((key, _snapshot(pipelines[key], False)))
+                sent_at[key] = time.monotonic()
+                dirty.discard(key)
+
+
+def _feed(p: StreamingPipeline, rows: dict) -> None:
+    for name in STREAM_SENSORS:
+        if name in rows:
+            p.add_arrays(name, *rows[name])
 
 
 class StreamWorker:
