@@ -7,13 +7,18 @@ Routes (every one checks the token when the server has one: ``?token=T`` or
   401 without the right token, 413 over ``max_body_bytes``, 400 with a one-line reason for a
   malformed message, 409 for a session that has ended; every rejection is counted by reason;
 * ``GET /status``: JSON counters (sessions, samples received and stored, rejections by reason,
-  unknown sensors by name);
+  unknown sensors by name, the push handler's time: median, p99, max);
 * ``GET /``: the live page; ``GET /events``: its server-sent events (a snapshot of the sessions and
   their live tracks every ``event_period_s``).
 
+With ``phyphox`` URLs, each phone's remote-access interface is polled every ``phyphox_period_s``
+(:mod:`pdrkit.live.phyphox`) and its samples go through the same store and streaming pipeline,
+under ``out/phyphox-<host>-<port>/phyphox-<phyphox session>/``.
+
 A session ends on a message with ``"end": true`` or after ``idle_s`` without a message; then the
 offline pipeline (:func:`pdrkit.pipeline.run`, :func:`pdrkit.outputs.write_outputs`) runs on the
-stored recording, in a worker thread, and writes its outputs into the session folder.
+stored recording, in a worker thread (one session at a time), and writes its outputs into the
+session folder.
 """
 
 from __future__ import annotations
@@ -22,8 +27,10 @@ import asyncio
 import contextlib
 import hmac
 import json
+import sys
 import time
-from collections import Counter
+from collections import Counter, deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,8 +42,9 @@ from starlette.routing import Route
 from ..io import read
 from ..outputs import write_outputs
 from ..pipeline import run
-from .messages import SENSOR_FIELDS, PushError, parse_message
+from .messages import SENSOR_FIELDS, PushError, PushMessage, parse_message
 from .page import LIVE_PAGE
+from .phyphox import PhyphoxError, PhyphoxPoller
 from .store import ENDED_MARK, SessionStore, existing_sessions
 from .stream import StreamSettings
 from .worker import STREAM_SENSORS, StreamWorker
@@ -60,6 +68,10 @@ class ServerSettings:
         Period of the live page's server-sent events, s.
     stream : StreamSettings
         The streaming pipeline's settings.
+    phyphox : tuple of str
+        phyphox phones to poll (``http://HOST:PORT``), :mod:`pdrkit.live.phyphox`.
+    phyphox_period_s : float
+        Time between two polls of a phone, s.
     """
 
     token: str | None = None
@@ -68,8 +80,12 @@ class ServerSettings:
     figures: bool = True
     event_period_s: float = 1.0
     stream: StreamSettings = field(default_factory=StreamSettings)
+    phyphox: tuple = ()
+    phyphox_period_s: float = 0.5
 
     def __post_init__(self):
+        if not self.phyphox_period_s > 0:
+            raise ValueError(f"phyphox_period_s must be > 0 s; got {self.phyphox_period_s!r}")
         if not self.idle_s > 0:
             raise ValueError(f"idle_s must be > 0 s; got {self.idle_s!r}")
         if not self.max_body_bytes > 0:
@@ -107,6 +123,20 @@ class Session:
         return d
 
 
+#: Push handling times kept for ``GET /status`` (the last ones).
+PUSH_TIMES_KEPT = 100_000
+
+
+def _percentiles_ms(times_s) -> dict:
+    """Count, median, p99 and max of handling times (s), in ms; the time a push spends in the
+    server's handler once it runs (not its wait for the event loop, nor the network)."""
+    x = sorted(times_s)
+    if not x:
+        return {"n": 0}
+    at = lambda q: round(1000 * x[min(len(x) - 1, int(q * (len(x) - 1)))], 3)  # noqa: E731
+    return {"n": len(x), "median": at(0.5), "p99": at(0.99), "max": at(1.0)}
+
+
 def _stored_rows(store: SessionStore) -> dict:
     """A restarted session's stored samples of the streaming sensors, for a new streaming pipeline."""
     out = {}
@@ -142,6 +172,12 @@ class LiveServer:
         self.samples_received = 0
         self.stopping = False
         self._tasks: set = set()
+        self.pollers = [PhyphoxPoller(u) for u in self.settings.phyphox]
+        self.poll_errors: dict = {}
+        self.push_handler_s: deque = deque(maxlen=PUSH_TIMES_KEPT)
+        # Sessions' offline runs one at a time: many sessions ending together (the end of a class
+        # walk) would otherwise hold one recording's whole pipeline in memory each, at once.
+        self._finish_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdrkit-finish")
         # One worker process runs every session's streaming pipeline, in arrival order, off the
         # request path: a push is answered once its samples are on disk.
         self.worker = StreamWorker(self.settings.stream)
@@ -166,26 +202,64 @@ class LiveServer:
 
     @contextlib.asynccontextmanager
     async def _lifespan(self, app):
-        watcher = asyncio.create_task(self._idle_watcher())
+        loops = [asyncio.create_task(self._idle_watcher())]
+        loops += [asyncio.create_task(self._poll_phyphox(p)) for p in self.pollers]
         try:
             yield
         finally:
             self.stopping = True
-            watcher.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await watcher
+            for task in loops:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
             if self._tasks:
                 await asyncio.wait(self._tasks, timeout=60)
+            self._finish_pool.shutdown(wait=False, cancel_futures=True)
             self.worker.close()
 
     async def _idle_watcher(self) -> None:
         period = min(1.0, self.settings.idle_s / 4)
         while True:
             await asyncio.sleep(period)
+            self._poll_live()  # the worker's snapshots do not pile up when no page is open
             now = time.monotonic()
             for s in list(self.sessions.values()):
                 if s.state == "live" and now - s.last_seen > self.settings.idle_s:
                     self._end(s)
+
+    async def _poll_phyphox(self, poller: PhyphoxPoller) -> None:
+        """Poll one phone every ``phyphox_period_s`` and store what it measured."""
+        while True:
+            try:
+                msg = await asyncio.to_thread(poller.poll)
+                if msg is not None:
+                    self.ingest_polled(msg, poller)
+            except (PhyphoxError, OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+                # The phone is unreachable or answered something unexpected: said once, retried.
+                text = str(e) if isinstance(e, PhyphoxError) else f"{poller.url}: {type(e).__name__}: {e}"
+                if self.poll_errors.get(poller.url) != text:
+                    print(f"pdrkit live: phyphox {text}", file=sys.stderr, flush=True)
+                self.poll_errors[poller.url] = text
+            else:
+                self.poll_errors.pop(poller.url, None)
+            await asyncio.sleep(self.settings.phyphox_period_s)
+
+    def ingest_polled(self, msg: PushMessage, poller: PhyphoxPoller) -> None:
+        """Store a polled message: numbered after the session's stored ones, and without the rows
+        already on disk (a restarted server reads the phone's buffers from the start again); a
+        session that has ended (idle) is followed by a new one."""
+        s = self.sessions.get((msg.device_id, msg.session_id))
+        if s is not None and s.state != "live":
+            poller.new_session()
+            s = None
+        rows, mid = msg.rows, 0
+        if s is not None:
+            last = s.store.last_time_ns
+            rows = {n: [r for r in rr if r[0] > last.get(n, -1)] for n, rr in msg.rows.items()}
+            rows = {n: rr for n, rr in rows.items() if rr}
+            mid = max(s.store.message_ids, default=-1) + 1
+        if rows:
+            self.ingest(PushMessage(mid, poller.session_id, msg.device_id, rows, {}))
 
     def _end(self, s: Session) -> None:
         s.state = "finishing"
@@ -200,7 +274,7 @@ class LiveServer:
         deadline = time.monotonic() + 30.0  # the live count's last update, before the state says done
         while not self._poll_live().get(key, {}).get("flushed") and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-        await asyncio.to_thread(self._finalise, s)
+        await asyncio.get_running_loop().run_in_executor(self._finish_pool, self._finalise, s)
 
     def _finalise(self, s: Session) -> None:
         """The offline pipeline on the stored recording, outputs into the session folder."""
@@ -247,6 +321,13 @@ class LiveServer:
         return b"".join(chunks)
 
     async def push(self, request: Request) -> JSONResponse:
+        tick = time.perf_counter()
+        try:
+            return await self._push(request)
+        finally:
+            self.push_handler_s.append(time.perf_counter() - tick)
+
+    async def _push(self, request: Request) -> JSONResponse:
         if not self._authorised(request):
             return self._reject("unauthorized", 401, "missing or wrong token")
         body = await self._body(request)
@@ -257,13 +338,26 @@ class LiveServer:
         except PushError as e:
             return self._reject(e.reason, 400, str(e))
         self.unknown_sensors.update(msg.unknown)
+        stored = self.ingest(msg)
+        if stored is None:
+            return self._reject("session_ended", 409, f"session {msg.session_id} has ended")
+        return JSONResponse({"stored": stored, "samples": msg.n_samples})
+
+    def ingest(self, msg: PushMessage) -> bool | None:
+        """Store a validated message in its session (created when new) and stream it.
+
+        Returns
+        -------
+        bool or None
+            True when stored, False for a repeat (dropped), None when its session has ended.
+        """
         key = (msg.device_id, msg.session_id)
         s = self.sessions.get(key)
         if s is None:
             s = Session(SessionStore(self.out, *key), time.monotonic())
             self.sessions[key] = s
         if s.state != "live":
-            return self._reject("session_ended", 409, f"session {msg.session_id} has ended")
+            return None
         s.last_seen = time.monotonic()
         self.samples_received += msg.n_samples
         s.samples_received += msg.n_samples
@@ -275,7 +369,7 @@ class LiveServer:
             s.duplicates += 1
         if msg.end:
             self._end(s)
-        return JSONResponse({"stored": stored, "samples": msg.n_samples})
+        return stored
 
     def _poll_live(self) -> dict:
         latest = self.worker.poll()
@@ -294,6 +388,10 @@ class LiveServer:
             "duplicates": int(sum(s["duplicates"] for s in sessions)),
             "rejections": dict(self.rejections),
             "unknown_sensors": dict(self.unknown_sensors),
+            "push_handler_ms": _percentiles_ms(self.push_handler_s),
+            "phyphox": [{"url": p.url, "device_id": p.device_id, "session_id": p.session_id, "polls": p.polls,
+                         "samples": p.samples, "measuring": p.measuring, "error": self.poll_errors.get(p.url)}
+                        for p in self.pollers],
         }
 
     async def status(self, request: Request) -> JSONResponse:

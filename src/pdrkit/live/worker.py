@@ -3,22 +3,31 @@
 The detector reruns hold the interpreter for tens of milliseconds per batch; in the server's own
 process they stalled every push (20 phones: p99 push latency 0.5-1.4 s, measured with
 ``benchmarks/live_load.py``).  The server sends each stored message's rows here through a queue
-and reads back, per session, a small snapshot (count, track, latency) after each batch.
+and reads back, per session, a small snapshot (count, track, latency) at most every 0.5 s while
+its batches come in (the server drains them every second).
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing
+import os
 import queue
 import signal
 import time
 
-from .stream import StreamingPipeline, StreamSettings
+import numpy as np
+
+from .stream import StreamingPipeline, StreamSettings, rows_to_arrays
 
 #: Sensors the streaming pipeline uses, in the order they are fed.
 STREAM_SENSORS = ("totalacceleration", "magnetometer", "gyroscope")
 #: Longest track sent back (the last positions), points.
 MAX_TRACK_POINTS = 2000
+#: Niceness added to the worker process (lower priority than the server's request path).
+WORKER_NICE = 10
+#: Most queued items taken at once (batches of one session among them are fed as one).
+MAX_COALESCED = 200
 
 
 def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
@@ -29,21 +38,82 @@ def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
             "flushed": flushed}
 
 
-def _worker_main(settings: StreamSettings, inq, outq) -> None:
+def _merge(feeds: list) -> dict:
+    """The rows of several batches of one session as one batch (sensor -> (times, values))."""
+    out = {}
+    for name in STREAM_SENSORS:
+        parts = [f[name] for f in feeds if name in f]
+        if parts:
+            out[name] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+    return out
+
+
+def _drain(inq, first, max_items: int) -> list:
+    """``first`` and whatever else is already waiting (at most ``max_items``)."""
+    items = [first]
+    while first is not None and len(items) < max_items:
+        try:
+            items.append(inq.get_nowait())
+        except queue.Empty:
+            break
+        if items[-1] is None:
+            break
+    return items
+
+
+def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
+    """Run the pipelines; send a session's snapshot at most every ``period_s`` while batches come
+    in, when the input is idle for ``period_s``, and at once on a flush (so what waits in the
+    output queue stays bounded, whether or not anyone reads it).
+
+    The worker runs at a lower priority than the server (``os.nice``): storing a push comes before
+    its live view.  When batches wait in the queue (the machine is busy), each session's waiting
+    batches are fed as one, so the detector reruns once for them: the live view falls behind by
+    the wait, instead of the queue growing.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops this process
+    if hasattr(os, "nice"):
+        os.nice(WORKER_NICE)
     pipelines: dict = {}
+    dirty: set = set()
+    sent_at: dict = {}
     while True:
-        item = inq.get()
-        if item is None:
-            return
-        kind, key, rows = item
-        p = pipelines.setdefault(key, StreamingPipeline(settings))
-        if kind == "feed":
-            for name in STREAM_SENSORS:
-                p.add(name, rows.get(name))
-        else:
+        try:
+            first = inq.get(timeout=period_s if dirty else None)
+        except queue.Empty:
+            for key in dirty:
+                outq.put((key, _snapshot(pipelines[key], False)))
+                sent_at[key] = time.monotonic()
+            dirty.clear()
+            continue
+        pending: dict = {}  # session -> its batches waiting, in arrival order
+        for item in _drain(inq, first, MAX_COALESCED):
+            if item is None:
+                return
+            kind, key, rows = item
+            p = pipelines.setdefault(key, StreamingPipeline(settings))
+            if kind == "feed":
+                pending.setdefault(key, []).append(rows)
+                continue
+            if key in pending:
+                _feed(p, _merge(pending.pop(key)))
             p.flush()
-        outq.put((key, _snapshot(p, kind == "flush")))
+            outq.put((key, _snapshot(p, True)))
+            sent_at[key] = time.monotonic()
+            dirty.discard(key)
+        for key, feeds in pending.items():
+            _feed(pipelines[key], _merge(feeds) if len(feeds) > 1 else feeds[0])
+            dirty.add(key)
+            if time.monotonic() - sent_at.get(key, -math.inf) >= period_s:
+                outq.put((key, _snapshot(pipelines[key], False)))
+                sent_at[key] = time.monotonic()
+                dirty.discard(key)
+
+
+def _feed(p: StreamingPipeline, rows: dict) -> None:
+    for name in STREAM_SENSORS:
+        if name in rows:
+            p.add_arrays(name, *rows[name])
 
 
 class StreamWorker:
@@ -52,19 +122,22 @@ class StreamWorker:
     Parameters
     ----------
     settings : StreamSettings
+    snapshot_period_s : float
+        A session's snapshot is sent back at most this often while its batches come in, s.
     """
 
-    def __init__(self, settings: StreamSettings):
+    def __init__(self, settings: StreamSettings, snapshot_period_s: float = 0.5):
         ctx = multiprocessing.get_context("spawn")
         self._in, self._out = ctx.Queue(), ctx.Queue()
-        self._proc = ctx.Process(target=_worker_main, args=(settings, self._in, self._out),
+        self._proc = ctx.Process(target=_worker_main, args=(settings, self._in, self._out, snapshot_period_s),
                                  name="pdrkit-live-stream", daemon=True)
         self._proc.start()
         self.latest: dict = {}
 
     def feed(self, key, rows: dict) -> None:
-        """Queue a message's rows (sensor name -> rows ``(time_ns, ...)``) for session ``key``."""
-        self._in.put(("feed", key, {k: rows[k] for k in STREAM_SENSORS if k in rows}))
+        """Queue a message's rows (sensor name -> rows ``(time_ns, z, y, x)``) for session ``key``,
+        as arrays (a few objects to pickle, not one per sample)."""
+        self._in.put(("feed", key, {k: rows_to_arrays(rows[k]) for k in STREAM_SENSORS if rows.get(k)}))
 
     def flush(self, key) -> None:
         """Queue the end of session ``key`` (its last detector run counts every step)."""
