@@ -261,6 +261,9 @@ def clean_stream(name: str, t, v, settings: SanitySettings | None = None) -> _Cl
     t = np.asarray(t, dtype=float).reshape(-1)
     v = np.asarray(v, dtype=float)
     v = v[:, None] if v.ndim == 1 else v
+    fast = _clean_in_order(name, t, v, s)
+    if fast is not None:
+        return fast
     acts = []
     ok_t = np.isfinite(t)
     if not ok_t.all():
@@ -298,14 +301,55 @@ def clean_stream(name: str, t, v, settings: SanitySettings | None = None) -> _Cl
         acts.append(SanityAction(name, "same-time samples", int((~keep).sum()), float(t[~keep][0]),
                                  "samples sharing a time with the one before, dropped"))
         t, v = t[keep], v[keep]
-    acts.extend(_gaps(name, t, s.gap_s))
-    span, covered = (float(t[-1] - t[0]), t.size * _median_dt(t)) if t.size > 1 else (0.0, 0.0)
+    if t.size > 1:
+        d = np.diff(t)
+        dt = _median_step(d)
+    else:
+        d, dt = None, 0.0
+    return _gaps_and_span(name, t, v, acts, d, dt, s)
+
+
+def _median_step(d: np.ndarray) -> float:
+    """Median of the positive steps ``d`` of sorted times (:func:`_median_dt` from the steps)."""
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else 0.0
+
+
+def _gaps_and_span(name, t, v, acts, d, dt, s) -> _Cleaned:
+    """Rules 7 and 8 on strictly increasing times ``t`` with steps ``d`` (None for one sample) and
+    median step ``dt``."""
+    acts = list(acts)
+    if d is not None:
+        acts.extend(_gaps(name, t, s.gap_s, d, dt))
+    span, covered = (float(t[-1] - t[0]), t.size * dt) if t.size > 1 else (0.0, 0.0)
     if span > s.split_gap_s and span > MAX_SPAN_PER_COVERED * covered:
         acts.append(SanityAction(name, "samples dropped", int(t.size), float(t[0]),
                                  f"the stream's {t.size} samples are spread over {span:.3g} s, mostly gaps "
                                  f"(more than {MAX_SPAN_PER_COVERED:g} times the time they cover): stream not used"))
         t, v = t[:0], v[:0]
     return _Cleaned(t, v, tuple(acts))
+
+
+def _clean_in_order(name, t, v, s) -> _Cleaned | None:
+    """Rules 1-8 for a stream that needs none of rules 1-6, or None when it may need one.
+
+    The usual stream: finite, strictly increasing times with no step over ``split_gap_s`` and every
+    value finite and in range.  Rules 1-6 then change nothing (each checks exactly these conditions
+    first), so only the gaps and the span are looked at, from one ``diff`` and one median step, and
+    the arrays are returned without copies.
+    """
+    if t.size < 2 or v.shape[0] != t.size or v.size == 0:
+        return None
+    if not (np.isfinite(t[0]) and np.isfinite(t[-1])):
+        return None
+    d = np.diff(t)
+    lo, hi = PHYSICAL_RANGES.get(name, (-MAX_ABS_VALUE, MAX_ABS_VALUE))
+    # nan anywhere makes a min or max nan and the comparison False: the full path handles it.
+    if not (d.min() > 0 and d.max() <= s.split_gap_s and v.min() >= lo and v.max() <= hi):
+        return None
+    # Own, C-ordered, writable arrays, as the boolean indexing of the full path returns.
+    t, v = (x if x.flags.c_contiguous and x.flags.writeable and x.base is None else x.copy() for x in (t, v))
+    return _gaps_and_span(name, t, v, [], d, float(np.median(d)), s)
 
 
 def _drop_duplicates(name, t, v, acts):
@@ -348,9 +392,9 @@ def _keep_main_part(name, t, v, acts, s):
     return t[m], v[m], acts
 
 
-def _gaps(name: str, t: np.ndarray, gap_s: float) -> list:
-    d = np.diff(t)
-    g = np.flatnonzero((d > gap_s) & (d > 3.0 * _median_dt(t)))
+def _gaps(name: str, t: np.ndarray, gap_s: float, d: np.ndarray, dt: float) -> list:
+    """Gap actions of strictly increasing times ``t`` with steps ``d`` and median step ``dt``."""
+    g = np.flatnonzero((d > gap_s) & (d > 3.0 * dt))
     if not g.size:
         return []
     k = g[np.argmax(d[g])]
