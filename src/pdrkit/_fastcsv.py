@@ -198,13 +198,22 @@ def _slots_general(ipart, fpart, fast, neg, d, eolb, imax):
     return buf, mask
 
 
+#: Cells formatted at once by :func:`write_csv`: :func:`format_rows` keeps about 130 bytes of
+#: temporaries per cell, and blocks of up to about 10^5 cells stay in the cache (blocks of 160 000
+#: cells took twice as long per cell as blocks of 32 768 on the dev machine).
+CHUNK_CELLS = 1 << 15
+
+
 def write_csv(path, names, n_rows: int, block, *, decimals: int = 6, eol: str = os.linesep,
-              chunk_rows: int = 1 << 15) -> None:
+              chunk_rows: int | None = None) -> None:
     """Write a header and ``n_rows`` float rows produced block by block.
 
     ``block(r0, r1)`` returns the rows ``r0:r1`` as an array of shape ``(r1 - r0, len(names))``; memory
-    stays at one block whatever the table's length.
+    stays at one block whatever the table's length.  ``chunk_rows`` rows per block (default:
+    :data:`CHUNK_CELLS` cells); the bytes do not depend on it.
     """
+    if chunk_rows is None:
+        chunk_rows = max(64, CHUNK_CELLS // max(1, len(names)))
     with open(path, "wb") as fh:
         fh.write((",".join(names) + eol).encode())
         for r0 in range(0, n_rows, chunk_rows):

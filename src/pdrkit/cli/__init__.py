@@ -51,7 +51,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: BLAS thread counts the CLI sets to 1 unless the environment already sets them.  pdrkit's linear
+#: algebra is small (3 x 3 products over the samples, one banded system of ~120 unknowns per hour),
+#: where OpenBLAS's worker threads only wait for each other: on the 2-core dev machine with other work
+#: running, one 122 x 122 solve took 0.24 s with two threads and 0.3 ms with one, and the hour at
+#: 100 Hz spent about 1 s of CPU in such waits.  Set before numpy is first imported (the CLI imports
+#: it lazily); child processes (``pdrkit batch`` workers) inherit it.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _one_blas_thread() -> None:
+    if "numpy" not in sys.modules:
+        for name in BLAS_THREAD_VARIABLES:
+            os.environ.setdefault(name, "1")
+
+
 def main(argv: list[str] | None = None) -> int:
+    _one_blas_thread()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
