@@ -48,3 +48,72 @@ def test_clean_stream_in_order_path_equals_full_path(case, monkeypatch):
     if case in (0, 1, 2, 3):  # built to take the fast path
         assert sanity._clean_in_order(name, np.asarray(t, float), np.asarray(v, float).reshape(len(t), -1),
                                       sanity.SanitySettings()) is not None
+
+
+# --------------------------------------------------------------------- generic CSV block by block
+from pdrkit import simulate as sim  # noqa: E402
+from pdrkit.io import generic_csv, read  # noqa: E402
+
+_GPS_FIELDS = ("t_s", "lat_deg", "lon_deg", "alt_m", "speed_mps", "course_deg", "accuracy_m")
+
+
+def _bits(a):
+    a = np.ascontiguousarray(a, dtype=float)
+    return a.shape, a.view(np.int64).tobytes()
+
+
+def _snapshot(rec):
+    """Everything a reader decides, as exact bits."""
+    out = {name: (_bits(s.t_s), _bits(s.values)) for name, s in rec.streams.items()}
+    out["gps"] = None if rec.gps is None else [_bits(getattr(rec.gps, f)) for f in _GPS_FIELDS]
+    out["meta"] = repr(sorted(rec.metadata.items())), rec.start_time, rec.format
+    return out
+
+
+def _both_paths(path, monkeypatch):
+    """(block-wise read, whole-file read, whether the block-wise path was taken) of ``path``."""
+    monkeypatch.setattr(generic_csv, "CHUNK_ROWS", 7)  # many blocks, a short last one
+    whole_calls = []
+    real_whole = generic_csv._read_whole
+    monkeypatch.setattr(generic_csv, "_read_whole", lambda *a: whole_calls.append(1) or real_whole(*a))
+    blocks = _snapshot(read(path))
+    took_blocks = not whole_calls
+    with monkeypatch.context() as m:
+        m.setattr(generic_csv, "_read_blocks", lambda *a: None)
+        whole = _snapshot(read(path))
+    return blocks, whole, took_blocks
+
+
+def test_generic_csv_blocks_equal_whole_file_on_a_simulated_walk(tmp_path, monkeypatch):
+    walk = sim.simulate_walk(sim.WalkSettings(duration_s=12.0, rate_hz=50.0), seed=3)
+    path = sim.write_simulation(walk, tmp_path / "walk")
+    blocks, whole, took_blocks = _both_paths(path, monkeypatch)
+    assert took_blocks
+    assert blocks == whole
+
+
+_ODD = {
+    # integer nanosecond clock, units to scale (g, deg/s, nT, degrees, hPa), an empty and an inf cell
+    "units.csv": "t_ns,acc_x_g,acc_y_g,acc_z_g,gyro_x_dps,gyro_y_dps,gyro_z_dps,mag_x_nT,mag_y_nT,mag_z_nT,"
+                 "azimuth_deg,pitch_deg,roll_deg,pressure_hpa,lat,lon\n"
+                 + "".join(f"{1_600_000_000_000_000_000 + 10_000_000 * i},0.{i % 7},{'' if i == 9 else 0.1},1,"
+                           f"{i},0,0,1000,2000,{'inf' if i == 30 else 3000},{i * 3},1,2,1013.{i},"
+                           f"{'-37.8,144.9' if i % 10 == 0 else ','}\n" for i in range(40)),
+    # a junk cell in the 4th block: that column is not numeric in the whole file (whole-file path)
+    "junk.csv": "t_s,acc_x,acc_y,acc_z\n" + "".join(f"{i * 0.01:.2f},{'x' if i == 25 else i},0,9.8\n" for i in range(40)),
+    # lone '\r' line ends: more rows than '\n' line ends (the arrays grow)
+    "cr.csv": "t_s,acc_x,acc_y,acc_z\r" + "".join(f"{i * 0.01:.2f},{i},0,9.8\r" for i in range(40)),
+    # ISO date-times as the clock (whole-file path)
+    "iso.csv": "time,acc_x,acc_y,acc_z\n" + "".join(f"2024-05-01T10:00:{i // 10:02d}.{i % 10}Z,{i},0,9.8\n" for i in range(40)),
+    # integer values in some blocks, decimals in others; epoch milliseconds without a unit
+    "ints.csv": "timestamp,gyro_x,gyro_y,gyro_z\n" + "".join(f"{1_700_000_000_000 + 10 * i},{i if i < 20 else i / 3},0,0\n" for i in range(40)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(_ODD))
+def test_generic_csv_blocks_equal_whole_file_on_odd_files(name, tmp_path, monkeypatch):
+    path = tmp_path / name
+    path.write_bytes(_ODD[name].encode())
+    blocks, whole, took_blocks = _both_paths(path, monkeypatch)
+    assert blocks == whole
+    assert took_blocks == (name not in ("junk.csv", "iso.csv"))

@@ -26,6 +26,8 @@ Header rules (case-insensitive; ``_``, ``.``, ``-`` and spaces separate words)
 
 from __future__ import annotations
 
+import datetime as dt
+import itertools
 import re
 from pathlib import Path
 
@@ -139,68 +141,212 @@ def _separator(line: str) -> str:
     return max(counts, key=counts.get)
 
 
-def read(path: Path) -> Recording:
-    import pandas as pd
+#: Rows parsed at a time by :func:`read`: memory holds the output arrays and one block of this
+#: many rows, not a pandas frame of the whole file (ten hours at 100 Hz peaked at 1.74 GB in the
+#: whole-file frame and its parser).
+CHUNK_ROWS = 1 << 16
 
+
+def read(path: Path) -> Recording:
     sep = _separator(_first_line(path))
-    try:
-        df = pd.read_csv(path, sep=sep, engine="c", low_memory=False)
-    except Exception as e:
-        raise RecordingError(path, f"cannot parse CSV ({e})") from e
-    roles = _parse_header(df.columns)
+    cols = _read_blocks(path, sep)
+    if cols is None:
+        cols = _read_whole(path, sep)
+    t, origin, raw, gps = cols
+    t_ok = np.isfinite(t)
+    for stream in list(raw):  # one stream at a time: each full array is freed once compacted
+        raw[stream] = _finite_rows(t, t_ok, raw.pop(stream))
+    if "accelerometer" not in raw and "linear_acceleration" in raw and "gravity" in raw:
+        _rebuild_total(raw)
+    if not raw:
+        raise RecordingError(path, "no sensor columns recognised (see pdrkit.io.generic_csv for the header rules)")
+    return build_recording(raw, gps=gps, source=str(path), format=NAME, clock_origin=origin,
+                           metadata={"orientation_reference": "magnetic"})
+
+
+def _time_column(path: Path, roles: dict) -> str:
     tcols = [c for c, r in roles.items() if r[0] == "time"]
     if not tcols:
         raise RecordingError(path, "no time column (expected t_s, time_s, timestamp_ms, ...)")
-    tcol = tcols[0]
-    if not len(df):
-        raise RecordingError(path, "the CSV has a header but no data rows")
-    t, origin = _times(df[tcol], roles[tcol][1], path)
-    t_ok = np.isfinite(t)
-    raw = {}
+    return tcols[0]
+
+
+def _layout(path: Path, roles: dict) -> tuple[dict, dict]:
+    """The streams' columns and factors (stream -> ([column per axis], factor for :func:`_scaled`),
+    pressure included) and the GPS columns (key -> column; empty without latitude and longitude),
+    checked."""
     groups: dict[str, dict[str, tuple[str, str]]] = {}
     for col, r in roles.items():
         if r[0] in _SENSORS or r[0] == "orientation":
             groups.setdefault(r[0], {})[r[1]] = (col, r[2])
+    streams = {}
     for stream, axes in groups.items():
         order = ("azimuth", "pitch", "roll") if stream == "orientation" else ("x", "y", "z")
         missing = [a for a in order if a not in axes]
         if missing:
             raise RecordingError(path, f"{stream} lacks column(s) for {', '.join(missing)}")
-        cols = [_numeric(df[axes[a][0]]) for a in order]
         units = {axes[a][1] for a in order}
         if len(units) != 1:
             raise RecordingError(path, f"{stream} columns have different units {sorted(units)}")
-        unit = units.pop()
-        if stream == "orientation":
-            if unit not in ("deg", "rad", "°"):
-                raise RecordingError(path, f"orientation unit {unit!r} not understood (use _deg or _rad)")
-            if unit != "rad":
-                cols = [np.deg2rad(c) for c in cols]
-        else:
-            table = _SCALE[_KIND[stream]]
-            if unit not in table:
-                raise RecordingError(path, f"{stream} unit {unit!r} not understood (expected one of {', '.join(k for k in table if k)})")
-            if table[unit] != 1.0:  # x * 1.0 is x: skip the copy
-                cols = [c * table[unit] for c in cols]
-        raw[stream] = _finite_rows(t, t_ok, cols)
+        streams[stream] = ([axes[a][0] for a in order], _stream_factor(path, stream, units.pop()))
     pcols = [(c, r[1]) for c, r in roles.items() if r[0] == "pressure"]
     if pcols:
         col, unit = pcols[0]
         if unit not in _PRESSURE_UNITS:
             raise RecordingError(path, f"pressure unit {unit!r} not understood (expected one of {', '.join(_PRESSURE_UNITS)})")
-        raw["pressure"] = _finite_rows(t, t_ok, [_numeric(df[col]) * _PRESSURE_UNITS[unit]])
-    if "accelerometer" not in raw and "linear_acceleration" in raw and "gravity" in raw:
-        _rebuild_total(raw)
-    gps = None
+        streams["pressure"] = ([col], _PRESSURE_UNITS[unit])
     gcols = {r[1]: c for c, r in roles.items() if r[0] == "gps"}
-    if "lat_deg" in gcols and "lon_deg" in gcols:
+    if not ("lat_deg" in gcols and "lon_deg" in gcols):
+        gcols = {}
+    return streams, gcols
+
+
+def _stream_factor(path: Path, stream: str, unit: str):
+    """What a stream's values are multiplied by: ``"deg"`` (to radians), a unit factor, or 1.0."""
+    if stream == "orientation":
+        if unit not in ("deg", "rad", "°"):
+            raise RecordingError(path, f"orientation unit {unit!r} not understood (use _deg or _rad)")
+        return 1.0 if unit == "rad" else "deg"
+    table = _SCALE[_KIND[stream]]
+    if unit not in table:
+        raise RecordingError(path, f"{stream} unit {unit!r} not understood (expected one of {', '.join(k for k in table if k)})")
+    return table[unit]
+
+
+def _scaled(values: np.ndarray, factor) -> np.ndarray:
+    """``values`` in package units, in place: degrees to radians, or times a unit factor (x * 1.0 is x)."""
+    if factor == "deg":
+        np.deg2rad(values, out=values)
+    elif factor != 1.0:
+        values *= factor
+    return values
+
+
+def _read_whole(path: Path, sep: str):
+    """The whole file as one pandas frame (any column types; date-time clocks).  Returns ``(t,
+    origin, {stream: values (n, k)}, gps columns or None)``."""
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(path, sep=sep, engine="c", low_memory=False)
+    except Exception as e:
+        raise RecordingError(path, f"cannot parse CSV ({e})") from e
+    roles = _parse_header(df.columns)
+    tcol = _time_column(path, roles)
+    if not len(df):
+        raise RecordingError(path, "the CSV has a header but no data rows")
+    t, origin = _times(df[tcol], roles[tcol][1], path)
+    streams, gcols = _layout(path, roles)
+    raw = {}
+    for stream, (names, factor) in streams.items():
+        values = np.empty((len(df), len(names)))
+        for i, c in enumerate(names):
+            values[:, i] = _numeric(df[c])
+        raw[stream] = _scaled(values, factor)
+    gps = None
+    if gcols:
         g = {k: _numeric(df[c]) for k, c in gcols.items()}
-        ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]) & t_ok
+        ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]) & np.isfinite(t)
         gps = {"t": t[ok], **{k: v[ok] for k, v in g.items()}}
-    if not raw:
-        raise RecordingError(path, "no sensor columns recognised (see pdrkit.io.generic_csv for the header rules)")
-    return build_recording(raw, gps=gps, source=str(path), format=NAME, clock_origin=origin,
-                           metadata={"orientation_reference": "magnetic"})
+    return t, origin, raw, gps
+
+
+def _read_blocks(path: Path, sep: str):
+    """The file parsed :data:`CHUNK_ROWS` rows at a time into preallocated arrays, or None when the
+    whole-file path must read it (a block with a needed column neither float64 nor int64, a clock
+    that is not numbers, no data rows, or any parse error: that path reports it).
+
+    Each block goes through the same C parser and float conversion as the whole file, so the values
+    are the same bits; int64 blocks are converted to float64 exactly as ``pd.to_numeric`` then
+    ``to_numpy(float)`` would.
+    """
+    import pandas as pd
+
+    try:
+        reader = pd.read_csv(path, sep=sep, engine="c", chunksize=CHUNK_ROWS)
+    except Exception:  # noqa: BLE001 - the whole-file path raises the one-line error
+        return None
+    with reader:
+        try:
+            return _fill_blocks(path, reader)
+        except (_NotBlockwise, RecordingError):
+            return None
+        except Exception:  # noqa: BLE001 - as above
+            return None
+
+
+class _NotBlockwise(Exception):
+    """This file needs the whole-file path."""
+
+
+def _fill_blocks(path: Path, reader):
+    blocks = iter(reader)
+    first = next(blocks, None)
+    if first is None or not len(first):
+        raise _NotBlockwise
+    roles = _parse_header(first.columns)
+    tcol = _time_column(path, roles)
+    streams, gcols = _layout(path, roles)
+    cap = _line_count(path)
+    x = np.empty(cap)
+    raw = {stream: np.empty((cap, len(names))) for stream, (names, _) in streams.items()}
+    gps_parts = {k: [] for k in (*gcols, "_x")}
+    n = 0
+    for block in itertools.chain([first], blocks):
+        m = len(block)
+        if n + m > cap:  # more rows than line ends (lone '\r' line ends): grow
+            cap = max(2 * cap, n + m)
+            x = _grown(x, cap)
+            raw = {k: _grown(v, cap) for k, v in raw.items()}
+        xb = x[n:n + m]
+        xb[:] = _block_column(block, tcol)
+        for stream, (names, _) in streams.items():
+            for i, c in enumerate(names):
+                raw[stream][n:n + m, i] = _block_column(block, c)
+        if gcols:
+            g = {k: _block_column(block, c) for k, c in gcols.items()}
+            ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]) & np.isfinite(xb)
+            for k, v in g.items():
+                gps_parts[k].append(v[ok])
+            gps_parts["_x"].append(xb[ok])
+        n += m
+    for a in (x, *raw.values()):  # own arrays of n rows (shrunk in place, no copy)
+        a.resize((n, *a.shape[1:]), refcheck=False)
+    if np.isfinite(x).mean() < 0.5:  # not a numeric clock: the whole-file path parses date-times
+        raise _NotBlockwise
+    scale = _clock_scale(x, roles[tcol][1])
+    t, origin = _numeric_times(x, scale)
+    raw = {stream: _scaled(v, streams[stream][1]) for stream, v in raw.items()}
+    gps = None
+    if gcols:
+        gps = {"t": np.concatenate(gps_parts["_x"]) * scale, **{k: np.concatenate(gps_parts[k]) for k in gcols}}
+    return t, origin, raw, gps
+
+
+def _block_column(block, name: str) -> np.ndarray:
+    """One column of a block as float64 (int64 converted as ``pd.to_numeric(...).to_numpy(float)``
+    does), or :class:`_NotBlockwise` for any other dtype."""
+    col = block[name]
+    if col.dtype == np.float64:
+        return col.to_numpy()
+    if col.dtype == np.int64:
+        return col.to_numpy().astype(np.float64)
+    raise _NotBlockwise
+
+
+def _line_count(path: Path) -> int:
+    """Line ends in the file, plus one: at least the data rows of any file with ``\\n`` line ends."""
+    n = 1
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 23):
+            n += block.count(b"\n")
+    return n
+
+
+def _grown(a: np.ndarray, rows: int) -> np.ndarray:
+    out = np.empty((rows, *a.shape[1:]))
+    out[: a.shape[0]] = a
+    return out
 
 
 def _numeric(col) -> np.ndarray:
@@ -213,17 +359,13 @@ def _numeric(col) -> np.ndarray:
     return pd.to_numeric(col, errors="coerce").to_numpy(float)
 
 
-def _finite_rows(t, t_ok, cols):
-    """``(t[ok], column_stack(cols)[ok])`` for the rows where the time and every column are finite."""
-    ok = t_ok.copy()
-    for c in cols:
-        ok &= np.isfinite(c)
+def _finite_rows(t, t_ok, values):
+    """``(t[ok], values[ok])`` for the rows where the time and every column of ``values`` (n, k) are
+    finite; ``(t, values)`` themselves when every row is."""
+    ok = t_ok & np.isfinite(values).all(axis=1)
     if ok.all():
-        return t, np.column_stack(cols)
-    vals = np.empty((int(np.count_nonzero(ok)), len(cols)))
-    for i, c in enumerate(cols):
-        vals[:, i] = c[ok]
-    return t[ok], vals
+        return t, values
+    return t[ok], values[ok]
 
 
 def _rebuild_total(raw: dict) -> None:
@@ -234,8 +376,6 @@ def _rebuild_total(raw: dict) -> None:
 
 
 def _times(col, unit: str, path: Path):
-    import datetime as dt
-
     import pandas as pd
 
     x = pd.to_numeric(col, errors="coerce").to_numpy(float)
@@ -246,12 +386,21 @@ def _times(col, unit: str, path: Path):
         ns = ts.to_numpy(dtype="datetime64[ns]").astype("int64").astype(float)
         ns[ts.isna().to_numpy()] = np.nan
         return ns * 1e-9, dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
+    return _numeric_times(x, _clock_scale(x, unit), copy=True)
+
+
+def _clock_scale(x: np.ndarray, unit: str) -> float:
+    """Seconds per clock unit: the header's unit, else inferred from the magnitude (epoch s, ms, us, ns)."""
     if unit:
-        scale = _TIME_UNITS[unit]
-    else:
-        big = np.nanmax(np.abs(x)) if np.isfinite(x).any() else 0.0
-        scale = 1e-9 if big > 1e17 else 1e-6 if big > 1e14 else 1e-3 if big > 1e11 else 1.0
-    t = x * scale
+        return _TIME_UNITS[unit]
+    big = np.nanmax(np.abs(x)) if np.isfinite(x).any() else 0.0
+    return 1e-9 if big > 1e17 else 1e-6 if big > 1e14 else 1e-3 if big > 1e11 else 1.0
+
+
+def _numeric_times(x: np.ndarray, scale: float, copy: bool = False):
+    """``(x * scale, origin)``: the epoch as origin when the times are epoch times (in place unless
+    ``copy``)."""
+    t = x * scale if copy else np.multiply(x, scale, out=x)
     origin = None
     if np.nanmin(t) > 1e8:  # epoch time
         origin = dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
