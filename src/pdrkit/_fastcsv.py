@@ -85,7 +85,7 @@ def format_rows(x, decimals: int = 6, *, eol: str = os.linesep) -> bytes:
     imax = float(ipart.max())
     neg = np.signbit(x) & fast
     if d <= 6 and imax < 1e7 and eolb.size == 1:
-        buf, mask = _slots16(ipart, fpart, fast, neg, d, int(eolb[0]))
+        buf, mask = _slots16(ipart, fpart, fast, neg, d, int(eolb[0]), imax)
     else:
         buf, mask = _slots_general(ipart, fpart, fast, neg, d, eolb, imax)
     if slow_rows.size == 0:
@@ -125,21 +125,28 @@ def _mask_table(d: int) -> np.ndarray:
     return t
 
 
-def _slots16(ipart, fpart, fast, neg, d, eol):
+def _slots16(ipart, fpart, fast, neg, d, eol, imax):
     """Cells in 16-byte slots built as two little-endian 64-bit words (integer part < 10^7, at most
     6 decimals, one-byte line end): bytes 0-7 the sign and digits right-aligned, bytes 8-15 the
-    point, the decimals and the separator.  Returns the (m, c, 16) bytes and the mask to keep."""
+    point, the decimals and the separator.  ``imax`` bounds the integer parts (their digit count is
+    only tested up to it).  Returns the (m, c, 16) bytes and the mask to keep."""
     m, c = ipart.shape
     u64 = np.uint64
+    all_fast = bool(fast.all())
     q, g0 = _divmod1000(ipart)
     g2, g1 = _divmod1000(q)
     words = np.empty((m, c, 2), np.uint64)
     w = _LUT3_U64[g0.astype(np.intp)] << u64(40)
     w |= _LUT3_U64[g1.astype(np.intp)] << u64(16)
     w |= (g2.astype(np.uint64) + u64(48)) << u64(8)
-    nd = _ndigits(ipart, 1e6).astype(np.intp)
+    nd = _ndigits(ipart, imax).astype(np.intp)
     # The sign's byte replaces the leading '0' just before the first digit (byte 7 - nd).
-    words[:, :, 0] = np.where(neg, (w & _SIGN_CLEAR[nd]) | _SIGN_SET[nd], w)
+    if neg.any():
+        words[:, :, 0] = np.where(neg, (w & _SIGN_CLEAR[nd]) | _SIGN_SET[nd], w)
+        start = 9 - nd - neg
+    else:
+        words[:, :, 0] = w
+        start = 9 - nd
     sep = np.full(c, ord(","), np.uint64)
     sep[-1] = eol
     if d:
@@ -148,11 +155,11 @@ def _slots16(ipart, fpart, fast, neg, d, eol):
         if d < 6:
             w &= u64((1 << (8 * (1 + d))) - 1)
         w |= sep << u64(8 * (1 + d))
-        words[:, :, 1] = np.where(fast, w, sep)
+        words[:, :, 1] = w if all_fast else np.where(fast, w, sep)
     else:
         words[:, :, 1] = sep
     # Kept bytes: [8 - nd - neg, 10 + d) for a number (no point when d = 0), [8, 9) for an empty cell.
-    code = np.where(fast, 9 - nd - neg, 0)
+    code = start if all_fast else np.where(fast, start, 0)
     mask = _mask_table(d)[code].reshape(m, c, 16)
     return words.view(np.uint8).reshape(m, c, 16), mask
 
