@@ -56,10 +56,19 @@ def moving_mean_zero_padded(x, w: int) -> np.ndarray:
     n = x.shape[0]
     c = np.zeros(n + 1)
     np.cumsum(x, out=c[1:])
-    i = np.arange(n)
-    lo = np.clip(i - w // 2, 0, n)
-    hi = np.clip(i + (w - 1) // 2 + 1, 0, n)
-    return (c[hi] - c[lo]) / w
+    # Sample i sums c[hi_i] - c[lo_i] with lo_i = clip(i - b, 0, n), hi_i = clip(i + f, 0, n): taken
+    # as slices of c (no index arrays), the same subtractions and the same division.
+    b, f = w // 2, (w - 1) // 2 + 1
+    lo = np.clip(np.arange(n) - b, 0, n) if n <= 2 * (b + f) else None
+    if lo is not None:  # short input: the index form
+        hi = np.clip(np.arange(n) + f, 0, n)
+        return (c[hi] - c[lo]) / w
+    out = np.empty(n)
+    out[:b] = c[f:f + b]  # lo = 0 (c[0] = 0: x - 0 is x)
+    np.subtract(c[b + f:n + 1], c[: n + 1 - b - f], out=out[b:n + 1 - f])
+    out[n + 1 - f:] = c[n] - c[n + 1 - f - b:n - b]  # hi = n
+    out /= w
+    return out
 
 
 def moving_mean_edge_padded(x: np.ndarray, w: int) -> np.ndarray:

@@ -183,7 +183,8 @@ def _validate(t_s, acc_mps2, name: str = "acc_mps2"):
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] != t.shape[0]:
         raise PdrkitError(f"'{name}' must have shape (n, 3) with n = len(t_s) = {t.shape[0]}; got {a.shape}")
     ok = np.isfinite(t) & np.all(np.isfinite(a), axis=1)
-    t, a = t[ok], a[ok]
+    if not ok.all():  # a stream from a reader is finite: no copies then
+        t, a = t[ok], a[ok]
     if t.shape[0] < 4 or not np.all(np.diff(t) >= 0):
         raise PdrkitError("'t_s' must hold at least 4 finite, non-decreasing times")
     return t, a
