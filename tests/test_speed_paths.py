@@ -117,3 +117,62 @@ def test_generic_csv_blocks_equal_whole_file_on_odd_files(name, tmp_path, monkey
     blocks, whole, took_blocks = _both_paths(path, monkeypatch)
     assert blocks == whole
     assert took_blocks == (name not in ("junk.csv", "iso.csv"))
+
+
+# ------------------------------------------------------------------- moving mean from slices
+from pdrkit.arrays import moving_mean_zero_padded  # noqa: E402
+
+
+def _moving_mean_by_index(x, w):
+    """The index-array form the slices replace."""
+    n = x.shape[0]
+    c = np.zeros(n + 1)
+    np.cumsum(x, out=c[1:])
+    i = np.arange(n)
+    return (c[np.clip(i + (w - 1) // 2 + 1, 0, n)] - c[np.clip(i - w // 2, 0, n)]) / w
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 17, 40, 41, 1000])
+def test_moving_mean_slices_equal_index_form(n):
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=n) * 10.0 ** rng.integers(-3, 4, size=n)
+    for w in range(1, 45):
+        a, b = moving_mean_zero_padded(x, w), _moving_mean_by_index(x, w)
+        assert a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64)), w
+    # and np.convolve's centring, which the docstring promises
+    np.testing.assert_allclose(moving_mean_zero_padded(x, 7), np.convolve(x, np.ones(7) / 7, mode="same")
+                               if n >= 7 else moving_mean_zero_padded(x, 7), atol=1e-9 * max(1.0, np.abs(x).max(initial=0)) * 7)
+
+
+# ------------------------------------------------------ integrated distance axis by axis
+from pdrkit._dsp import cumulative_trapezoid  # noqa: E402
+from pdrkit.step_length import integrated_distance  # noqa: E402
+
+
+@pytest.mark.parametrize("n", [2, 3, 1000, 40001])
+def test_integrated_distance_axis_by_axis_equals_matrix_form(n):
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.005, 0.015, n))
+    a = rng.normal(0, 2, (n, 3)) + [0.3, 4.0, 9.0]
+    lin = a - np.median(a, axis=0)  # the matrix form the loop replaces
+    x = cumulative_trapezoid(cumulative_trapezoid(lin, t), t)
+    ref = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))])
+    _, got = integrated_distance(t, a)
+    assert np.array_equal(got.view(np.int64), ref.view(np.int64))
+
+
+# ------------------------------------------------------------- GPX text without xml.sax
+def test_gpx_escaping_equals_saxutils():
+    import itertools
+    from xml.sax import saxutils
+
+    import html
+
+    from pdrkit import outputs
+
+    chars = ["a", "&", "<", ">", '"', "'", "\n", "\r", "\t", "&amp;", " ", "é"]
+    for k in range(4):
+        for combo in itertools.product(chars, repeat=k):
+            s = "".join(combo)
+            assert html.escape(s, quote=False) == saxutils.escape(s)
+            assert outputs._quoteattr(s) == saxutils.quoteattr(s)

@@ -10,16 +10,18 @@ origin ``(lat0, lon0, alt0)`` they were computed in, normally the first GPS fix.
 from __future__ import annotations
 
 import datetime as _dt
+import html
 import json
 from pathlib import Path
 from typing import Mapping
-from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from ._fastcsv import format_rows, frame_to_csv
+from ._fastcsv import format_rows, frame_to_csv, write_csv
+from .angles import degrees_0_360
 from .errors import PdrkitError
 from .geo import local2geodetic
+from .heading import HEADING_SOURCES
 from .path import Track
 from .plots import figures_for
 from .step_length import METHODS
@@ -301,7 +303,7 @@ def write_gpx(
         raise PdrkitError(f"'start_time' must be a datetime or None, got {type(start_time).__name__}")
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
-        f'<gpx xmlns="{GPX_NS}" version="1.1" creator={quoteattr(creator)}>',
+        f'<gpx xmlns="{GPX_NS}" version="1.1" creator={_quoteattr(creator)}>',
         " <metadata>",
         "  <name>pdrkit dead-reckoning track</name>",
         f"  <desc>Local east/north track converted about origin lat {lat0:.8f}, lon {lon0:.8f} (WGS-84)</desc>",
@@ -311,7 +313,7 @@ def write_gpx(
     lines.append(" </metadata>")
     for name, tr in tracks.items():
         lat, lon = _latlon(tr, lat0, lon0, alt0)
-        lines += [" <trk>", f"  <name>{escape(str(name))}</name>", "  <trkseg>"]
+        lines += [" <trk>", f"  <name>{html.escape(str(name), quote=False)}</name>", "  <trkseg>"]
         times = None if start_time is None else _iso_many(start_time, tr.t_s)
         if np.isfinite(lat).all() and np.isfinite(lon).all():
             lines.append(_trkpts(lat, lon, times))
@@ -325,6 +327,18 @@ def write_gpx(
     path = Path(path)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
+
+
+def _quoteattr(text: str) -> str:
+    """``xml.sax.saxutils.quoteattr(text)``: escaped (``&<>``, newlines, returns and tabs) and quoted
+    for an XML attribute, in single quotes when it holds a double quote and no single one.  (That
+    module imports urllib.request and http.client: 55 ms of every run's start-up.)"""
+    text = html.escape(text, quote=False).replace("\n", "&#10;").replace("\r", "&#13;").replace("\t", "&#9;")
+    if '"' in text:
+        if "'" in text:
+            return '"%s"' % text.replace('"', "&quot;")
+        return "'%s'" % text
+    return '"%s"' % text
 
 
 # --------------------------------------------------------------------------------------------------
@@ -462,7 +476,21 @@ def write_heading_csv(heading, path) -> Path:
     -------
     Path
     """
-    frame_to_csv(heading.to_frame(), path, float_format="%.4f")  # byte-identical to DataFrame.to_csv
+    # The columns of HeadingEstimate.to_frame(), degrees computed a block at a time: the same bytes
+    # as frame_to_csv(heading.to_frame(), path, float_format="%.4f") without the frame (ten hours at
+    # 100 Hz: 140 MB of frame plus its 140 MB array copy).
+    series = [(f"{w}_deg", getattr(heading, f"{w}_rad")) for w in HEADING_SOURCES]
+    series = [("t_s", None)] + [(name, arr) for name, arr in series if arr is not None]
+    t = np.asarray(heading.t_s, dtype=float)
+
+    def block(r0, r1):
+        out = np.empty((r1 - r0, len(series)))
+        out[:, 0] = t[r0:r1]
+        for i, (_, arr) in enumerate(series[1:], 1):
+            out[:, i] = degrees_0_360(arr[r0:r1])
+        return out
+
+    write_csv(path, [name for name, _ in series], t.shape[0], block, decimals=4)
     return path
 
 

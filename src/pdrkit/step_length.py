@@ -374,9 +374,9 @@ def integrated_distance(t_s, acc_mps2):
     a = np.asarray(acc_mps2, float)
     if t.size < 2:
         return t, np.zeros_like(t)
-    lin = a - np.median(a, axis=0)
-    v = cumulative_trapezoid(lin, t)
-    x = cumulative_trapezoid(v, t)
+    x = np.empty(a.shape)
+    for i in range(a.shape[1]):  # axis by axis: a third of the temporaries (same operations, same bits)
+        x[:, i] = cumulative_trapezoid(cumulative_trapezoid(a[:, i] - np.median(a[:, i]), t), t)
     seg = np.linalg.norm(np.diff(x, axis=0), axis=1)
     return t, np.concatenate([[0.0], np.cumsum(seg)])
 

@@ -357,6 +357,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     kalman, noise_obj = _filter_noise(settings.kalman, noise, log)
     gyro_h, bias = _gyroscope(grid, ups, rec.accelerometer, settings, noise_obj, log)
     compass = _magnetometer(grid, ups, decl, mag_calibration, field_model, settings, log)
+    del ups  # not needed past here: 3 x (n, 3) floats (260 MB for ten hours at 100 Hz)
     yaw_rate = turn = None
     if gyro_h is not None:
         yaw_rate = heading_rate(grid.t, gyro_h)
