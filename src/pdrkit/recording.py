@@ -293,6 +293,19 @@ def _describe(value) -> str:
 
 
 
+def _shifted_times(cleaned: dict, t0: float) -> dict:
+    """``{name: (cleaned stream, its times - t0)}``, streams with equal times sharing one array
+    (a generic CSV's streams often share every row: ten hours at 100 Hz hold 29 MB per copy)."""
+    out, done = {}, []
+    for name, c in cleaned.items():
+        shared = next((t for raw, t in done if raw.shape == c.t.shape and np.array_equal(raw, c.t)), None)
+        if shared is None:
+            shared = c.t - t0
+            done.append((c.t, shared))
+        out[name] = (c, shared)
+    return out
+
+
 def build_recording(
     raw_streams: Mapping[str, tuple[np.ndarray, np.ndarray]],
     *,
@@ -350,7 +363,7 @@ def build_recording(
         raise RecordingError(source, "no sensor samples found")
     t0 = float(min(firsts))
     actions = [a for c in cleaned.values() for a in c.actions]
-    streams = {name: Stream(name, c.t - t0, c.v, STREAM_UNITS.get(name, "")) for name, c in cleaned.items()}
+    streams = {name: Stream(name, t, c.v, STREAM_UNITS.get(name, "")) for name, (c, t) in _shifted_times(cleaned, t0).items()}
     fixes = None
     if gps is not None and len(gps.get("t", [])):
         g, gps_actions = clean_gps(gps)
