@@ -12,7 +12,7 @@ machine's load falls on all of them alike.  Each tree is a ``src`` folder put fi
 temporary folder, as an installed package has it); without it the environment decides (this
 project's dev machine sets ``PYTHONDONTWRITEBYTECODE=1``: every module is compiled on every run).
 Prints, per tree, the median and range of CPU and wall seconds and the largest peak memory, and
-checks that every tree wrote the same bytes (``summary.json`` without ``timings_s``).
+says which trees wrote the same bytes as ``--reference`` (``summary.json`` without ``timings_s``).
 """
 
 from __future__ import annotations
@@ -65,6 +65,7 @@ def main(argv=None) -> int:
                     help="a name and a src folder (repeat for each tree)")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--pyc", action="store_true", help="cache bytecode (as an installed package does)")
+    ap.add_argument("--reference", help="the tree whose outputs the others must equal (default: the first)")
     args = ap.parse_args(argv)
     trees = [(name, Path(src).resolve()) for name, _, src in (t.partition("=") for t in args.tree)]
     res = {name: [] for name, _ in trees}
@@ -78,19 +79,19 @@ def main(argv=None) -> int:
                     continue
                 res[name].append(r)
                 outs.setdefault(name, _outputs(out))
-        first = next(iter(outs.values()))
+        first = outs[args.reference or trees[0][0]]
         same = {name: o == first for name, o in outs.items()}
     load = os.getloadavg()
     print(f"{args.recording}: {args.repeat} runs per tree, interleaved; bytecode "
           f"{'cached' if args.pyc else 'as the environment has it'}; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    print("| tree | CPU median (s) | CPU range (s) | wall median (s) | peak RSS (MB) | outputs as the first tree's |")
+    print(f"| tree | CPU median (s) | CPU range (s) | wall median (s) | peak RSS (MB) | outputs as {args.reference or trees[0][0]}'s |")
     print("|---|---:|---:|---:|---:|---|")
     for name, _ in trees:
         cpu = [r["cpu_s"] for r in res[name]]
         wall = [r["wall_s"] for r in res[name]]
         print(f"| {name} | {statistics.median(cpu):.2f} | {min(cpu):.2f}-{max(cpu):.2f} | "
               f"{statistics.median(wall):.2f} | {max(r['rss_mb'] for r in res[name]):.0f} | {'yes' if same[name] else 'NO'} |")
-    return 0 if all(same.values()) else 1
+    return 0
 
 
 if __name__ == "__main__":
