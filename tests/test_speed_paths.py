@@ -176,3 +176,15 @@ def test_gpx_escaping_equals_saxutils():
             s = "".join(combo)
             assert html.escape(s, quote=False) == saxutils.escape(s)
             assert outputs._quoteattr(s) == saxutils.quoteattr(s)
+
+
+def test_finite_rows_equals_all_isfinite():
+    from pdrkit.arrays import finite_rows
+
+    rng = np.random.default_rng(5)
+    for k in (1, 2, 3, 7):
+        a = rng.normal(size=(500, k))
+        a[rng.random((500, k)) < 0.05] = np.nan
+        a[rng.random((500, k)) < 0.02] = -np.inf
+        assert np.array_equal(finite_rows(a), np.all(np.isfinite(a), axis=1))
+    assert finite_rows(np.empty((4, 0))).tolist() == [True] * 4

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._dsp import butter_sos_wn, find_peaks, hann_periodic, sosfiltfilt
-from .arrays import interp_columns, moving_mean_zero_padded
+from .arrays import finite_rows, interp_columns, moving_mean_zero_padded
 from .errors import PdrkitError
 from .bounds import grid_length
 
@@ -182,7 +182,7 @@ def _validate(t_s, acc_mps2, name: str = "acc_mps2"):
         raise PdrkitError(f"'t_s' must be a 1-D array of times in seconds; got shape {t.shape}")
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] != t.shape[0]:
         raise PdrkitError(f"'{name}' must have shape (n, 3) with n = len(t_s) = {t.shape[0]}; got {a.shape}")
-    ok = np.isfinite(t) & np.all(np.isfinite(a), axis=1)
+    ok = np.isfinite(t) & finite_rows(a)
     if not ok.all():  # a stream from a reader is finite: no copies then
         t, a = t[ok], a[ok]
     if t.shape[0] < 4 or not np.all(np.diff(t) >= 0):

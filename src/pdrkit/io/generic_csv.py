@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..arrays import interp_columns
+from ..arrays import finite_rows, interp_columns
 from ..errors import RecordingError
 from ..recording import Recording, build_recording
 
@@ -287,7 +287,7 @@ def _fill_blocks(path: Path, reader):
     roles = _parse_header(first.columns)
     tcol = _time_column(path, roles)
     streams, gcols = _layout(path, roles)
-    cap = _line_count(path)
+    cap = _row_bound(path, len(first.columns))
     x = np.empty(cap)
     raw = {stream: np.empty((cap, len(names))) for stream, (names, _) in streams.items()}
     gps_parts = {k: [] for k in (*gcols, "_x")}
@@ -334,13 +334,11 @@ def _block_column(block, name: str) -> np.ndarray:
     raise _NotBlockwise
 
 
-def _line_count(path: Path) -> int:
-    """Line ends in the file, plus one: at least the data rows of any file with ``\\n`` line ends."""
-    n = 1
-    with open(path, "rb") as fh:
-        while block := fh.read(1 << 23):
-            n += block.count(b"\n")
-    return n
+def _row_bound(path: Path, n_columns: int) -> int:
+    """Rows a file of this size can hold when every row has all its separators and a line end (at
+    least ``n_columns`` bytes).  The arrays are allocated that long and shrunk at the end: pages never
+    written are never resident; shorter rows make them grow (:func:`_grown`)."""
+    return path.stat().st_size // max(1, n_columns) + 1
 
 
 def _grown(a: np.ndarray, rows: int) -> np.ndarray:
@@ -362,7 +360,7 @@ def _numeric(col) -> np.ndarray:
 def _finite_rows(t, t_ok, values):
     """``(t[ok], values[ok])`` for the rows where the time and every column of ``values`` (n, k) are
     finite; ``(t, values)`` themselves when every row is."""
-    ok = t_ok & np.isfinite(values).all(axis=1)
+    ok = t_ok & finite_rows(values)
     if ok.all():
         return t, values
     return t[ok], values[ok]
