@@ -57,6 +57,9 @@ def _env() -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env.pop("PDRKIT_DEBUG", None)
+    # As the CLI sets before importing numpy (pdrkit.cli.BLAS_THREAD_VARIABLES), for the in-process workers.
+    for name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(name, "1")
     return env
 
 

@@ -188,3 +188,19 @@ def test_finite_rows_equals_all_isfinite():
         a[rng.random((500, k)) < 0.02] = -np.inf
         assert np.array_equal(finite_rows(a), np.all(np.isfinite(a), axis=1))
     assert finite_rows(np.empty((4, 0))).tolist() == [True] * 4
+
+
+# ------------------------------------------------------------------ one BLAS thread in the CLI
+@pytest.mark.parametrize("given", [None, "3"])
+def test_cli_sets_one_blas_thread_unless_given(given):
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os\nfrom pdrkit import cli\ntry:\n    cli.main(['--version'])\nexcept SystemExit:\n    pass\n"
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('MKL_NUM_THREADS'))")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split()[-2:] == [given or "1", "1"]
