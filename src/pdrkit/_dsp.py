@@ -659,12 +659,14 @@ def sosfiltfilt(sos, x, axis=-1, padlen=None):
         )
     else:
         ext = np.ascontiguousarray(x2)
+    del x2, xt  # the extension is a copy (or a contiguous view of the input): no longer needed
     zi = sosfilt_zi(s)
     sections = [_Section(sec) for sec in s]
     r, n_ext = ext.shape
     fwd = np.empty((r, n_ext))
     # the forward pass is written time-reversed, ready for the backward pass
     _run_sections(sections, ext, zi[:, None, :] * ext[None, :, :1], out=fwd[:, ::-1])
+    del ext  # at most two signal-sized arrays during the backward pass (memory of long recordings)
     bwd = np.empty((r, n_ext))
     _run_sections(sections, fwd, zi[:, None, :] * fwd[None, :, :1], out=bwd[:, ::-1])
     y = bwd[:, edge:n_ext - edge] if edge > 0 else bwd
