@@ -1,0 +1,206 @@
+"""The speed-ups of one run (issue 15, item 3) give exactly what the plain formulations give.
+
+Each fast path is run beside the general code it short-cuts (disabled with ``monkeypatch``) on inputs
+built to take it and inputs built to leave it, and the results must be equal bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pdrkit import sanity
+
+
+def _streams():
+    """(name, t, v) cases: clean, with reported gaps, mostly gaps, and damaged ones (full path)."""
+    rng = np.random.default_rng(7)
+    t = np.arange(5000) * 0.01 + rng.normal(0, 1e-4, 5000)
+    v = rng.normal(0, 3, (5000, 3))
+    yield "accelerometer", t, v
+    yield "gyroscope", np.r_[t[:2000], t[2000:] + 2.5], v  # one 2.5 s gap: reported
+    yield "magnetometer", np.r_[t[:1000], t[1000:2000] + 3, t[2000:] + 9], v * 20  # gaps
+    yield "pressure", np.r_[np.arange(40) * 0.01, 1 + np.arange(20) * 55.0], rng.normal(1e5, 10, (60, 1))  # mostly gaps
+    yield "orientation", t, v[:, 0]  # one column given as 1-D
+    yield "accelerometer", t, np.asfortranarray(v)  # not C-ordered: copied
+    bad = v.copy()
+    bad[10, 1] = np.nan
+    yield "accelerometer", t, bad  # a nan value: the full path drops the row
+    yield "gyroscope", t, np.where(np.arange(5000)[:, None] == 99, 1e3, v)  # out of range
+    yield "accelerometer", np.r_[t[:100], t[99:]], np.r_[v[:100], v[99:]]  # a repeated time
+    yield "accelerometer", np.r_[t[:3000], t[3000:] + 100.0], v  # a 100 s gap cuts the stream
+    yield "accelerometer", t[::-1].copy(), v  # reversed rows
+    yield "accelerometer", t[:1], v[:1]
+
+
+@pytest.mark.parametrize("case", range(12))
+def test_clean_stream_in_order_path_equals_full_path(case, monkeypatch):
+    name, t, v = list(_streams())[case]
+    fast = sanity.clean_stream(name, t, v)
+    with monkeypatch.context() as m:
+        m.setattr(sanity, "_clean_in_order", lambda *a: None)
+        full = sanity.clean_stream(name, t, v)
+    assert repr(fast.actions) == repr(full.actions)  # repr: t_s may be nan
+    for a, b in ((fast.t, full.t), (fast.v, full.v)):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        assert np.array_equal(a.view(np.int64), b.view(np.int64))  # bit for bit, nan and -0 included
+        assert a.flags.c_contiguous and a.flags.writeable
+    if case in (0, 1, 2, 3):  # built to take the fast path
+        assert sanity._clean_in_order(name, np.asarray(t, float), np.asarray(v, float).reshape(len(t), -1),
+                                      sanity.SanitySettings()) is not None
+
+
+# --------------------------------------------------------------------- generic CSV block by block
+from pdrkit import simulate as sim  # noqa: E402
+from pdrkit.io import generic_csv, read  # noqa: E402
+
+_GPS_FIELDS = ("t_s", "lat_deg", "lon_deg", "alt_m", "speed_mps", "course_deg", "accuracy_m")
+
+
+def _bits(a):
+    a = np.ascontiguousarray(a, dtype=float)
+    return a.shape, a.view(np.int64).tobytes()
+
+
+def _snapshot(rec):
+    """Everything a reader decides, as exact bits."""
+    out = {name: (_bits(s.t_s), _bits(s.values)) for name, s in rec.streams.items()}
+    out["gps"] = None if rec.gps is None else [_bits(getattr(rec.gps, f)) for f in _GPS_FIELDS]
+    out["meta"] = repr(sorted(rec.metadata.items())), rec.start_time, rec.format
+    return out
+
+
+def _both_paths(path, monkeypatch):
+    """(block-wise read, whole-file read, whether the block-wise path was taken) of ``path``."""
+    monkeypatch.setattr(generic_csv, "CHUNK_ROWS", 7)  # many blocks, a short last one
+    whole_calls = []
+    real_whole = generic_csv._read_whole
+    monkeypatch.setattr(generic_csv, "_read_whole", lambda *a: whole_calls.append(1) or real_whole(*a))
+    blocks = _snapshot(read(path))
+    took_blocks = not whole_calls
+    with monkeypatch.context() as m:
+        m.setattr(generic_csv, "_read_blocks", lambda *a: None)
+        whole = _snapshot(read(path))
+    return blocks, whole, took_blocks
+
+
+def test_generic_csv_blocks_equal_whole_file_on_a_simulated_walk(tmp_path, monkeypatch):
+    walk = sim.simulate_walk(sim.WalkSettings(duration_s=12.0, rate_hz=50.0), seed=3)
+    path = sim.write_simulation(walk, tmp_path / "walk")
+    blocks, whole, took_blocks = _both_paths(path, monkeypatch)
+    assert took_blocks
+    assert blocks == whole
+
+
+_ODD = {
+    # integer nanosecond clock, units to scale (g, deg/s, nT, degrees, hPa), an empty and an inf cell
+    "units.csv": "t_ns,acc_x_g,acc_y_g,acc_z_g,gyro_x_dps,gyro_y_dps,gyro_z_dps,mag_x_nT,mag_y_nT,mag_z_nT,"
+                 "azimuth_deg,pitch_deg,roll_deg,pressure_hpa,lat,lon\n"
+                 + "".join(f"{1_600_000_000_000_000_000 + 10_000_000 * i},0.{i % 7},{'' if i == 9 else 0.1},1,"
+                           f"{i},0,0,1000,2000,{'inf' if i == 30 else 3000},{i * 3},1,2,1013.{i},"
+                           f"{'-37.8,144.9' if i % 10 == 0 else ','}\n" for i in range(40)),
+    # a junk cell in the 4th block: that column is not numeric in the whole file (whole-file path)
+    "junk.csv": "t_s,acc_x,acc_y,acc_z\n" + "".join(f"{i * 0.01:.2f},{'x' if i == 25 else i},0,9.8\n" for i in range(40)),
+    # lone '\r' line ends: more rows than '\n' line ends (the arrays grow)
+    "cr.csv": "t_s,acc_x,acc_y,acc_z\r" + "".join(f"{i * 0.01:.2f},{i},0,9.8\r" for i in range(40)),
+    # ISO date-times as the clock (whole-file path)
+    "iso.csv": "time,acc_x,acc_y,acc_z\n" + "".join(f"2024-05-01T10:00:{i // 10:02d}.{i % 10}Z,{i},0,9.8\n" for i in range(40)),
+    # integer values in some blocks, decimals in others; epoch milliseconds without a unit
+    "ints.csv": "timestamp,gyro_x,gyro_y,gyro_z\n" + "".join(f"{1_700_000_000_000 + 10 * i},{i if i < 20 else i / 3},0,0\n" for i in range(40)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(_ODD))
+def test_generic_csv_blocks_equal_whole_file_on_odd_files(name, tmp_path, monkeypatch):
+    path = tmp_path / name
+    path.write_bytes(_ODD[name].encode())
+    blocks, whole, took_blocks = _both_paths(path, monkeypatch)
+    assert blocks == whole
+    assert took_blocks == (name not in ("junk.csv", "iso.csv"))
+
+
+# ------------------------------------------------------------------- moving mean from slices
+from pdrkit.arrays import moving_mean_zero_padded  # noqa: E402
+
+
+def _moving_mean_by_index(x, w):
+    """The index-array form the slices replace."""
+    n = x.shape[0]
+    c = np.zeros(n + 1)
+    np.cumsum(x, out=c[1:])
+    i = np.arange(n)
+    return (c[np.clip(i + (w - 1) // 2 + 1, 0, n)] - c[np.clip(i - w // 2, 0, n)]) / w
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 17, 40, 41, 1000])
+def test_moving_mean_slices_equal_index_form(n):
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=n) * 10.0 ** rng.integers(-3, 4, size=n)
+    for w in range(1, 45):
+        a, b = moving_mean_zero_padded(x, w), _moving_mean_by_index(x, w)
+        assert a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64)), w
+    # and np.convolve's centring, which the docstring promises
+    np.testing.assert_allclose(moving_mean_zero_padded(x, 7), np.convolve(x, np.ones(7) / 7, mode="same")
+                               if n >= 7 else moving_mean_zero_padded(x, 7), atol=1e-9 * max(1.0, np.abs(x).max(initial=0)) * 7)
+
+
+# ------------------------------------------------------ integrated distance axis by axis
+from pdrkit._dsp import cumulative_trapezoid  # noqa: E402
+from pdrkit.step_length import integrated_distance  # noqa: E402
+
+
+@pytest.mark.parametrize("n", [2, 3, 1000, 40001])
+def test_integrated_distance_axis_by_axis_equals_matrix_form(n):
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.005, 0.015, n))
+    a = rng.normal(0, 2, (n, 3)) + [0.3, 4.0, 9.0]
+    lin = a - np.median(a, axis=0)  # the matrix form the loop replaces
+    x = cumulative_trapezoid(cumulative_trapezoid(lin, t), t)
+    ref = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))])
+    _, got = integrated_distance(t, a)
+    assert np.array_equal(got.view(np.int64), ref.view(np.int64))
+
+
+# ------------------------------------------------------------- GPX text without xml.sax
+def test_gpx_escaping_equals_saxutils():
+    import itertools
+    from xml.sax import saxutils
+
+    import html
+
+    from pdrkit import outputs
+
+    chars = ["a", "&", "<", ">", '"', "'", "\n", "\r", "\t", "&amp;", " ", "é"]
+    for k in range(4):
+        for combo in itertools.product(chars, repeat=k):
+            s = "".join(combo)
+            assert html.escape(s, quote=False) == saxutils.escape(s)
+            assert outputs._quoteattr(s) == saxutils.quoteattr(s)
+
+
+def test_finite_rows_equals_all_isfinite():
+    from pdrkit.arrays import finite_rows
+
+    rng = np.random.default_rng(5)
+    for k in (1, 2, 3, 7):
+        a = rng.normal(size=(500, k))
+        a[rng.random((500, k)) < 0.05] = np.nan
+        a[rng.random((500, k)) < 0.02] = -np.inf
+        assert np.array_equal(finite_rows(a), np.all(np.isfinite(a), axis=1))
+    assert finite_rows(np.empty((4, 0))).tolist() == [True] * 4
+
+
+# ------------------------------------------------------------------ one BLAS thread in the CLI
+@pytest.mark.parametrize("given", [None, "3"])
+def test_cli_sets_one_blas_thread_unless_given(given):
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os\nfrom pdrkit import cli\ntry:\n    cli.main(['--version'])\nexcept SystemExit:\n    pass\n"
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('MKL_NUM_THREADS'))")
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split()[-2:] == [given or "1", "1"]
