@@ -173,12 +173,17 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
     if t.size < 2:
         return FieldConsistency(np.zeros(t.size), float(window_s))
     starts = _blocks(t, rate_hz)
-    dt = np.diff(t)
-    rv = np.zeros((t.size, 3))
-    rv[1:] = 0.5 * (w[1:] + w[:-1]) * dt[:, None]  # rotation over the interval ending at each sample
+    # rv[k]: rotation over the interval starting at sample k (0 after the last), computed in place
+    # (0.5 (w[k+1] + w[k]) dt[k], the same operations as a fresh expression, without its temporaries)
+    rv = np.empty((t.size, 3))
+    np.add(w[1:], w[:-1], out=rv[:-1])
+    rv[:-1] *= 0.5
+    rv[:-1] *= np.diff(t)[:, None]
+    rv[-1] = 0.0
     # block j covers samples starts[j] .. starts[j+1]-1; its rotation is taken from the block's
     # first sample's time to the next block's first sample's time
-    rv_b = np.add.reduceat(np.vstack([rv[1:], np.zeros((1, 3))]), starts, axis=0)
+    rv_b = np.add.reduceat(rv, starts, axis=0)
+    del rv
     count = np.diff(np.append(starts, t.size))
     b_b = np.add.reduceat(b, starts, axis=0) / count[:, None]
     t_b = np.add.reduceat(t, starts) / count
