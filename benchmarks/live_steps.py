@@ -48,13 +48,7 @@ def walk_recordings(corpus: Path):
 def live_steps(rec, settings: StreamSettings, batch_s: float):
     p = StreamingPipeline(settings)
     for m in push_messages(rec, batch_s=batch_s, end=False):
-        by = {}
-        for e in m["payload"]:
-            v = e["values"]
-            if "x" in v:
-                by.setdefault(e["name"], []).append((e["time"], v["z"], v["y"], v["x"]))
-        for name in ("totalacceleration", "magnetometer", "gyroscope"):
-            p.add(name, by.get(name))
+        p.add_payload(m["payload"])
     before = p.steps
     p.flush()
     return p, before

@@ -186,13 +186,7 @@ def test_streaming_count_is_reconciled_with_the_whole_session():
     p = StreamingPipeline()
     msgs = push_messages(rec, batch_s=1.0, end=False)
     for m in msgs:
-        by = {}
-        for e in m["payload"]:
-            v = e["values"]
-            if "x" in v:
-                by.setdefault(e["name"], []).append((e["time"], v["z"], v["y"], v["x"]))
-        for name in ("totalacceleration", "magnetometer", "gyroscope"):
-            p.add(name, by.get(name))
+        p.add_payload(m["payload"])
     assert abs(p.steps - offline) <= max(2, 0.02 * offline), (p.steps, offline)
     s = StreamSettings()
     span = msgs[-1]["t_end_s"]

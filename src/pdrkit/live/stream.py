@@ -234,6 +234,19 @@ class StreamingPipeline:
         if rows:
             self.add_arrays(name, *rows_to_arrays(rows))
 
+    def add_payload(self, payload) -> None:
+        """Add the entries of one Sensor Logger push message's ``payload`` (dicts with ``name``,
+        ``time`` in UTC epoch ns and ``values`` ``{x, y, z}``); entries without ``x`` (the
+        orientation's quaternion, other sensors) are ignored.  Per message, the accelerometer, then the
+        magnetometer, then the gyroscope."""
+        by: dict = {}
+        for e in payload:
+            v = e["values"]
+            if "x" in v:
+                by.setdefault(e["name"], []).append((e["time"], v["z"], v["y"], v["x"]))
+        for name in ("totalacceleration", "magnetometer", "gyroscope"):
+            self.add(name, by.get(name))
+
     def add_arrays(self, name: str, times_ns: np.ndarray, zyx: np.ndarray) -> None:
         """:meth:`add` with the rows as arrays (:func:`rows_to_arrays`)."""
         if not len(times_ns) or name not in ("totalacceleration", "gyroscope", "magnetometer"):
