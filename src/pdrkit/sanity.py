@@ -186,9 +186,7 @@ def _sorted(t: np.ndarray) -> bool:
 
 
 def _median_dt(t: np.ndarray) -> float:
-    d = np.diff(t if _sorted(t) else np.sort(t))
-    d = d[d > 0]
-    return float(np.median(d)) if d.size else 0.0
+    return _median_step(np.diff(t if _sorted(t) else np.sort(t)))
 
 
 #: Largest fraction of backward steps for which time spikes and clock jumps are looked for; rows
@@ -310,7 +308,7 @@ def clean_stream(name: str, t, v, settings: SanitySettings | None = None) -> _Cl
 
 
 def _median_step(d: np.ndarray) -> float:
-    """Median of the positive steps ``d`` of sorted times (:func:`_median_dt` from the steps)."""
+    """Median of the positive steps ``d`` of sorted times (0 when there is none)."""
     d = d[d > 0]
     return float(np.median(d)) if d.size else 0.0
 
