@@ -360,6 +360,18 @@ def _vertex_times(t0_s: float, t1_s: float, spacing_s: float) -> np.ndarray:
     return np.linspace(t0_s, t1_s, k + 1)
 
 
+def _gps_polyline(fixes: ScreenedFixes, vertex_t_s: np.ndarray, smoothing_s: float):
+    """The smoothed GPS polyline through ``vertex_t_s``: ``(length m, its segments' east and north
+    steps m, each vertex's mean accuracy m)``, or None when a vertex has no fix within
+    ``smoothing_s / 2``.  The one definition of a GPS distance: path lengths, chords (two vertices)
+    and the calibration's stretches."""
+    e, n, a, count = _smoothed(fixes, vertex_t_s, smoothing_s / 2)
+    if np.any(count == 0):
+        return None
+    de, dn = np.diff(e), np.diff(n)
+    return float(np.sum(np.hypot(de, dn))), de, dn, a
+
+
 def gps_path_length(fixes: ScreenedFixes, t0_s: float, t1_s: float, *, smoothing_s: float = 5.0) -> tuple[float, float]:
     """GPS path length between two times: the reference distance of ``docs/metrics.md``.
 
@@ -385,11 +397,8 @@ def gps_path_length(fixes: ScreenedFixes, t0_s: float, t1_s: float, *, smoothing
     """
     if not (np.isfinite(t0_s) and np.isfinite(t1_s) and t1_s > t0_s):
         raise PdrkitError(f"'t1_s' must be after 't0_s'; got {t0_s!r} and {t1_s!r}")
-    vt = _vertex_times(t0_s, t1_s, smoothing_s)
-    e, n, a, count = _smoothed(fixes, vt, smoothing_s / 2)
-    if np.any(count == 0):
-        return float("nan"), float("nan")
-    return float(np.sum(np.hypot(np.diff(e), np.diff(n)))), float(np.mean(a))
+    line = _gps_polyline(fixes, _vertex_times(t0_s, t1_s, smoothing_s), smoothing_s)
+    return (float("nan"), float("nan")) if line is None else (line[0], float(np.mean(line[3])))
 
 
 def walking_stretches(step_t_s, *, stretch_s: float = 20.0, max_step_gap_s: float = 2.0) -> np.ndarray:
@@ -442,10 +451,8 @@ def gps_displacement(fixes: ScreenedFixes, t0_s: float, t1_s: float, *, smoothin
     """
     if not (np.isfinite(t0_s) and np.isfinite(t1_s) and t1_s > t0_s):
         raise PdrkitError(f"'t1_s' must be after 't0_s'; got {t0_s!r} and {t1_s!r}")
-    e, n, a, count = _smoothed(fixes, np.array([t0_s, t1_s]), smoothing_s / 2)
-    if np.any(count == 0):
-        return float("nan"), float("nan")
-    return float(np.hypot(e[1] - e[0], n[1] - n[0])), float(np.mean(a))
+    line = _gps_polyline(fixes, np.array([t0_s, t1_s]), smoothing_s)
+    return (float("nan"), float("nan")) if line is None else (line[0], float(np.mean(line[3])))
 
 
 #: Per-axis standard deviation of a position error whose 68 % radius (Android's ``accuracy``) is 1:
@@ -473,13 +480,13 @@ def _stretch_rows(t, L, heading, fixes, stretches, s: GpsCalibrationSettings) ->
         else:
             vt = np.array([t[a], t[b]])
             d_model = float(np.hypot(ce[b + 1] - ce[a + 1], cn[b + 1] - cn[a + 1]))
-        e, n, acc, count = _smoothed(fixes, vt, s.smoothing_s / 2)
-        if np.any(count == 0):
+        line = _gps_polyline(fixes, vt, s.smoothing_s)
+        if line is None:
             rows.append((t[a], t[b], np.nan, d_model, np.nan, np.nan, np.nan, 0, 0, 0, 0, a, b))
             continue
-        de, dn = np.diff(e), np.diff(n)
+        d_gps, de, dn, acc = line
         seg = np.maximum(np.hypot(de, dn), 1e-9)
-        rows.append((t[a], t[b], float(np.sum(np.hypot(de, dn))), d_model, float(np.mean(acc)), acc[0], acc[-1],
+        rows.append((t[a], t[b], d_gps, d_model, float(np.mean(acc)), acc[0], acc[-1],
                      de[0] / seg[0], dn[0] / seg[0], de[-1] / seg[-1], dn[-1] / seg[-1], a, b))
     return np.array(rows, float).reshape(-1, 13)
 
