@@ -24,8 +24,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import PdrkitError
-from .evaluation import find_recordings, load_truth, truth_waypoints, waypoint_metrics
-from .evaluation import WORSE_THAN_GYRO_M
+from .evaluation import WORSE_THAN_GYRO_M, find_recordings, load_truth, truth_waypoints, waypoint_metrics
 from .evaluation import route_of as evaluation_route_of
 from .heading import HeadingSettings, estimate_heading
 from .io import read

@@ -202,7 +202,8 @@ class HeadingEstimate:
     t_s : ndarray (n,)
         Uniform time grid, seconds since the recording's first sample.
     fused_rad : ndarray (n,)
-        Kalman-fused heading (or the only one available).
+        Fused heading (the RTS smoother's by default, the causal filter's with ``smoother=None``;
+        ``method`` says which), or the only one available.
     magnetometer_rad, gyroscope_rad, orientation_rad : ndarray (n,) or None
         Tilt-compensated compass; integrated gyroscope (starting at the fused heading); the phone's own
         azimuth, referred to the same north.  None when unavailable (see ``skipped``).

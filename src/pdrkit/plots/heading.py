@@ -49,8 +49,9 @@ def plot_heading(estimate, path, *, title: str | None = None) -> Path:
         if which != "fused" and deg.size:
             k = np.round(np.median(deg - (fused - shift)) / 360.0)
             deg = deg - 360.0 * k
-        if which == "fused":  # which estimator fused it: "rts smoother", "kalman filter", ...
-            style = {**style, "label": f"fused ({getattr(estimate, 'method', None) or 'fused'})"}
+        method = getattr(estimate, "method", None)
+        if which == "fused" and method:  # which estimator fused it: "rts smoother", "kalman filter", ...
+            style = {**style, "label": f"fused ({method})"}
         ax.plot(*envelope(t, deg), **style)
     if estimate.compass_valid is not None and t.size > 1 and not estimate.compass_valid.all():
         # Runs closer than a pixel column merge: a few rectangles instead of one per sample.
