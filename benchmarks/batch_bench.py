@@ -49,6 +49,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 
+from pdrkit.batch import wait_for_workers
 from pdrkit.simulate import simulate_walk, write_simulation
 
 #: Dask configuration of the tuned cluster (YAML, written into a DASK_CONFIG folder).
@@ -127,8 +128,6 @@ def _free_port() -> int:
 def dask_cluster(work: Path, tuned: bool):
     """``dask scheduler`` and ``dask worker --nworkers 2 --nthreads 1`` on loopback; yields the
     address, the worker command's pid and the start-up time; kills both process groups at the end."""
-    from distributed import Client
-
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     extra, flags = {}, []
@@ -154,16 +153,7 @@ def dask_cluster(work: Path, tuned: bool):
                                                   "--local-directory", str(logs), *flags],
                                           stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
                                           env=_env(extra)))
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                with Client(address, timeout=5) as c:
-                    c.wait_for_workers(2, timeout=max(1.0, deadline - time.monotonic()))
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
+        wait_for_workers(address, 2, 120.0)
         yield address, procs[1].pid, time.perf_counter() - tick
     finally:
         for p in procs:

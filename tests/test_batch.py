@@ -239,8 +239,6 @@ def _kill(proc: subprocess.Popen) -> None:
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A scheduler and two single-thread workers (no nanny, so killing one loses it)."""
-    from distributed import Client
-
     logs = tmp_path_factory.mktemp("dask")
     address = f"tcp://127.0.0.1:{_free_port()}"
     dask = [sys.executable, "-m", "dask"]
@@ -251,16 +249,7 @@ def cluster(tmp_path_factory):
             procs.append(_spawn(dask + ["worker", address, "--nthreads", "1", "--nworkers", "1", "--no-nanny",
                                         "--no-dashboard", "--host", "127.0.0.1", "--death-timeout", "60",
                                         "--local-directory", str(logs / f"w{k}")], logs / f"worker{k}.log"))
-        deadline = time.monotonic() + CLUSTER_START_S
-        while True:
-            try:
-                with Client(address, timeout=5) as c:
-                    c.wait_for_workers(2, timeout=max(1.0, deadline - time.monotonic()))
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
+        batch.wait_for_workers(address, 2, CLUSTER_START_S)
         yield address, procs, logs / "scheduler.log"
     finally:
         for p in procs:

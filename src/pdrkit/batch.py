@@ -39,7 +39,7 @@ from .step_length import METHODS, StepLengthProfile
 __all__ = [
     "BatchSettings", "BatchEntry", "BatchTask", "BatchReport", "STATE_NAME", "TABLE_NAMES",
     "find_batch_recordings", "input_signature", "plan_batch", "process_task", "run_batch",
-    "connect", "map_on_dask", "evaluate_corpus_on_dask", "write_table", "batch_columns",
+    "connect", "wait_for_workers", "map_on_dask", "evaluate_corpus_on_dask", "write_table", "batch_columns",
 ]
 
 #: The per-recording resume state, written last into ``out_dir/<rel>/``.
@@ -432,6 +432,29 @@ def connect(scheduler: str):
     except (OSError, TimeoutError, ValueError, TypeError) as ex:
         why = " ".join(str(ex).split()) or type(ex).__name__
         raise PdrkitError(f"{scheduler}: cannot reach the Dask scheduler ({why})") from ex
+
+
+def wait_for_workers(scheduler: str, n_workers: int, timeout_s: float) -> None:
+    """Wait until a scheduler just started at ``scheduler`` answers and has ``n_workers`` workers
+    (connections refused while it starts are retried every 0.5 s).
+
+    Raises
+    ------
+    OSError or TimeoutError
+        Not reached, or too few workers, within ``timeout_s``.
+    """
+    from distributed import Client
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with Client(scheduler, timeout=5) as c:
+                c.wait_for_workers(n_workers, timeout=max(1.0, deadline - time.monotonic()))
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.5)
 
 
 def map_on_dask(fn, items: list, scheduler: str, *, keys: list | None = None):
