@@ -50,6 +50,7 @@ import pandas as pd
 import psutil
 
 from pdrkit.batch import wait_for_workers
+from run import run_measured  # benchmarks/run.py: the child's CPU, memory and output, from os.wait4
 from pdrkit.simulate import simulate_walk, write_simulation
 
 #: Dask configuration of the tuned cluster (YAML, written into a DASK_CONFIG folder).
@@ -88,15 +89,10 @@ def timed_batch(corpus: Path, out: Path, args: list, workers: list | None = None
     cpu0 = sum(_tree_cpu(p) for p in workers or [])
     argv = [sys.executable, "-m", "pdrkit", "batch", str(corpus), "--out", str(out), "--no-figures",
             "--no-progress", *args]
-    tick = time.perf_counter()
-    proc = subprocess.Popen(argv, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, ru = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - tick
-    err = proc.stderr.read().decode(errors="replace")
-    proc.stderr.close()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"pdrkit batch {' '.join(args)} failed: {err.strip()[-500:]}")
-    cpu = ru.ru_utime + ru.ru_stime
+    r = run_measured(argv, env=_env())
+    if r["rc"] != 0:
+        raise SystemExit(f"pdrkit batch {' '.join(args)} failed: {r['stderr'].strip()[-500:]}")
+    wall, cpu = r["wall_s"], r["cpu_s"]
     if workers:
         cpu = sum(_tree_cpu(p) for p in workers) - cpu0
     table = pd.read_parquet(out / "results.parquet")

@@ -21,11 +21,11 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from run import run_measured  # benchmarks/run.py: the child's CPU, memory and output, from os.wait4
 
 
 def _run(src: Path, rec: Path, out: Path, pyc: Path | None) -> dict:
@@ -34,16 +34,10 @@ def _run(src: Path, rec: Path, out: Path, pyc: Path | None) -> dict:
     if pyc is not None:
         env.pop("PYTHONDONTWRITEBYTECODE", None)
         env["PYTHONPYCACHEPREFIX"] = str(pyc)
-    argv = [sys.executable, "-m", "pdrkit", "run", str(rec), "--out", str(out), "--no-figures"]
-    t0 = time.perf_counter()
-    p = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, ru = os.wait4(p.pid, 0)
-    wall = time.perf_counter() - t0
-    err = p.stderr.read().decode(errors="replace")
-    p.stderr.close()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"{src}: pdrkit run failed: {err.strip().splitlines()[-1:] or status}")
-    return {"cpu_s": ru.ru_utime + ru.ru_stime, "wall_s": wall, "rss_mb": ru.ru_maxrss / 1024.0}
+    r = run_measured([sys.executable, "-m", "pdrkit", "run", str(rec), "--out", str(out), "--no-figures"], env=env)
+    if r["rc"] != 0:
+        raise SystemExit(f"{src}: pdrkit run failed: {r['stderr'].strip().splitlines()[-1:] or r['rc']}")
+    return {"cpu_s": r["cpu_s"], "wall_s": r["wall_s"], "rss_mb": r["rss_mb"]}
 
 
 def _outputs(out: Path) -> dict:

@@ -63,17 +63,19 @@ def _env() -> dict:
     return env
 
 
-def run_measured(argv, *, cwd=None) -> dict:
-    """Run a subprocess, reaped with ``os.wait4``: wall time (s), the child's own peak RSS (MB), output."""
+def run_measured(argv, *, cwd=None, env=None) -> dict:
+    """Run a subprocess, reaped with ``os.wait4``: wall time (s), the child's own CPU time (user +
+    system, s) and peak RSS (MB), exit status, output.  ``env``: default this tree's ``src`` first
+    on ``PYTHONPATH`` and one BLAS thread."""
     with tempfile.TemporaryFile() as fo, tempfile.TemporaryFile() as fe:
         t0 = time.perf_counter()
-        p = subprocess.Popen(argv, stdout=fo, stderr=fe, env=_env(), cwd=cwd)
+        p = subprocess.Popen(argv, stdout=fo, stderr=fe, env=_env() if env is None else env, cwd=cwd)
         _, status, ru = os.wait4(p.pid, 0)
         wall = time.perf_counter() - t0
         p.returncode = os.waitstatus_to_exitcode(status)
         fo.seek(0)
         fe.seek(0)
-        return {"wall_s": wall, "rc": p.returncode, "rss_mb": ru.ru_maxrss / 1024.0,
+        return {"wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime, "rc": p.returncode, "rss_mb": ru.ru_maxrss / 1024.0,
                 "stdout": fo.read().decode(errors="replace"), "stderr": fe.read().decode(errors="replace")}
 
 
