@@ -106,6 +106,90 @@ def loso_errors(walks, basis, feats=None, exponents=None) -> np.ndarray:
     return err
 
 
+def _fold_predictions(walks, feats):
+    """``pred(name, excluded_sources) -> distances of all walks`` from each :data:`CANDIDATES` model
+    fitted on the walks of the sources not excluded (least squares, cached)."""
+    d = np.array([w.distance_m for w in walks])
+    src = np.array([w.source for w in walks])
+    X = {name: np.array([[b.sum() for b in basis(*f)] for f in feats]) for name, (_, basis) in CANDIDATES.items()}
+    cache = {}
+
+    def pred(name, excluded):
+        key = (name, frozenset(excluded))
+        if key not in cache:
+            train = ~np.isin(src, list(excluded))
+            theta = np.linalg.lstsq(X[name][train], d[train], rcond=None)[0]
+            cache[key] = X[name] @ theta
+        return cache[key]
+
+    return pred
+
+
+def nested_selection(walks, feats=None, *, pairs=True):
+    """Cross-validate the choice of model itself (nested leave-one-source-out).
+
+    The family is every :data:`CANDIDATES` model and (``pairs``) every equal-weight mean of two of them.  For each
+    held-out source ``S``, each member is scored by the median absolute error of a leave-one-source-out
+    run over the **other** sources only (each of their walks predicted by a fit excluding ``S`` and its
+    own source); the member with the lowest score predicts ``S`` (fitted on all other sources).
+
+    Returns
+    -------
+    (errors, chosen, plain) : ndarray (n_walks,), dict source -> member, dict member -> ndarray
+        The nested errors (percent), the member chosen per held-out source, and every member's plain
+        leave-one-source-out errors (what choosing on the held-out walks themselves would see).
+    """
+    feats = feats if feats is not None else _features(walks)
+    pred = _fold_predictions(walks, feats)
+    d = np.array([w.distance_m for w in walks])
+    src = np.array([w.source for w in walks])
+    names = list(CANDIDATES)
+    family = [(n,) for n in names] + ([(a, b) for i, a in enumerate(names) for b in names[i + 1:]] if pairs else [])
+
+    def member(parts, excluded):
+        return np.mean([pred(n, excluded) for n in parts], axis=0)
+
+    sources = sorted(set(src))
+    err, chosen = np.empty(len(walks)), {}
+    plain = {m: np.empty(len(walks)) for m in family}
+    for s in sources:
+        held = src == s
+        score = {}
+        for m in family:
+            inner = np.concatenate([np.abs(member(m, {s, t})[src == t] / d[src == t] - 1) for t in sources if t != s])
+            score[m] = float(np.median(inner))
+            plain[m][held] = 100 * np.abs(member(m, {s})[held] / d[held] - 1)
+        best = min(family, key=score.get)
+        chosen[s] = best
+        err[held] = plain[best][held]
+    return err, chosen, plain
+
+
+def _label(m) -> str:
+    return f"`{m[0]}`" if len(m) == 1 else f"the mean of `{m[0]}` and `{m[1]}`"
+
+
+def _nested_lines(walks, feats) -> list:
+    single, chosen1, _ = nested_selection(walks, feats, pairs=False)
+    err, chosen, plain = nested_selection(walks, feats)
+    default = plain[("weinberg (default)",)]
+    best = min(plain, key=lambda m: np.median(plain[m]))
+    lines = ["", "### Choosing the model, cross-validated (nested leave-one-source-out)", "",
+             "For each held-out source, the member of a family with the lowest median error in a "
+             "leave-one-source-out run over the **other sources alone** is chosen and predicts the held-out "
+             "source: what choosing a model is worth on a source never seen.", "",
+             f"- One of the {len(CANDIDATES)} models above: **median {np.median(single):.1f} %, worst {single.max():.1f} %** "
+             f"(the default, fixed beforehand: {np.median(default):.1f} / {default.max():.1f} %). Chosen: "
+             + "; ".join(f"{s}: {_label(m)}" for s, m in chosen1.items()) + ".",
+             f"- Those and every equal-weight mean of two of them ({len(plain)} members): **median "
+             f"{np.median(err):.1f} %, worst {err.max():.1f} %**. Chosen: "
+             + "; ".join(f"{s}: {_label(m)}" for s, m in chosen.items()) + ".",
+             f"- The member best on the held-out walks themselves, {_label(best)}, scores {np.median(plain[best]):.1f} / "
+             f"{plain[best].max():.1f} % in the plain table; picking it from that table would be choosing on the "
+             "held-out walks, and the nested numbers say the pick does not carry to an unseen source."]
+    return lines
+
+
 def markdown(walks) -> str:
     src = np.array([w.source for w in walks])
     sources = sorted(set(src))
@@ -127,6 +211,7 @@ def markdown(walks) -> str:
         w, (A, f, _, _) = walks[i], feats[i]
         lines.append(f"- `{w.name}` ({w.source}): {e[i]:.1f} %; {w.steps.count} steps, {w.distance_m:.1f} m, "
                      f"{w.distance_m / w.steps.count:.2f} m/step, {np.mean(f):.2f} Hz, A {np.mean(A):.2f} m/s^2")
+    lines += _nested_lines(walks, feats)
     return "\n".join(lines) + "\n"
 
 
