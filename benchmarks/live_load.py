@@ -54,7 +54,10 @@ def _batches(phone: int, rate: float, duration_s: float, t0_ns: int):
 
 def _phone(url, phone, args, t_start, results):
     lat, sent = [], 0
-    t0_ns = 1_700_000_000_000_000_000 + phone * 10**12
+    # The phone's clock is the server's: its samples are stamped with the wall time they are taken
+    # at, so the server's wall latency (its clock when it counts a step minus the step's stamp) is
+    # the real one.
+    t0_ns = int((t_start + phone / args.phones + time.time() - time.monotonic()) * 1e9)
     for k, payload in _batches(phone, args.rate, args.duration_s, t0_ns):
         body = json.dumps({"messageId": k, "sessionId": f"load-{phone}", "deviceId": f"phone{phone:02d}",
                            "payload": payload}).encode()
@@ -167,10 +170,22 @@ def main(argv=None) -> int:
     print(f"server memory: peak RSS sampled {peak / 1024:.0f} MiB ({peak_live / 1024:.0f} MiB while the phones pushed), "
           f"VmHWM {mem.get('VmHWM', 0) / 1024:.0f} MiB, RSS at end {mem.get('VmRSS', 0) / 1024:.0f} MiB; "
           f"the sessions' offline runs took {finish_s:.0f} s after the last push")
-    lag = [s["max_step_latency_s"] for s in st["sessions"] if s.get("max_step_latency_s") is not None]
-    print(f"sessions {len(st['sessions'])}, states {states}, rejections {st['rejections']}; "
-          f"live step latency (recording time from a step to the batch that first counted it), worst session "
-          f"{max(lag) if lag else float('nan'):.2f} s")
+    lat_s = [s["step_latency"] for s in st["sessions"] if s.get("step_latency") and s["step_latency"]["n"]]
+    print(f"sessions {len(st['sessions'])}, states {states}, rejections {st['rejections']}")
+    if lat_s:
+        def worst(k):
+            return max(x[k] for x in lat_s)
+
+        def med(k):
+            return float(np.median([x[k] for x in lat_s]))
+
+        print(f"step latency over {sum(x['n'] for x in lat_s)} steps of {len(lat_s)} sessions: recording time "
+              f"(newest sample of the batch that first counted a step minus the step's time) median of the "
+              f"sessions' medians {med('median_s'):.2f} s, worst p95 {worst('p95_s'):.2f} s, worst max "
+              f"{worst('max_s'):.2f} s, steps over {lat_s[0]['bound_s']:g} s {sum(x['over_bound'] for x in lat_s)}; "
+              f"wall time (the stream worker's clock when it first counted a step minus the step's time stamp) "
+              f"median of medians {med('wall_median_s'):.2f} s, worst p95 {worst('wall_p95_s'):.2f} s, "
+              f"worst max {worst('wall_max_s'):.2f} s")
     print(f"server CPU (server + stream worker) while the phones pushed: {cpu:.0f} s; machine load average "
           f"(1 min) at start {loads[0]:.1f}, median {np.median(loads):.1f}, max {max(loads):.1f}, "
           f"at the end of the pushes {loads[-1]:.1f} ({os.cpu_count()} CPUs)")

@@ -4,7 +4,8 @@ a gyroscope, without a server (the server feeds the same StreamingPipeline, batc
     python benchmarks/live_steps.py ../shared/data [--window-s 12] [--latency-s 1] [--batch-s 1]
 
 Prints one row per walk (offline steps, live steps after the end of the session, difference, the
-live count just before the end, latency percentiles), the number of walks within the issue's
+live count just before the end, latency percentiles: for each step of the count after the end, the
+newest sample time of the batch that first counted it minus the step's time), the number of walks within the issue's
 tolerance (2 % or 2 steps) after and just before the end, and the latency over all steps.
 """
 
@@ -67,8 +68,9 @@ def main(argv=None) -> int:
     print("recording,offline,live,diff,live_before_end,median_latency_s,p95_latency_s,max_latency_s")
     for _, rel, rec, offline in walk_recordings(a.corpus):
         p, before_flush = live_steps(rec, s, a.batch_s)
-        lat = np.array(p.track.latency_s) if p.track.latency_s else np.array([np.nan])
-        pooled += p.track.latency_s
+        lat = p.step_latencies().data_s
+        lat = lat if lat.size else np.array([np.nan])
+        pooled += lat.tolist()
         tol = max(2, 0.02 * offline)
         ok += abs(p.steps - offline) <= tol
         ok_before += abs(before_flush - offline) <= tol
@@ -76,8 +78,10 @@ def main(argv=None) -> int:
         print(f"{rel},{offline},{p.steps},{p.steps - offline},{before_flush},{np.median(lat):.2f},{np.percentile(lat, 95):.2f},{np.max(lat):.2f}", flush=True)
     print(f"# within 2 % or 2 steps: {ok}/{n} after the end of the session, {ok_before}/{n} just before it "
           f"(the count shown while the last batch was in)")
-    print(f"# step latency over all walks ({len(pooled)} steps): median {np.median(pooled):.2f} s, "
-          f"p95 {np.percentile(pooled, 95):.2f} s, within 2 s {np.mean(np.array(pooled) <= 2.0):.1%}")
+    print(f"# step latency (recording time from each step of the final count to the newest sample of the "
+          f"batch that first counted it) over all walks ({len(pooled)} steps): median {np.median(pooled):.2f} s, "
+          f"p95 {np.percentile(pooled, 95):.2f} s, p99 {np.percentile(pooled, 99):.2f} s, max {np.max(pooled):.2f} s, "
+          f"over {s.bound_s:g} s: {int(np.sum(np.array(pooled) > s.bound_s))}")
     return 0
 
 

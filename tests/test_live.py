@@ -20,6 +20,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 uvicorn = pytest.importorskip("uvicorn")
@@ -29,7 +30,7 @@ from pdrkit.io import read  # noqa: E402
 from pdrkit.live.messages import SENSOR_FIELDS, PushError, parse_message  # noqa: E402
 from pdrkit.live.replay import post, push_messages, send  # noqa: E402
 from pdrkit.live.server import LiveServer, ServerSettings  # noqa: E402
-from pdrkit.live.stream import StreamingPipeline, StreamSettings  # noqa: E402
+from pdrkit.live.stream import StreamingPipeline, StreamSettings, latency_summary  # noqa: E402
 from pdrkit.pipeline import run  # noqa: E402
 from pdrkit.simulate import simulate_walk  # noqa: E402
 
@@ -145,10 +146,12 @@ def test_parse_message_counts_unknown_sensors_and_keeps_rows():
 # -- the streaming pipeline on a synthetic walk with exact truth ------------------------------
 
 def test_streaming_steps_match_truth_with_bounded_latency():
-    """A 60 s synthetic walk at 100 Hz fed in 1 s batches in shuffled order within each second of
-    arrival: the live count equals the true count within 2 steps (the offline detector's own
-    tolerance on this walk is checked beside it) and steady-walk steps are counted within the
-    settings' latency plus one batch (1 s)."""
+    """A 60 s synthetic walk at 100 Hz (standing for its first 4 s) fed in 1 s batches in shuffled
+    order within each second of arrival: the live count equals the true count within 2 steps (the
+    offline detector's own tolerance on this walk is checked beside it), and every step, the first
+    ones of the bout too (which the offline rule of 5 steps in a row alone would hold back for 4
+    more steps), is counted within the stated bound (2 s of recording time), never before the data
+    reach ``latency_s`` past it, the median within ``latency_s`` plus one batch."""
     walk = simulate_walk(duration_s=60.0, rate_hz=100.0, seed=4)
     t0 = 1_700_000_000_000_000_000
     ns = t0 + (walk.t_s * 1e9).round().astype("int64")
@@ -163,11 +166,13 @@ def test_streaming_steps_match_truth_with_bounded_latency():
         p.add("gyroscope", gyro)
     n_true = len(walk.step_t_s)
     assert abs(p.steps - n_true) <= 2, (p.steps, n_true)
-    lat = sorted(p.track.latency_s)
     s = StreamSettings()
-    assert lat[0] >= s.latency_s
-    median = lat[len(lat) // 2]
-    assert median <= s.latency_s + 1.0, median
+    lat = p.step_latencies()
+    assert lat.t_s.size == p.steps and lat.t_s[0] == pytest.approx(walk.step_t_s[0], abs=0.1)
+    assert lat.data_s.min() >= s.latency_s - 1e-9
+    assert lat.data_s.max() <= s.bound_s, (lat.t_s[lat.data_s.argmax()], lat.data_s.max())
+    assert latency_summary(lat, s.bound_s)["over_bound"] == 0
+    assert np.median(lat.data_s) <= s.latency_s + 1.0, np.median(lat.data_s)
     assert len(p.positions()[0]) == p.steps + 1
     p.flush()
     assert p.steps == len(p.track.step_t_s)

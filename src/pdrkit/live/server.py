@@ -27,6 +27,7 @@ import asyncio
 import contextlib
 import hmac
 import json
+import math
 import sys
 import time
 from collections import Counter, deque
@@ -65,7 +66,11 @@ class ServerSettings:
     figures : bool
         The session's final outputs include the PNG figures.
     event_period_s : float
-        Period of the live page's server-sent events, s.
+        The live page gets an event at least this often, s ...
+    event_min_gap_s : float
+        ... and as soon as a session's live count or track changed, but at most once per this
+        many seconds, s (so a step reaches the page this long, plus ``EVENT_TICK_S``, after the
+        streaming pipeline counted it).
     stream : StreamSettings
         The streaming pipeline's settings.
     phyphox : tuple of str
@@ -79,6 +84,7 @@ class ServerSettings:
     max_body_bytes: int = 4 * 1024 * 1024
     figures: bool = True
     event_period_s: float = 1.0
+    event_min_gap_s: float = 0.25
     stream: StreamSettings = field(default_factory=StreamSettings)
     phyphox: tuple = ()
     phyphox_period_s: float = 0.5
@@ -115,7 +121,8 @@ class Session:
             "samples_received": self.samples_received,
             "samples_stored": int(sum(self.store.samples_stored.values())),
             "steps_live": live.get("steps", 0), "heading_reference_live": live.get("heading_reference"),
-            "max_step_latency_s": live.get("max_latency_s"),
+            "steps_provisional": live.get("steps_provisional", 0),
+            "step_latency": live.get("step_latency"),
             "result": self.result,
         }
         if with_track:
@@ -123,6 +130,8 @@ class Session:
         return d
 
 
+#: How often the live page's event stream looks for new live snapshots, s.
+EVENT_TICK_S = 0.05
 #: Push handling times kept for ``GET /status`` (the last ones).
 PUSH_TIMES_KEPT = 100_000
 
@@ -409,9 +418,15 @@ class LiveServer:
             return self._reject("unauthorized", 401, "missing or wrong token")
 
         async def stream():
+            sent_at, seen = -math.inf, -1
             while not self.stopping and not await request.is_disconnected():
-                yield f"data: {json.dumps(self.status_dict(with_track=True))}\n\n"
-                await asyncio.sleep(self.settings.event_period_s)
+                self._poll_live()
+                now = time.monotonic()
+                fresh = self.worker.received != seen and now - sent_at >= self.settings.event_min_gap_s
+                if fresh or now - sent_at >= self.settings.event_period_s:
+                    seen, sent_at = self.worker.received, now
+                    yield f"data: {json.dumps(self.status_dict(with_track=True))}\n\n"
+                await asyncio.sleep(EVENT_TICK_S)
 
         return StreamingResponse(stream(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache"})

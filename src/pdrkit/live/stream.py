@@ -39,17 +39,18 @@ heading at its time, from (0, 0), east/north metres.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..heading.compass import compass_heading
 from ..heading.kalman import HeadingKalman
 from ..step_length import StepLengthProfile
-from ..steps import detect_steps
+from ..steps import StepSettings, detect_steps
 
 #: Fewest seconds of acceleration before the detector is run.
-MIN_SPAN_S = 3.0
+MIN_SPAN_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,29 @@ class StreamSettings:
     window_s : float
         Acceleration rerun through the detector after each batch, s.
     latency_s : float
-        A step is counted once the data reach this far past it, s.
+        A step is counted once the data reach this far past it, s: the detector's band-pass and
+        peak test need the fall after a peak (half a step period: 0.28 s at 1.8 Hz, 0.42 s at
+        1.2 Hz).
+    early_window_s : float
+        Acceleration run through the early detector (``early_min_sequence``) after each batch, s.
+    early_min_sequence : int
+        The early detector's ``StepSettings.min_sequence`` (1: a lone peak that passes the other
+        tests is shown before its bout is long enough for the offline rule).
+    early_hold_s : float
+        An early step the offline rule has not confirmed this long after it is retracted, s
+        (``min_sequence`` = 5 steps at a slow 1.25 Hz take 4 s).
+    bound_s : float
+        The stated bound on a step's latency in recording time (:class:`StepLatencies`), s:
+        ``latency_s`` plus a 1 s batch period is within it; a step counted later (in the first
+        2 s of a session, before the detector can run; found only by a later run or the
+        whole-history rerun) is reported as late (:func:`latency_summary`).
+    early_f0_factor : float
+        Once the session has steps, the early detector looks for step frequencies within this
+        factor of the session's (a short window holding more handling than walking can otherwise
+        take the gait's second harmonic for its cadence).
+    match_s : float
+        Two step times closer than this are the same step (seen by two runs), s: for the latency
+        records (:meth:`StreamingPipeline.step_latencies`).
     min_step_gap_s : float
         A detected step this close to the last counted one is the same step seen again, s.
     step_length_m : float
@@ -80,7 +103,12 @@ class StreamSettings:
     """
 
     window_s: float = 60.0
-    latency_s: float = 1.0
+    latency_s: float = 0.6
+    early_window_s: float = 20.0
+    early_min_sequence: int = 1
+    early_hold_s: float = 4.0
+    bound_s: float = 2.0
+    early_f0_factor: float = 1.4
     min_step_gap_s: float = 0.25
     step_length_m: float = StepLengthProfile().fixed_length_m
     gravity_tau_s: float = 0.5
@@ -88,15 +116,21 @@ class StreamSettings:
     reconcile_min_s: float = 10.0
     history_s: float = 3600.0
     heading_keep_s: float = 0.02
+    match_s: float = 0.15
 
     def __post_init__(self):
         for name in ("window_s", "latency_s", "min_step_gap_s", "step_length_m", "gravity_tau_s",
-                     "reconcile_growth", "reconcile_min_s", "history_s", "heading_keep_s"):
+                     "reconcile_growth", "reconcile_min_s", "history_s", "heading_keep_s",
+                     "early_window_s", "early_hold_s", "early_f0_factor", "match_s", "bound_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"StreamSettings.{name} must be finite and > 0; got {v!r}")
         if self.window_s < 4 * self.latency_s:
             raise ValueError("StreamSettings.window_s must be at least 4 * latency_s")
+        if not (isinstance(self.early_min_sequence, int) and self.early_min_sequence >= 1):
+            raise ValueError(f"StreamSettings.early_min_sequence must be an integer >= 1; got {self.early_min_sequence!r}")
+        if self.early_f0_factor <= 1:
+            raise ValueError(f"StreamSettings.early_f0_factor must be > 1; got {self.early_f0_factor!r}")
         if self.history_s < self.window_s:
             raise ValueError("StreamSettings.history_s must be at least window_s")
 
@@ -105,16 +139,106 @@ class StreamSettings:
 class LiveTrack:
     """What the live page shows of a session (mutable: it grows).
 
-    ``step_t_s`` holds the final steps, ``provisional_t_s`` the newer steps of the latest run;
-    ``latency_s`` the delay, in recording time, between each step and the first batch that
-    counted it; ``reconciled`` the number of reruns on the whole history.
+    ``step_t_s`` holds the final steps, ``provisional_t_s`` the newer steps of the latest windowed
+    run (the offline rules), ``early_t_s`` the newer peaks only the early detector has (a bout
+    too short yet for the offline rule); ``reconciled`` the number of reruns on the whole history.
     """
 
     step_t_s: list = field(default_factory=list)
     provisional_t_s: list = field(default_factory=list)
-    latency_s: list = field(default_factory=list)
+    early_t_s: list = field(default_factory=list)
     heading_reference: str = "relative"
     reconciled: int = 0
+
+
+@dataclass(frozen=True)
+class StepLatencies:
+    """When each step of the live count was first counted.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n,)
+        The steps (seconds since the session's first sample).
+    data_s : ndarray, shape (n,)
+        Latency in recording time: the newest sample time of the data the step was first counted
+        with, minus the step's time, s.
+    wall_unix_s : ndarray, shape (n,)
+        Wall-clock time (``time.time()``, s since the epoch) at which the pipeline first counted it.
+    """
+
+    t_s: np.ndarray
+    data_s: np.ndarray
+    wall_unix_s: np.ndarray
+
+
+def latency_summary(lat: StepLatencies, bound_s: float, t0_unix_s: float | None = None) -> dict:
+    """Median, 95th percentile and maximum of the step latencies, s, and the steps over ``bound_s``.
+
+    Parameters
+    ----------
+    lat : StepLatencies
+    bound_s : float
+        The stated bound, s (recording time).
+    t0_unix_s : float, optional
+        Epoch time of the session's ``t_s = 0`` (its first sample's own time stamp): then also the
+        wall latency, the pipeline's clock when it counted a step minus the step's time stamp
+        (``wall_*``; meaningful when the sender's clock is the server's and it sends in real time).
+
+    Returns
+    -------
+    dict
+        ``n``, ``median_s``, ``p95_s``, ``max_s``, ``over_bound`` (None values when no steps).
+    """
+    def stats(x, prefix=""):
+        if x.size == 0:
+            return {prefix + "median_s": None, prefix + "p95_s": None, prefix + "max_s": None}
+        return {prefix + "median_s": round(float(np.median(x)), 3), prefix + "p95_s": round(float(np.percentile(x, 95)), 3),
+                prefix + "max_s": round(float(np.max(x)), 3)}
+
+    out = {"n": int(lat.t_s.size), **stats(lat.data_s), "over_bound": int(np.sum(lat.data_s > bound_s)),
+           "bound_s": bound_s}
+    if t0_unix_s is not None:
+        out.update(stats(lat.wall_unix_s - (t0_unix_s + lat.t_s), "wall_"))
+    return out
+
+
+class _FirstSeen:
+    """Sorted step times with the data time and wall time each was first in the live count."""
+
+    def __init__(self, match_s: float):
+        self.match_s = match_s
+        self.t = np.empty(0)
+        self.data = np.empty(0)
+        self.wall = np.empty(0)
+
+    def _nearest(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of the nearest record of each time, and whether it is within ``match_s``."""
+        if self.t.size == 0:
+            return np.zeros(ts.size, dtype=int), np.zeros(ts.size, dtype=bool)
+        i = np.clip(np.searchsorted(self.t, ts), 1, max(self.t.size - 1, 1))
+        lo = np.clip(i - 1, 0, self.t.size - 1)
+        hi = np.clip(i, 0, self.t.size - 1)
+        pick = np.where(np.abs(self.t[lo] - ts) <= np.abs(self.t[hi] - ts), lo, hi)
+        return pick, np.abs(self.t[pick] - ts) <= self.match_s
+
+    def note(self, ts, data_t: float) -> None:
+        """Record the times not seen before (no record within ``match_s``)."""
+        ts = np.asarray(ts, dtype=float)
+        if ts.size == 0:
+            return
+        _, seen = self._nearest(ts)
+        new = ts[~seen]
+        if new.size:
+            at = np.searchsorted(self.t, new)
+            self.t = np.insert(self.t, at, new)
+            self.data = np.insert(self.data, at, data_t)
+            self.wall = np.insert(self.wall, at, time.time())
+
+    def of(self, ts) -> StepLatencies:
+        ts = np.asarray(ts, dtype=float)
+        i, _ = self._nearest(ts)  # every counted step was noted when counted
+        return StepLatencies(ts, self.data[i] - ts, self.wall[i]) if ts.size else \
+            StepLatencies(ts, ts.copy(), ts.copy())
 
 
 def rows_to_arrays(rows) -> tuple[np.ndarray, np.ndarray]:
@@ -195,7 +319,9 @@ class StreamingPipeline:
         self._acc = SampleHistory()
         self._reconciled_to = -math.inf  # newest acceleration time of the last whole-history run
         self._settled_to = -math.inf  # ... and the end of the steps it settled
-        self._newest_counted = -math.inf
+        self._early_settings = StepSettings(min_sequence=self.settings.early_min_sequence)
+        self._first_seen = _FirstSeen(self.settings.match_s)
+        self._f0 = math.nan  # the session's step frequency (the last whole-history run with steps)
         self._up = None
         self._up_t = -math.inf
         self._kf = None
@@ -206,12 +332,26 @@ class StreamingPipeline:
 
     @property
     def steps(self) -> int:
-        """The live count: final plus provisional steps."""
-        return len(self.track.step_t_s) + len(self.track.provisional_t_s)
+        """The live count: final, provisional and early steps."""
+        return len(self.track.step_t_s) + len(self.track.provisional_t_s) + len(self.track.early_t_s)
+
+    @property
+    def newest_s(self) -> float:
+        """Time of the newest acceleration sample received, s (-inf before the first)."""
+        return self._acc.newest
+
+    def step_times(self) -> list:
+        """Times of the live count's steps (final, provisional, early), s."""
+        return self.track.step_t_s + self.track.provisional_t_s + self.track.early_t_s
+
+    def step_latencies(self) -> StepLatencies:
+        """When each step of the live count was first counted (after :meth:`flush`: every step
+        of the offline detector on the samples received)."""
+        return self._first_seen.of(self.step_times())
 
     def positions(self) -> tuple[list, list]:
-        """East and north, m, of the start, the final steps, then the provisional ones."""
-        ts = np.array(self.track.step_t_s + self.track.provisional_t_s, dtype=float)
+        """East and north, m, of the start, then each step of the live count."""
+        ts = np.array(self.step_times(), dtype=float)
         h = np.interp(ts, self._heading_t, self._heading) if self._heading_t else np.zeros(ts.size)
         length = self.settings.step_length_m
         east = np.concatenate([[0.0], np.cumsum(length * np.sin(h))])
@@ -318,7 +458,10 @@ class StreamingPipeline:
         self.track.reconciled += 1
         if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
             return
-        det = detect_steps(t, a).t_s
+        found = detect_steps(t, a)
+        det = found.t_s
+        if found.count:
+            self._f0 = found.step_frequency_hz
         hi = math.inf if final else t[-1] - s.window_s / 2
         old = self.track.step_t_s
         before = [x for x in old if x < t[0]]  # older than the history kept
@@ -330,13 +473,19 @@ class StreamingPipeline:
         self._settled_to = hi
         if final:
             self.track.provisional_t_s = []
+            self.track.early_t_s = []
+        self._first_seen.note(self.track.step_t_s, self._acc.newest)
 
     def _count_steps(self) -> None:
+        """The windowed run (final and provisional steps) and the early run (``early_t_s``)."""
         s = self.settings
-        t, a = self._acc.since(self._acc.newest - s.window_s)
+        newest = self._acc.newest
+        t, a = self._acc.since(newest - s.window_s)
         if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
             return
         det = detect_steps(t, a)
+        if det.count and not math.isfinite(self._f0):
+            self._f0 = det.step_frequency_hz
         settle = t[-1] - s.window_s / 2
         hi = t[-1] - s.latency_s
         provisional = []
@@ -348,7 +497,25 @@ class StreamingPipeline:
                 self.track.step_t_s.append(float(ts))
             else:
                 provisional.append(ts)
-            if ts > self._newest_counted + s.min_step_gap_s:
-                self.track.latency_s.append(float(t[-1] - ts))
-                self._newest_counted = ts
         self.track.provisional_t_s = provisional
+        self.track.early_t_s = self._early_steps(hi)
+        self._first_seen.note(self.step_times(), newest)
+
+    def _early_steps(self, hi: float) -> list:
+        """Peaks of the early detector after the newest step of the offline rules, at most
+        ``early_hold_s`` old, up to ``hi``."""
+        s = self.settings
+        newest = self._acc.newest
+        counted = self.track.provisional_t_s or self.track.step_t_s
+        last = max(counted[-1] if counted else -math.inf, newest - s.early_hold_s)
+        if last + s.min_step_gap_s >= hi:
+            return []
+        t, a = self._acc.since(newest - s.early_window_s)
+        if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
+            return []
+        settings = self._early_settings
+        if math.isfinite(self._f0):  # the session's cadence, not a harmonic of a short window
+            settings = replace(settings, min_step_hz=max(settings.min_step_hz, self._f0 / s.early_f0_factor),
+                               max_step_hz=min(settings.max_step_hz, self._f0 * s.early_f0_factor))
+        det = detect_steps(t, a, settings=settings)
+        return [float(x) for x in det.t_s if last + s.min_step_gap_s < x <= hi]

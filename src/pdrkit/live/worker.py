@@ -4,7 +4,8 @@ The detector reruns hold the interpreter for tens of milliseconds per batch; in 
 process they stalled every push (20 phones: p99 push latency 0.5-1.4 s, measured with
 ``benchmarks/live_load.py``).  The server sends each stored message's rows here through a queue
 and reads back, per session, a small snapshot (count, track, latency) at most every 0.5 s while
-its batches come in (the server drains them every second).
+its batches come in (the server drains them when it sends the live page an event, and every
+second).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import time
 
 import numpy as np
 
-from .stream import StreamingPipeline, StreamSettings, rows_to_arrays
+from .stream import StreamingPipeline, StreamSettings, latency_summary, rows_to_arrays
 
 #: Sensors the streaming pipeline uses, in the order they are fed.
 STREAM_SENSORS = ("totalacceleration", "magnetometer", "gyroscope")
@@ -32,10 +33,19 @@ MAX_COALESCED = 200
 
 def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
     east, north = p.positions()
-    lat = p.track.latency_s
-    return {"steps": p.steps, "east_m": east[-MAX_TRACK_POINTS:], "north_m": north[-MAX_TRACK_POINTS:],
-            "max_latency_s": max(lat) if lat else None, "heading_reference": p.track.heading_reference,
-            "flushed": flushed}
+    t0 = None if p.t0_ns is None else p.t0_ns / 1e9
+    return {"steps": p.steps, "steps_provisional": len(p.track.provisional_t_s) + len(p.track.early_t_s),
+            "east_m": east[-MAX_TRACK_POINTS:], "north_m": north[-MAX_TRACK_POINTS:],
+            "step_latency": latency_summary(p.step_latencies(), p.settings.bound_s, t0),
+            "heading_reference": p.track.heading_reference, "flushed": flushed,
+            "newest_s": p.newest_s if math.isfinite(p.newest_s) else None, "t0_ns": p.t0_ns,
+            "latencies": _latencies(p) if flushed else None}
+
+
+def _latencies(p: StreamingPipeline) -> dict:
+    """Every step's latency records (:meth:`StreamingPipeline.step_latencies`), as lists."""
+    lat = p.step_latencies()
+    return {"t_s": lat.t_s.tolist(), "data_s": lat.data_s.tolist(), "wall_unix_s": lat.wall_unix_s.tolist()}
 
 
 def _merge(feeds: list) -> dict:
@@ -133,6 +143,7 @@ class StreamWorker:
                                  name="pdrkit-live-stream", daemon=True)
         self._proc.start()
         self.latest: dict = {}
+        self.received = 0  # snapshots taken so far
 
     def feed(self, key, rows: dict) -> None:
         """Queue a message's rows (sensor name -> rows ``(time_ns, z, y, x)``) for session ``key``,
@@ -151,6 +162,7 @@ class StreamWorker:
             except queue.Empty:
                 return self.latest
             self.latest[key] = snap
+            self.received += 1
 
     def close(self, timeout_s: float = 10.0) -> None:
         self._in.put(None)
