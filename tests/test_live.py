@@ -30,7 +30,7 @@ from pdrkit.io import read  # noqa: E402
 from pdrkit.live.messages import SENSOR_FIELDS, PushError, parse_message  # noqa: E402
 from pdrkit.live.replay import post, push_messages, send  # noqa: E402
 from pdrkit.live.server import LiveServer, ServerSettings  # noqa: E402
-from pdrkit.live.stream import StreamingPipeline, StreamSettings, latency_summary  # noqa: E402
+from pdrkit.live.stream import CAUSAL_HEADING, StreamingPipeline, StreamSettings, latency_summary  # noqa: E402
 from pdrkit.pipeline import run  # noqa: E402
 from pdrkit.simulate import simulate_walk  # noqa: E402
 
@@ -200,6 +200,32 @@ def test_streaming_count_is_reconciled_with_the_whole_session():
     p.flush()
     assert p.steps == offline
     assert len(p.positions()[0]) == offline + 1
+
+
+@pytest.mark.corpus
+def test_live_track_uses_the_causal_heading_filter_and_the_default_step_lengths():
+    """Sensor Logger `inhand-20-steps-Zyf` (magnetometer, no GPS) in 1 s batches: after the end,
+    the live steps have `pdrkit run`'s step lengths (the default model, to rounding) and the live
+    track follows `pdrkit run`'s track with the causal heading filter (``smoother=None``: compass
+    updates) within 0.5 m at every step (5 % of the 9.3 m walked: the live track takes the heading
+    at each step's time, the run's track its mean over the step), in the magnetic frame; just
+    before the end, it already ends within 1 m of it."""
+    rec = read(corpus_path("sensorlogger/inhand-20-steps-Zyf"))
+    res = run(rec, heading_options={"settings": CAUSAL_HEADING})
+    ref = res.tracks["fused"]
+    p = StreamingPipeline()
+    for m in push_messages(rec, batch_s=1.0, end=False):
+        p.add_payload(m["payload"])
+    east, north = p.positions()
+    assert math.hypot(east[-1] - ref.east_m[-1], north[-1] - ref.north_m[-1]) <= 1.0
+    p.flush()
+    ts = np.array(p.step_times())
+    assert res.distance_source == "default"
+    np.testing.assert_allclose(p.step_lengths_m(ts), res.step_lengths_m, atol=1e-9)
+    east, north = (np.array(x) for x in p.positions())
+    assert east.size == ref.east_m.size
+    assert np.max(np.hypot(east - ref.east_m, north - ref.north_m)) <= 0.5
+    assert p.track.heading_reference == res.heading.reference == "magnetic"
 
 
 # -- a real server: replays of corpus walks --------------------------------------------------

@@ -1,14 +1,19 @@
 """The streaming pipeline of one live session: steps, step lengths, a causal heading, the track.
 
-Steps, in two tiers:
+Steps, in three tiers:
 
-* *fast*: the offline detector (:func:`pdrkit.steps.detect_steps`) is rerun on the last
+* *windowed*: the offline detector (:func:`pdrkit.steps.detect_steps`) is rerun on the last
   ``window_s`` seconds of gravity-inclusive acceleration after each batch.  A step it finds becomes
   *final* once it is ``window_s / 2`` old (the detector has then seen it with half a window of
   context on each side; the next final step must be ``min_step_gap_s`` later); the newer steps of
-  the latest run, up to ``latency_s`` before the newest sample, are *provisional*.  A step is thus
-  shown ``latency_s`` plus at most one batch period after it happened for steady walking (the
-  first steps of a bout wait until the detector has a sequence, ``StepSettings.min_sequence``).
+  the latest run, up to ``latency_s`` before the newest sample, are *provisional*.
+* *early*: the first steps of a bout wait, in the offline rules, until the bout is
+  ``StepSettings.min_sequence`` (5) steps long.  So the detector also runs on the last
+  ``early_window_s`` with ``min_sequence = early_min_sequence`` (1; once the session has steps,
+  at step frequencies within ``early_f0_factor`` of the session's): its peaks after the newest
+  windowed step and up to ``latency_s`` before the newest sample are counted at once (provisional,
+  ``LiveTrack.early_t_s``); the windowed run confirms them when the bout is long enough, and one
+  it has not confirmed ``early_hold_s`` after it is retracted.
 * *reconciled*: the offline detector's rules are not all local: the band-pass is centred on the
   recording's dominant step frequency, and a bout is dropped when it is weak and irregular next to
   the recording's typical step (handling the phone, a magnetometer calibration before the walk),
@@ -19,21 +24,34 @@ Steps, in two tiers:
   proportional to the data (a geometric schedule), off the request path (the server runs this in
   its worker process).
 
-The live count is final plus provisional steps; it can go down when a later run drops a
-provisional step or a reconciliation drops final ones.  At the end of a session
+The live count is final plus provisional plus early steps; it can go down when a later run drops
+a provisional or early step or a reconciliation drops final ones.  Latency: a step is counted at
+the first batch whose data reach ``latency_s`` past it, so within ``latency_s`` plus one batch
+period of recording time; every step's first-counted data time and wall time are kept
+(:meth:`StreamingPipeline.step_latencies`), and ``latency_summary`` counts the steps over the
+stated bound ``bound_s`` (2 s): the first 2 s of a session (the detector needs 2 s of walking to
+know the cadence) and steps only a later run finds.  At the end of a session
 :meth:`StreamingPipeline.flush` runs the detector on the whole history and counts every step: the
 count of the offline detector on the samples received (within ``history_s``).
 
-Heading: :class:`pdrkit.heading.kalman.HeadingKalman` propagated with the gyroscope's rate about
-the vertical (the up direction is the accelerometer low-passed causally, an exponential mean of
-time constant ``gravity_tau_s``), started at the first tilt-compensated compass heading when a
-magnetometer streams (magnetic, uncalibrated), else at 0 (relative).  No compass corrections are
-applied live: the offline run at the end of the session calibrates the magnetometer and fuses it.
-The heading is kept at most every ``heading_keep_s`` for ``history_s``, so a reconciled step is
-placed with the heading of its time.
+Heading: on the same schedule as the reconciliation (and at the end), the heading estimator's
+causal path (:func:`pdrkit.heading.estimate_heading` with ``HeadingSettings(smoother=None)``: the
+Kalman filter with the calibrated, tilt-compensated compass's updates, as ``pdrkit run`` with that
+setting) runs on the session's accelerometer, gyroscope and magnetometer so far; after the end of
+that data, the heading is its last value plus the gyroscope's turn since, from a streaming
+:class:`pdrkit.heading.kalman.HeadingKalman` on the gyroscope's rate about the vertical (the up
+direction is the accelerometer low-passed causally, an exponential mean of time constant
+``gravity_tau_s``; started at the first tilt-compensated compass heading, uncalibrated, before
+the first run).  Reference: the estimator's (magnetic with a magnetometer: the live pipeline has
+no GPS fix for the declination; else relative).  The streaming heading is kept at most every
+``heading_keep_s`` for ``history_s``, so a reconciled step is placed with the heading of its time.
 
-Track: each counted step moves ``step_length_m`` (the default profile's fixed length) along the
-heading at its time, from (0, 0), east/north metres.
+Step lengths: ``pdrkit run``'s default model (:func:`pdrkit.step_length.step_lengths`, the default
+:class:`~pdrkit.step_length.StepLengthProfile`) on the detection each step came from (the
+whole-history run, else the windowed one; an early step takes the windowed run's median).
+
+Track: each counted step moves its length along the heading at its time, from (0, 0), east/north
+metres.
 """
 
 from __future__ import annotations
@@ -44,13 +62,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..errors import PdrkitError
+from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
 from ..heading.kalman import HeadingKalman
-from ..step_length import StepLengthProfile
+from ..recording import STREAM_UNITS, Recording, Stream
+from ..step_length import StepLengthProfile, step_lengths
 from ..steps import StepSettings, detect_steps
 
 #: Fewest seconds of acceleration before the detector is run.
 MIN_SPAN_S = 2.0
+#: The heading estimator's causal path (the Kalman filter with compass updates, no smoother).
+CAUSAL_HEADING = HeadingSettings(smoother=None)
 
 
 @dataclass(frozen=True)
@@ -87,8 +110,6 @@ class StreamSettings:
         records (:meth:`StreamingPipeline.step_latencies`).
     min_step_gap_s : float
         A detected step this close to the last counted one is the same step seen again, s.
-    step_length_m : float
-        Length of each live step, m.
     gravity_tau_s : float
         Time constant of the causal low-pass giving the up direction, s.
     reconcile_growth : float
@@ -110,7 +131,6 @@ class StreamSettings:
     bound_s: float = 2.0
     early_f0_factor: float = 1.4
     min_step_gap_s: float = 0.25
-    step_length_m: float = StepLengthProfile().fixed_length_m
     gravity_tau_s: float = 0.5
     reconcile_growth: float = 0.25
     reconcile_min_s: float = 10.0
@@ -119,7 +139,7 @@ class StreamSettings:
     match_s: float = 0.15
 
     def __post_init__(self):
-        for name in ("window_s", "latency_s", "min_step_gap_s", "step_length_m", "gravity_tau_s",
+        for name in ("window_s", "latency_s", "min_step_gap_s", "gravity_tau_s",
                      "reconcile_growth", "reconcile_min_s", "history_s", "heading_keep_s",
                      "early_window_s", "early_hold_s", "early_f0_factor", "match_s", "bound_s"):
             v = getattr(self, name)
@@ -322,6 +342,12 @@ class StreamingPipeline:
         self._early_settings = StepSettings(min_sequence=self.settings.early_min_sequence)
         self._first_seen = _FirstSeen(self.settings.match_s)
         self._f0 = math.nan  # the session's step frequency (the last whole-history run with steps)
+        self._profile = StepLengthProfile()
+        self._gyro_hist = SampleHistory()
+        self._mag_hist = SampleHistory()
+        self._fit = None  # (t, heading) of the last run of the causal heading filter on the history
+        self._lengths_hist = (np.empty(0), np.empty(0))  # (t, length) of the last whole-history run
+        self._lengths_window = (np.empty(0), np.empty(0))  # ... and of the last windowed run
         self._up = None
         self._up_t = -math.inf
         self._kf = None
@@ -350,13 +376,63 @@ class StreamingPipeline:
         return self._first_seen.of(self.step_times())
 
     def positions(self) -> tuple[list, list]:
-        """East and north, m, of the start, then each step of the live count."""
+        """East and north, m, of the start, then each step of the live count: each step moves its
+        length (:meth:`step_lengths_m`) along the heading at its time (:meth:`heading_at`)."""
         ts = np.array(self.step_times(), dtype=float)
-        h = np.interp(ts, self._heading_t, self._heading) if self._heading_t else np.zeros(ts.size)
-        length = self.settings.step_length_m
+        h = self.heading_at(ts)
+        length = self.step_lengths_m(ts)
         east = np.concatenate([[0.0], np.cumsum(length * np.sin(h))])
         north = np.concatenate([[0.0], np.cumsum(length * np.cos(h))])
         return east.tolist(), north.tolist()
+
+    def heading_at(self, ts: np.ndarray) -> np.ndarray:
+        """Heading at times ``ts`` (s), rad clockwise from ``track.heading_reference``'s north: the
+        causal filter's (with compass updates) up to the end of its last run on the history, then
+        that heading plus the gyroscope's turn since (the streaming filter's prediction)."""
+        ts = np.asarray(ts, dtype=float)
+        h = np.interp(ts, self._heading_t, self._heading) if self._heading_t else np.zeros(ts.size)
+        if self._fit is None:
+            return h
+        ft, fh = self._fit
+        inside = ts <= ft[-1]
+        h_end = np.interp(ft[-1], self._heading_t, self._heading) if self._heading_t else 0.0
+        return np.where(inside, np.interp(ts, ft, fh), fh[-1] + (h - h_end))
+
+    def step_lengths_m(self, ts: np.ndarray) -> np.ndarray:
+        """Length of the steps at times ``ts`` (s), m, by ``pdrkit run``'s default model
+        (:func:`pdrkit.step_length.step_lengths`): from the last whole-history run for the steps
+        it has, else from the last windowed run, else (an early step) the median of the latter."""
+        ts = np.asarray(ts, dtype=float)
+        out = np.full(ts.size, np.nan)
+        for tab_t, tab_l in (self._lengths_hist, self._lengths_window):
+            if tab_t.size == 0 or ts.size == 0:
+                continue
+            i = np.clip(np.searchsorted(tab_t, ts), 1, max(tab_t.size - 1, 1))
+            j = np.where(np.abs(tab_t[i - 1] - ts) <= np.abs(tab_t[np.minimum(i, tab_t.size - 1)] - ts),
+                         i - 1, np.minimum(i, tab_t.size - 1))
+            ok = np.isnan(out) & (np.abs(tab_t[j] - ts) <= self.settings.match_s)
+            out[ok] = tab_l[j[ok]]
+        recent = self._lengths_window[1]
+        fill = float(np.median(recent)) if recent.size else self._profile.fixed_length_m
+        return np.where(np.isnan(out), fill, out)
+
+    def _refit_heading(self, lo: float, ta: np.ndarray, acc: np.ndarray) -> None:
+        """Run the heading estimator's causal path on the history since ``lo``."""
+        self._gyro_hist.compact(lo)
+        self._mag_hist.compact(lo)
+        streams = {"accelerometer": Stream("accelerometer", ta, acc, STREAM_UNITS["accelerometer"])}
+        for name, hist in (("gyroscope", self._gyro_hist), ("magnetometer", self._mag_hist)):
+            t, v = hist.since(lo)
+            if len(t) >= 2:
+                streams[name] = Stream(name, t, v, STREAM_UNITS[name])
+        if len(streams) == 1:
+            return
+        try:
+            est = estimate_heading(Recording(streams, source="live session"), settings=CAUSAL_HEADING)
+        except PdrkitError:  # too little to estimate yet: the streaming filter's heading stays
+            return
+        self._fit = (np.asarray(est.t_s, dtype=float), np.asarray(est.fused_rad, dtype=float))
+        self.track.heading_reference = est.reference
 
     def flush(self) -> None:
         """Count every step of a run on the whole history (the session has ended: no latency needed)."""
@@ -399,8 +475,10 @@ class StreamingPipeline:
             self._add_acc(t, arr)
         elif name == "gyroscope":
             self._add_gyro(t, arr)
-        elif self._kf is None and self._up is not None:
-            self._start_heading(float(compass_heading(arr[:1], self._up)[0]), "magnetic")
+        else:
+            self._mag_hist.add(t, arr)
+            if self._kf is None and self._up is not None:
+                self._start_heading(float(compass_heading(arr[:1], self._up)[0]), "magnetic")
 
     def _add_acc(self, t, acc) -> None:
         s = self.settings
@@ -425,6 +503,7 @@ class StreamingPipeline:
         self.track.heading_reference = reference
 
     def _add_gyro(self, t, w) -> None:
+        self._gyro_hist.add(t, w)
         if self._up is None:
             return
         if self._kf is None:
@@ -462,6 +541,8 @@ class StreamingPipeline:
         det = found.t_s
         if found.count:
             self._f0 = found.step_frequency_hz
+        self._lengths_hist = (found.t_s, step_lengths(found, self._profile))
+        self._refit_heading(lo, t, a)
         hi = math.inf if final else t[-1] - s.window_s / 2
         old = self.track.step_t_s
         before = [x for x in old if x < t[0]]  # older than the history kept
@@ -486,6 +567,7 @@ class StreamingPipeline:
         det = detect_steps(t, a)
         if det.count and not math.isfinite(self._f0):
             self._f0 = det.step_frequency_hz
+        self._lengths_window = (det.t_s, step_lengths(det, self._profile))
         settle = t[-1] - s.window_s / 2
         hi = t[-1] - s.latency_s
         provisional = []
