@@ -460,8 +460,14 @@ def test_events_stream_lists_the_session_and_its_track(tmp_path):
 _PAGE_STATE_JS = """
 const rows = [...document.querySelectorAll('#sessions tr.session')].map(tr =>
     [...tr.children].map(td => td.textContent));
-const svgs = [...document.querySelectorAll('#tracks svg')].map(s => Number(s.dataset.points));
-return {conn: document.getElementById('conn').textContent, rows: rows, points: svgs};
+// Points in the Bokeh track figure's line and step-marker data sources (the report's figure).
+const points = (typeof Bokeh === 'undefined') ? [] : Bokeh.documents.map(d => d.get_model_by_name('track_fused'))
+    .filter(r => r).map(r => r.data_source.get_length());
+const markers = (typeof Bokeh === 'undefined') ? [] : Bokeh.documents.map(d => d.get_model_by_name('steps'))
+    .filter(r => r).map(r => r.data_source.get_length());
+const canvases = document.querySelectorAll('#tracks .live-plot .bk-Figure, #tracks .live-plot div').length;
+return {conn: document.getElementById('conn').textContent, rows: rows, points: points, markers: markers,
+        bokeh: typeof Bokeh !== 'undefined', embedded: canvases};
 """
 
 
@@ -471,7 +477,10 @@ def test_live_page_in_headless_chromium_shows_the_session_and_its_track_growing(
     (the report test's driver, conftest.chromium_driver; host names blocked, the server reached by
     its loopback address) while a Sensor Logger walk is replayed at 2x real time: the page lists no
     session before the replay, then the session, with its step count and track points growing
-    between reads while the replay runs, and finally the offline step count of `pdrkit run`."""
+    between reads while the replay runs, and finally the offline step count of `pdrkit run`.  The
+    track is the HTML report's Bokeh track figure (BokehJS from the page itself: no network): the
+    points of its line's and step markers' data sources grow between reads (the events stream
+    into them), the markers one per live step."""
     rel = "sensorlogger/inhand-28-steps-Ido"
     rec = read(corpus_path(rel))
     offline = run(rec).summary()["steps"]
@@ -501,7 +510,7 @@ def test_live_page_in_headless_chromium_shows_the_session_and_its_track_growing(
     finally:
         driver.quit()
         _stop_cli(proc)
-    assert before["rows"] == [] and before["points"] == []
+    assert before["rows"] == [] and before["points"] == [] and before["bokeh"]
     during = [s for alive, s in reads if alive and s["rows"]]
     assert during, "the session did not appear while the replay ran"
     assert during[0]["rows"][0][:2] == ["phone", "page"]
@@ -509,6 +518,9 @@ def test_live_page_in_headless_chromium_shows_the_session_and_its_track_growing(
     points = [s["points"][0] for s in during if s["points"]]
     assert steps[-1] > steps[0] and points[-1] > points[0], (steps, points)  # it grew while the replay ran
     assert len(set(points)) >= 3, points  # over several updates, not in one jump
+    assert any(s["embedded"] for s in during)
+    last = [s for s in during if s["markers"]][-1]
+    assert last["markers"][0] == last["points"][0] - 1 == int(last["rows"][0][5]), last
     final = reads[-1][1]["rows"][0]
     assert final[2] == "done" and int(final[7]) == offline, final
     assert console == []

@@ -9,7 +9,10 @@ Routes (every one checks the token when the server has one: ``?token=T`` or
 * ``GET /status``: JSON counters (sessions, samples received and stored, rejections by reason,
   unknown sensors by name, the push handler's time: median, p99, max);
 * ``GET /``: the live page; ``GET /events``: its server-sent events (a snapshot of the sessions and
-  their live tracks every ``event_period_s``).
+  their live tracks when they changed, at most every ``event_min_gap_s``, and at least every
+  ``event_period_s``); ``GET /figure?device=D&session=S``: the report's track figure of a
+  session's live track (Bokeh JSON, :mod:`pdrkit.live.page`), which the page embeds and then
+  streams the events' new points into.
 
 With ``phyphox`` URLs, each phone's remote-access interface is polled every ``phyphox_period_s``
 (:mod:`pdrkit.live.phyphox`) and its samples go through the same store and streaming pipeline,
@@ -44,7 +47,7 @@ from ..io import read
 from ..outputs import write_outputs
 from ..pipeline import run
 from .messages import SENSOR_FIELDS, PushError, PushMessage, parse_message
-from .page import LIVE_PAGE
+from .page import live_page, session_figure_item
 from .phyphox import PhyphoxError, PhyphoxPoller
 from .store import ENDED_MARK, SessionStore, existing_sessions
 from .stream import StreamSettings
@@ -126,7 +129,9 @@ class Session:
             "result": self.result,
         }
         if with_track:
-            d["track"] = {"east_m": live.get("east_m", [0.0]), "north_m": live.get("north_m", [0.0])}
+            d["track"] = {"east_m": live.get("east_m", [0.0]), "north_m": live.get("north_m", [0.0]),
+                          "t_s": live.get("step_t_s", []), "length_m": live.get("length_m", []),
+                          "heading_deg": live.get("heading_deg", [])}
         return d
 
 
@@ -196,6 +201,7 @@ class LiveServer:
             Route("/push", self.push, methods=["POST"]),
             Route("/status", self.status, methods=["GET"]),
             Route("/events", self.events, methods=["GET"]),
+            Route("/figure", self.figure, methods=["GET"]),
             Route("/", self.page, methods=["GET"]),
         ], lifespan=self._lifespan)
 
@@ -411,7 +417,19 @@ class LiveServer:
     async def page(self, request: Request):
         if not self._authorised(request):
             return self._reject("unauthorized", 401, "missing or wrong token")
-        return HTMLResponse(LIVE_PAGE)
+        return HTMLResponse(live_page())
+
+    async def figure(self, request: Request) -> JSONResponse:
+        """``GET /figure?device=D&session=S``: the report's track figure of that session's live
+        track (``bokeh.embed.json_item``); 404 for a session the server does not have."""
+        if not self._authorised(request):
+            return self._reject("unauthorized", 401, "missing or wrong token")
+        key = (request.query_params.get("device", ""), request.query_params.get("session", ""))
+        s = self.sessions.get(key)
+        if s is None:
+            return self._reject("no_session", 404, "no such session")
+        self._poll_live()
+        return JSONResponse(session_figure_item(s.store.path, s.live))
 
     async def events(self, request: Request):
         if not self._authorised(request):

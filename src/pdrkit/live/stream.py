@@ -585,11 +585,16 @@ class StreamingPipeline:
 
     def _early_steps(self, hi: float) -> list:
         """Peaks of the early detector after the newest step of the offline rules, at most
-        ``early_hold_s`` old, up to ``hi``."""
+        ``early_hold_s`` old, up to ``hi``; none while the windowed run's newest step is within
+        1.5 of the session's step periods of ``hi`` (a walk going on: the windowed run is current,
+        and the early run's cost is saved)."""
         s = self.settings
         newest = self._acc.newest
         counted = self.track.provisional_t_s or self.track.step_t_s
-        last = max(counted[-1] if counted else -math.inf, newest - s.early_hold_s)
+        newest_step = counted[-1] if counted else -math.inf
+        if math.isfinite(self._f0) and newest_step + 1.5 / self._f0 >= hi:
+            return []
+        last = max(newest_step, newest - s.early_hold_s)
         if last + s.min_step_gap_s >= hi:
             return []
         t, a = self._acc.since(newest - s.early_window_s)

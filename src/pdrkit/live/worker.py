@@ -34,8 +34,12 @@ MAX_COALESCED = 200
 def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
     east, north = p.positions()
     t0 = None if p.t0_ns is None else p.t0_ns / 1e9
+    ts = np.array(p.step_times()[-MAX_TRACK_POINTS:], dtype=float)
+    heading_deg = np.degrees(p.heading_at(ts)) % 360.0
     return {"steps": p.steps, "steps_provisional": len(p.track.provisional_t_s) + len(p.track.early_t_s),
-            "east_m": east[-MAX_TRACK_POINTS:], "north_m": north[-MAX_TRACK_POINTS:],
+            "east_m": east[-MAX_TRACK_POINTS - 1:], "north_m": north[-MAX_TRACK_POINTS - 1:],
+            "step_t_s": np.round(ts, 3).tolist(), "length_m": np.round(p.step_lengths_m(ts), 3).tolist(),
+            "heading_deg": np.round(heading_deg, 1).tolist(),
             "step_latency": latency_summary(p.step_latencies(), p.settings.bound_s, t0),
             "heading_reference": p.track.heading_reference, "flushed": flushed,
             "newest_s": p.newest_s if math.isfinite(p.newest_s) else None, "t0_ns": p.t0_ns,

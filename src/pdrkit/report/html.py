@@ -29,7 +29,7 @@ from .data import MAX_DISPLAY_POINTS
 from .files import RunFiles
 from .tables import tables_html
 
-__all__ = ["render_report", "TILES", "EARTH_RADIUS_M"]
+__all__ = ["render_report", "track_figure", "TILES", "EARTH_RADIUS_M"]
 
 TILES = tile_providers.OpenStreetMap.Mapnik
 #: Web Mercator sphere radius, m (EPSG:3857).
@@ -167,6 +167,14 @@ def _track_figures(files: RunFiles) -> tuple:
     _add_scale_bar(m, lat0)
     _legend_outside(m)
     return p, m
+
+
+def track_figure(files: RunFiles):
+    """The report's track figure in local east/north metres (a Bokeh ``figure`` named ``en``):
+    every track of ``files`` (lines ``track_<source>``), the fused track's step markers (``steps``,
+    hover: step, time, length, heading), GPS fixes and reference positions.  The live page draws
+    each session's live track with it (:mod:`pdrkit.live.page`)."""
+    return _track_figures(files)[0]
 
 
 def _add_scale_bar(m, lat_deg: float) -> None:
