@@ -222,6 +222,17 @@ def latency_summary(lat: StepLatencies, bound_s: float, t0_unix_s: float | None 
     return out
 
 
+def _nearest(table: np.ndarray, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the nearest entry of the sorted ``table`` to each of ``ts``, and its distance
+    (inf for an empty table)."""
+    if table.size == 0:
+        return np.zeros(ts.size, dtype=int), np.full(ts.size, np.inf)
+    i = np.clip(np.searchsorted(table, ts), 1, max(table.size - 1, 1))
+    lo, hi = np.clip(i - 1, 0, table.size - 1), np.clip(i, 0, table.size - 1)
+    pick = np.where(np.abs(table[lo] - ts) <= np.abs(table[hi] - ts), lo, hi)
+    return pick, np.abs(table[pick] - ts)
+
+
 class _FirstSeen:
     """Sorted step times with the data time and wall time each was first in the live count."""
 
@@ -233,13 +244,8 @@ class _FirstSeen:
 
     def _nearest(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Index of the nearest record of each time, and whether it is within ``match_s``."""
-        if self.t.size == 0:
-            return np.zeros(ts.size, dtype=int), np.zeros(ts.size, dtype=bool)
-        i = np.clip(np.searchsorted(self.t, ts), 1, max(self.t.size - 1, 1))
-        lo = np.clip(i - 1, 0, self.t.size - 1)
-        hi = np.clip(i, 0, self.t.size - 1)
-        pick = np.where(np.abs(self.t[lo] - ts) <= np.abs(self.t[hi] - ts), lo, hi)
-        return pick, np.abs(self.t[pick] - ts) <= self.match_s
+        pick, dist = _nearest(self.t, ts)
+        return pick, dist <= self.match_s
 
     def note(self, ts, data_t: float) -> None:
         """Record the times not seen before (no record within ``match_s``)."""
@@ -405,12 +411,8 @@ class StreamingPipeline:
         ts = np.asarray(ts, dtype=float)
         out = np.full(ts.size, np.nan)
         for tab_t, tab_l in (self._lengths_hist, self._lengths_window):
-            if tab_t.size == 0 or ts.size == 0:
-                continue
-            i = np.clip(np.searchsorted(tab_t, ts), 1, max(tab_t.size - 1, 1))
-            j = np.where(np.abs(tab_t[i - 1] - ts) <= np.abs(tab_t[np.minimum(i, tab_t.size - 1)] - ts),
-                         i - 1, np.minimum(i, tab_t.size - 1))
-            ok = np.isnan(out) & (np.abs(tab_t[j] - ts) <= self.settings.match_s)
+            j, dist = _nearest(tab_t, ts)
+            ok = np.isnan(out) & (dist <= self.settings.match_s)
             out[ok] = tab_l[j[ok]]
         recent = self._lengths_window[1]
         fill = float(np.median(recent)) if recent.size else self._profile.fixed_length_m
