@@ -352,6 +352,7 @@ class StreamingPipeline:
         self._gyro_hist = SampleHistory()
         self._mag_hist = SampleHistory()
         self._fit = None  # (t, heading) of the last run of the causal heading filter on the history
+        self._mag_cal = None  # (its magnetometer calibration, the span it was fitted on, s)
         self._lengths_hist = (np.empty(0), np.empty(0))  # (t, length) of the last whole-history run
         self._lengths_window = (np.empty(0), np.empty(0))  # ... and of the last windowed run
         self._up = None
@@ -418,8 +419,12 @@ class StreamingPipeline:
         fill = float(np.median(recent)) if recent.size else self._profile.fixed_length_m
         return np.where(np.isnan(out), fill, out)
 
-    def _refit_heading(self, lo: float, ta: np.ndarray, acc: np.ndarray) -> None:
-        """Run the heading estimator's causal path on the history since ``lo``."""
+    def _refit_heading(self, lo: float, ta: np.ndarray, acc: np.ndarray, final: bool = False) -> None:
+        """Run the heading estimator's causal path on the history since ``lo``.
+
+        Its magnetometer self-calibration (most of its cost) is fitted again only when the history
+        has doubled since the last fit, and at the end (``final``: the estimator exactly as
+        ``pdrkit run`` with ``smoother=None``); in between the last fit's calibration is given."""
         self._gyro_hist.compact(lo)
         self._mag_hist.compact(lo)
         streams = {"accelerometer": Stream("accelerometer", ta, acc, STREAM_UNITS["accelerometer"])}
@@ -429,10 +434,15 @@ class StreamingPipeline:
                 streams[name] = Stream(name, t, v, STREAM_UNITS[name])
         if len(streams) == 1:
             return
+        span = float(ta[-1] - ta[0])
+        cal = None if final or self._mag_cal is None or span >= 2 * self._mag_cal[1] else self._mag_cal[0]
         try:
-            est = estimate_heading(Recording(streams, source="live session"), settings=CAUSAL_HEADING)
+            est = estimate_heading(Recording(streams, source="live session"), settings=CAUSAL_HEADING,
+                                   mag_calibration=cal)
         except PdrkitError:  # too little to estimate yet: the streaming filter's heading stays
             return
+        if cal is None and est.mag_calibration is not None:
+            self._mag_cal = (est.mag_calibration, span)
         self._fit = (np.asarray(est.t_s, dtype=float), np.asarray(est.fused_rad, dtype=float))
         self.track.heading_reference = est.reference
 
@@ -544,7 +554,7 @@ class StreamingPipeline:
         if found.count:
             self._f0 = found.step_frequency_hz
         self._lengths_hist = (found.t_s, step_lengths(found, self._profile))
-        self._refit_heading(lo, t, a)
+        self._refit_heading(lo, t, a, final)
         hi = math.inf if final else t[-1] - s.window_s / 2
         old = self.track.step_t_s
         before = [x for x in old if x < t[0]]  # older than the history kept
