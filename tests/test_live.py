@@ -20,6 +20,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 uvicorn = pytest.importorskip("uvicorn")
@@ -29,7 +30,7 @@ from pdrkit.io import read  # noqa: E402
 from pdrkit.live.messages import SENSOR_FIELDS, PushError, parse_message  # noqa: E402
 from pdrkit.live.replay import post, push_messages, send  # noqa: E402
 from pdrkit.live.server import LiveServer, ServerSettings  # noqa: E402
-from pdrkit.live.stream import StreamingPipeline, StreamSettings  # noqa: E402
+from pdrkit.live.stream import CAUSAL_HEADING, StreamingPipeline, StreamSettings, latency_summary  # noqa: E402
 from pdrkit.pipeline import run  # noqa: E402
 from pdrkit.simulate import simulate_walk  # noqa: E402
 
@@ -145,10 +146,12 @@ def test_parse_message_counts_unknown_sensors_and_keeps_rows():
 # -- the streaming pipeline on a synthetic walk with exact truth ------------------------------
 
 def test_streaming_steps_match_truth_with_bounded_latency():
-    """A 60 s synthetic walk at 100 Hz fed in 1 s batches in shuffled order within each second of
-    arrival: the live count equals the true count within 2 steps (the offline detector's own
-    tolerance on this walk is checked beside it) and steady-walk steps are counted within the
-    settings' latency plus one batch (1 s)."""
+    """A 60 s synthetic walk at 100 Hz (standing for its first 4 s) fed in 1 s batches in shuffled
+    order within each second of arrival: the live count equals the true count within 2 steps (the
+    offline detector's own tolerance on this walk is checked beside it), and every step, the first
+    ones of the bout too (which the offline rule of 5 steps in a row alone would hold back for 4
+    more steps), is counted within the stated bound (2 s of recording time), never before the data
+    reach ``latency_s`` past it, the median within ``latency_s`` plus one batch."""
     walk = simulate_walk(duration_s=60.0, rate_hz=100.0, seed=4)
     t0 = 1_700_000_000_000_000_000
     ns = t0 + (walk.t_s * 1e9).round().astype("int64")
@@ -163,11 +166,13 @@ def test_streaming_steps_match_truth_with_bounded_latency():
         p.add("gyroscope", gyro)
     n_true = len(walk.step_t_s)
     assert abs(p.steps - n_true) <= 2, (p.steps, n_true)
-    lat = sorted(p.track.latency_s)
     s = StreamSettings()
-    assert lat[0] >= s.latency_s
-    median = lat[len(lat) // 2]
-    assert median <= s.latency_s + 1.0, median
+    lat = p.step_latencies()
+    assert lat.t_s.size == p.steps and lat.t_s[0] == pytest.approx(walk.step_t_s[0], abs=0.1)
+    assert lat.data_s.min() >= s.latency_s - 1e-9
+    assert lat.data_s.max() <= s.bound_s, (lat.t_s[lat.data_s.argmax()], lat.data_s.max())
+    assert latency_summary(lat, s.bound_s)["over_bound"] == 0
+    assert np.median(lat.data_s) <= s.latency_s + 1.0, np.median(lat.data_s)
     assert len(p.positions()[0]) == p.steps + 1
     p.flush()
     assert p.steps == len(p.track.step_t_s)
@@ -195,6 +200,32 @@ def test_streaming_count_is_reconciled_with_the_whole_session():
     p.flush()
     assert p.steps == offline
     assert len(p.positions()[0]) == offline + 1
+
+
+@pytest.mark.corpus
+def test_live_track_uses_the_causal_heading_filter_and_the_default_step_lengths():
+    """Sensor Logger `inhand-20-steps-Zyf` (magnetometer, no GPS) in 1 s batches: after the end,
+    the live steps have `pdrkit run`'s step lengths (the default model, to rounding) and the live
+    track follows `pdrkit run`'s track with the causal heading filter (``smoother=None``: compass
+    updates) within 0.5 m at every step (5 % of the 9.3 m walked: the live track takes the heading
+    at each step's time, the run's track its mean over the step), in the magnetic frame; just
+    before the end, it already ends within 1 m of it."""
+    rec = read(corpus_path("sensorlogger/inhand-20-steps-Zyf"))
+    res = run(rec, heading_options={"settings": CAUSAL_HEADING})
+    ref = res.tracks["fused"]
+    p = StreamingPipeline()
+    for m in push_messages(rec, batch_s=1.0, end=False):
+        p.add_payload(m["payload"])
+    east, north = p.positions()
+    assert math.hypot(east[-1] - ref.east_m[-1], north[-1] - ref.north_m[-1]) <= 1.0
+    p.flush()
+    ts = np.array(p.step_times())
+    assert res.distance_source == "default"
+    np.testing.assert_allclose(p.step_lengths_m(ts), res.step_lengths_m, atol=1e-9)
+    east, north = (np.array(x) for x in p.positions())
+    assert east.size == ref.east_m.size
+    assert np.max(np.hypot(east - ref.east_m, north - ref.north_m)) <= 0.5
+    assert p.track.heading_reference == res.heading.reference == "magnetic"
 
 
 # -- a real server: replays of corpus walks --------------------------------------------------
@@ -429,8 +460,14 @@ def test_events_stream_lists_the_session_and_its_track(tmp_path):
 _PAGE_STATE_JS = """
 const rows = [...document.querySelectorAll('#sessions tr.session')].map(tr =>
     [...tr.children].map(td => td.textContent));
-const svgs = [...document.querySelectorAll('#tracks svg')].map(s => Number(s.dataset.points));
-return {conn: document.getElementById('conn').textContent, rows: rows, points: svgs};
+// Points in the Bokeh track figure's line and step-marker data sources (the report's figure).
+const points = (typeof Bokeh === 'undefined') ? [] : Bokeh.documents.map(d => d.get_model_by_name('track_fused'))
+    .filter(r => r).map(r => r.data_source.get_length());
+const markers = (typeof Bokeh === 'undefined') ? [] : Bokeh.documents.map(d => d.get_model_by_name('steps'))
+    .filter(r => r).map(r => r.data_source.get_length());
+const canvases = document.querySelectorAll('#tracks .live-plot .bk-Figure, #tracks .live-plot div').length;
+return {conn: document.getElementById('conn').textContent, rows: rows, points: points, markers: markers,
+        bokeh: typeof Bokeh !== 'undefined', embedded: canvases};
 """
 
 
@@ -440,7 +477,10 @@ def test_live_page_in_headless_chromium_shows_the_session_and_its_track_growing(
     (the report test's driver, conftest.chromium_driver; host names blocked, the server reached by
     its loopback address) while a Sensor Logger walk is replayed at 2x real time: the page lists no
     session before the replay, then the session, with its step count and track points growing
-    between reads while the replay runs, and finally the offline step count of `pdrkit run`."""
+    between reads while the replay runs, and finally the offline step count of `pdrkit run`.  The
+    track is the HTML report's Bokeh track figure (BokehJS from the page itself: no network): the
+    points of its line's and step markers' data sources grow between reads (the events stream
+    into them), the markers one per live step."""
     rel = "sensorlogger/inhand-28-steps-Ido"
     rec = read(corpus_path(rel))
     offline = run(rec).summary()["steps"]
@@ -470,7 +510,7 @@ def test_live_page_in_headless_chromium_shows_the_session_and_its_track_growing(
     finally:
         driver.quit()
         _stop_cli(proc)
-    assert before["rows"] == [] and before["points"] == []
+    assert before["rows"] == [] and before["points"] == [] and before["bokeh"]
     during = [s for alive, s in reads if alive and s["rows"]]
     assert during, "the session did not appear while the replay ran"
     assert during[0]["rows"][0][:2] == ["phone", "page"]
@@ -478,6 +518,9 @@ def test_live_page_in_headless_chromium_shows_the_session_and_its_track_growing(
     points = [s["points"][0] for s in during if s["points"]]
     assert steps[-1] > steps[0] and points[-1] > points[0], (steps, points)  # it grew while the replay ran
     assert len(set(points)) >= 3, points  # over several updates, not in one jump
+    assert any(s["embedded"] for s in during)
+    last = [s for s in during if s["markers"]][-1]
+    assert last["markers"][0] == last["points"][0] - 1 == int(last["rows"][0][5]), last
     final = reads[-1][1]["rows"][0]
     assert final[2] == "done" and int(final[7]) == offline, final
     assert console == []

@@ -9,7 +9,10 @@ Routes (every one checks the token when the server has one: ``?token=T`` or
 * ``GET /status``: JSON counters (sessions, samples received and stored, rejections by reason,
   unknown sensors by name, the push handler's time: median, p99, max);
 * ``GET /``: the live page; ``GET /events``: its server-sent events (a snapshot of the sessions and
-  their live tracks every ``event_period_s``).
+  their live tracks when they changed, at most every ``event_min_gap_s``, and at least every
+  ``event_period_s``); ``GET /figure?device=D&session=S``: the report's track figure of a
+  session's live track (Bokeh JSON, :mod:`pdrkit.live.page`), which the page embeds and then
+  streams the events' new points into.
 
 With ``phyphox`` URLs, each phone's remote-access interface is polled every ``phyphox_period_s``
 (:mod:`pdrkit.live.phyphox`) and its samples go through the same store and streaming pipeline,
@@ -27,6 +30,7 @@ import asyncio
 import contextlib
 import hmac
 import json
+import math
 import sys
 import time
 from collections import Counter, deque
@@ -43,7 +47,7 @@ from ..io import read
 from ..outputs import write_outputs
 from ..pipeline import run
 from .messages import SENSOR_FIELDS, PushError, PushMessage, parse_message
-from .page import LIVE_PAGE
+from .page import live_page, session_figure_item
 from .phyphox import PhyphoxError, PhyphoxPoller
 from .store import ENDED_MARK, SessionStore, existing_sessions
 from .stream import StreamSettings
@@ -65,7 +69,11 @@ class ServerSettings:
     figures : bool
         The session's final outputs include the PNG figures.
     event_period_s : float
-        Period of the live page's server-sent events, s.
+        The live page gets an event at least this often, s ...
+    event_min_gap_s : float
+        ... and as soon as a session's live count or track changed, but at most once per this
+        many seconds, s (so a step reaches the page this long, plus ``EVENT_TICK_S``, after the
+        streaming pipeline counted it).
     stream : StreamSettings
         The streaming pipeline's settings.
     phyphox : tuple of str
@@ -79,6 +87,7 @@ class ServerSettings:
     max_body_bytes: int = 4 * 1024 * 1024
     figures: bool = True
     event_period_s: float = 1.0
+    event_min_gap_s: float = 0.25
     stream: StreamSettings = field(default_factory=StreamSettings)
     phyphox: tuple = ()
     phyphox_period_s: float = 0.5
@@ -115,14 +124,19 @@ class Session:
             "samples_received": self.samples_received,
             "samples_stored": int(sum(self.store.samples_stored.values())),
             "steps_live": live.get("steps", 0), "heading_reference_live": live.get("heading_reference"),
-            "max_step_latency_s": live.get("max_latency_s"),
+            "steps_provisional": live.get("steps_provisional", 0),
+            "step_latency": live.get("step_latency"),
             "result": self.result,
         }
         if with_track:
-            d["track"] = {"east_m": live.get("east_m", [0.0]), "north_m": live.get("north_m", [0.0])}
+            d["track"] = {"east_m": live.get("east_m", [0.0]), "north_m": live.get("north_m", [0.0]),
+                          "t_s": live.get("step_t_s", []), "length_m": live.get("length_m", []),
+                          "heading_deg": live.get("heading_deg", [])}
         return d
 
 
+#: How often the live page's event stream looks for new live snapshots, s.
+EVENT_TICK_S = 0.05
 #: Push handling times kept for ``GET /status`` (the last ones).
 PUSH_TIMES_KEPT = 100_000
 
@@ -187,6 +201,7 @@ class LiveServer:
             Route("/push", self.push, methods=["POST"]),
             Route("/status", self.status, methods=["GET"]),
             Route("/events", self.events, methods=["GET"]),
+            Route("/figure", self.figure, methods=["GET"]),
             Route("/", self.page, methods=["GET"]),
         ], lifespan=self._lifespan)
 
@@ -402,16 +417,34 @@ class LiveServer:
     async def page(self, request: Request):
         if not self._authorised(request):
             return self._reject("unauthorized", 401, "missing or wrong token")
-        return HTMLResponse(LIVE_PAGE)
+        return HTMLResponse(live_page())
+
+    async def figure(self, request: Request) -> JSONResponse:
+        """``GET /figure?device=D&session=S``: the report's track figure of that session's live
+        track (``bokeh.embed.json_item``); 404 for a session the server does not have."""
+        if not self._authorised(request):
+            return self._reject("unauthorized", 401, "missing or wrong token")
+        key = (request.query_params.get("device", ""), request.query_params.get("session", ""))
+        s = self.sessions.get(key)
+        if s is None:
+            return self._reject("no_session", 404, "no such session")
+        self._poll_live()
+        return JSONResponse(session_figure_item(s.store.path, s.live))
 
     async def events(self, request: Request):
         if not self._authorised(request):
             return self._reject("unauthorized", 401, "missing or wrong token")
 
         async def stream():
+            sent_at, seen = -math.inf, -1
             while not self.stopping and not await request.is_disconnected():
-                yield f"data: {json.dumps(self.status_dict(with_track=True))}\n\n"
-                await asyncio.sleep(self.settings.event_period_s)
+                self._poll_live()
+                now = time.monotonic()
+                fresh = self.worker.received != seen and now - sent_at >= self.settings.event_min_gap_s
+                if fresh or now - sent_at >= self.settings.event_period_s:
+                    seen, sent_at = self.worker.received, now
+                    yield f"data: {json.dumps(self.status_dict(with_track=True))}\n\n"
+                await asyncio.sleep(EVENT_TICK_S)
 
         return StreamingResponse(stream(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache"})

@@ -1,14 +1,19 @@
 """The streaming pipeline of one live session: steps, step lengths, a causal heading, the track.
 
-Steps, in two tiers:
+Steps, in three tiers:
 
-* *fast*: the offline detector (:func:`pdrkit.steps.detect_steps`) is rerun on the last
+* *windowed*: the offline detector (:func:`pdrkit.steps.detect_steps`) is rerun on the last
   ``window_s`` seconds of gravity-inclusive acceleration after each batch.  A step it finds becomes
   *final* once it is ``window_s / 2`` old (the detector has then seen it with half a window of
   context on each side; the next final step must be ``min_step_gap_s`` later); the newer steps of
-  the latest run, up to ``latency_s`` before the newest sample, are *provisional*.  A step is thus
-  shown ``latency_s`` plus at most one batch period after it happened for steady walking (the
-  first steps of a bout wait until the detector has a sequence, ``StepSettings.min_sequence``).
+  the latest run, up to ``latency_s`` before the newest sample, are *provisional*.
+* *early*: the first steps of a bout wait, in the offline rules, until the bout is
+  ``StepSettings.min_sequence`` (5) steps long.  So the detector also runs on the last
+  ``early_window_s`` with ``min_sequence = early_min_sequence`` (1; once the session has steps,
+  at step frequencies within ``early_f0_factor`` of the session's): its peaks after the newest
+  windowed step and up to ``latency_s`` before the newest sample are counted at once (provisional,
+  ``LiveTrack.early_t_s``); the windowed run confirms them when the bout is long enough, and one
+  it has not confirmed ``early_hold_s`` after it is retracted.
 * *reconciled*: the offline detector's rules are not all local: the band-pass is centred on the
   recording's dominant step frequency, and a bout is dropped when it is weak and irregular next to
   the recording's typical step (handling the phone, a magnetometer calibration before the walk),
@@ -19,37 +24,56 @@ Steps, in two tiers:
   proportional to the data (a geometric schedule), off the request path (the server runs this in
   its worker process).
 
-The live count is final plus provisional steps; it can go down when a later run drops a
-provisional step or a reconciliation drops final ones.  At the end of a session
+The live count is final plus provisional plus early steps; it can go down when a later run drops
+a provisional or early step or a reconciliation drops final ones.  Latency: a step is counted at
+the first batch whose data reach ``latency_s`` past it, so within ``latency_s`` plus one batch
+period of recording time; every step's first-counted data time and wall time are kept
+(:meth:`StreamingPipeline.step_latencies`), and ``latency_summary`` counts the steps over the
+stated bound ``bound_s`` (2 s): the first 2 s of a session (the detector needs 2 s of walking to
+know the cadence) and steps only a later run finds.  At the end of a session
 :meth:`StreamingPipeline.flush` runs the detector on the whole history and counts every step: the
 count of the offline detector on the samples received (within ``history_s``).
 
-Heading: :class:`pdrkit.heading.kalman.HeadingKalman` propagated with the gyroscope's rate about
-the vertical (the up direction is the accelerometer low-passed causally, an exponential mean of
-time constant ``gravity_tau_s``), started at the first tilt-compensated compass heading when a
-magnetometer streams (magnetic, uncalibrated), else at 0 (relative).  No compass corrections are
-applied live: the offline run at the end of the session calibrates the magnetometer and fuses it.
-The heading is kept at most every ``heading_keep_s`` for ``history_s``, so a reconciled step is
-placed with the heading of its time.
+Heading: on the same schedule as the reconciliation (and at the end), the heading estimator's
+causal path (:func:`pdrkit.heading.estimate_heading` with ``HeadingSettings(smoother=None)``: the
+Kalman filter with the calibrated, tilt-compensated compass's updates, as ``pdrkit run`` with that
+setting) runs on the session's accelerometer, gyroscope and magnetometer so far; after the end of
+that data, the heading is its last value plus the gyroscope's turn since, from a streaming
+:class:`pdrkit.heading.kalman.HeadingKalman` on the gyroscope's rate about the vertical (the up
+direction is the accelerometer low-passed causally, an exponential mean of time constant
+``gravity_tau_s``; started at the first tilt-compensated compass heading, uncalibrated, before
+the first run).  Reference: the estimator's (magnetic with a magnetometer: the live pipeline has
+no GPS fix for the declination; else relative).  The streaming heading is kept at most every
+``heading_keep_s`` for ``history_s``, so a reconciled step is placed with the heading of its time.
 
-Track: each counted step moves ``step_length_m`` (the default profile's fixed length) along the
-heading at its time, from (0, 0), east/north metres.
+Step lengths: ``pdrkit run``'s default model (:func:`pdrkit.step_length.step_lengths`, the default
+:class:`~pdrkit.step_length.StepLengthProfile`) on the detection each step came from (the
+whole-history run, else the windowed one; an early step takes the windowed run's median).
+
+Track: each counted step moves its length along the heading at its time, from (0, 0), east/north
+metres.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..errors import PdrkitError
+from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
 from ..heading.kalman import HeadingKalman
-from ..step_length import StepLengthProfile
-from ..steps import detect_steps
+from ..recording import STREAM_UNITS, Recording, Stream
+from ..step_length import StepLengthProfile, step_lengths
+from ..steps import StepSettings, detect_steps
 
 #: Fewest seconds of acceleration before the detector is run.
-MIN_SPAN_S = 3.0
+MIN_SPAN_S = 2.0
+#: The heading estimator's causal path (the Kalman filter with compass updates, no smoother).
+CAUSAL_HEADING = HeadingSettings(smoother=None)
 
 
 @dataclass(frozen=True)
@@ -61,11 +85,31 @@ class StreamSettings:
     window_s : float
         Acceleration rerun through the detector after each batch, s.
     latency_s : float
-        A step is counted once the data reach this far past it, s.
+        A step is counted once the data reach this far past it, s: the detector's band-pass and
+        peak test need the fall after a peak (half a step period: 0.28 s at 1.8 Hz, 0.42 s at
+        1.2 Hz).
+    early_window_s : float
+        Acceleration run through the early detector (``early_min_sequence``) after each batch, s.
+    early_min_sequence : int
+        The early detector's ``StepSettings.min_sequence`` (1: a lone peak that passes the other
+        tests is shown before its bout is long enough for the offline rule).
+    early_hold_s : float
+        An early step the offline rule has not confirmed this long after it is retracted, s
+        (``min_sequence`` = 5 steps at a slow 1.25 Hz take 4 s).
+    bound_s : float
+        The stated bound on a step's latency in recording time (:class:`StepLatencies`), s:
+        ``latency_s`` plus a 1 s batch period is within it; a step counted later (in the first
+        2 s of a session, before the detector can run; found only by a later run or the
+        whole-history rerun) is reported as late (:func:`latency_summary`).
+    early_f0_factor : float
+        Once the session has steps, the early detector looks for step frequencies within this
+        factor of the session's (a short window holding more handling than walking can otherwise
+        take the gait's second harmonic for its cadence).
+    match_s : float
+        Two step times closer than this are the same step (seen by two runs), s: for the latency
+        records (:meth:`StreamingPipeline.step_latencies`).
     min_step_gap_s : float
         A detected step this close to the last counted one is the same step seen again, s.
-    step_length_m : float
-        Length of each live step, m.
     gravity_tau_s : float
         Time constant of the causal low-pass giving the up direction, s.
     reconcile_growth : float
@@ -80,23 +124,33 @@ class StreamSettings:
     """
 
     window_s: float = 60.0
-    latency_s: float = 1.0
+    latency_s: float = 0.6
+    early_window_s: float = 20.0
+    early_min_sequence: int = 1
+    early_hold_s: float = 4.0
+    bound_s: float = 2.0
+    early_f0_factor: float = 1.4
     min_step_gap_s: float = 0.25
-    step_length_m: float = StepLengthProfile().fixed_length_m
     gravity_tau_s: float = 0.5
     reconcile_growth: float = 0.25
     reconcile_min_s: float = 10.0
     history_s: float = 3600.0
     heading_keep_s: float = 0.02
+    match_s: float = 0.15
 
     def __post_init__(self):
-        for name in ("window_s", "latency_s", "min_step_gap_s", "step_length_m", "gravity_tau_s",
-                     "reconcile_growth", "reconcile_min_s", "history_s", "heading_keep_s"):
+        for name in ("window_s", "latency_s", "min_step_gap_s", "gravity_tau_s",
+                     "reconcile_growth", "reconcile_min_s", "history_s", "heading_keep_s",
+                     "early_window_s", "early_hold_s", "early_f0_factor", "match_s", "bound_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"StreamSettings.{name} must be finite and > 0; got {v!r}")
         if self.window_s < 4 * self.latency_s:
             raise ValueError("StreamSettings.window_s must be at least 4 * latency_s")
+        if not (isinstance(self.early_min_sequence, int) and self.early_min_sequence >= 1):
+            raise ValueError(f"StreamSettings.early_min_sequence must be an integer >= 1; got {self.early_min_sequence!r}")
+        if self.early_f0_factor <= 1:
+            raise ValueError(f"StreamSettings.early_f0_factor must be > 1; got {self.early_f0_factor!r}")
         if self.history_s < self.window_s:
             raise ValueError("StreamSettings.history_s must be at least window_s")
 
@@ -105,16 +159,112 @@ class StreamSettings:
 class LiveTrack:
     """What the live page shows of a session (mutable: it grows).
 
-    ``step_t_s`` holds the final steps, ``provisional_t_s`` the newer steps of the latest run;
-    ``latency_s`` the delay, in recording time, between each step and the first batch that
-    counted it; ``reconciled`` the number of reruns on the whole history.
+    ``step_t_s`` holds the final steps, ``provisional_t_s`` the newer steps of the latest windowed
+    run (the offline rules), ``early_t_s`` the newer peaks only the early detector has (a bout
+    too short yet for the offline rule); ``reconciled`` the number of reruns on the whole history.
     """
 
     step_t_s: list = field(default_factory=list)
     provisional_t_s: list = field(default_factory=list)
-    latency_s: list = field(default_factory=list)
+    early_t_s: list = field(default_factory=list)
     heading_reference: str = "relative"
     reconciled: int = 0
+
+
+@dataclass(frozen=True)
+class StepLatencies:
+    """When each step of the live count was first counted.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (n,)
+        The steps (seconds since the session's first sample).
+    data_s : ndarray, shape (n,)
+        Latency in recording time: the newest sample time of the data the step was first counted
+        with, minus the step's time, s.
+    wall_unix_s : ndarray, shape (n,)
+        Wall-clock time (``time.time()``, s since the epoch) at which the pipeline first counted it.
+    """
+
+    t_s: np.ndarray
+    data_s: np.ndarray
+    wall_unix_s: np.ndarray
+
+
+def latency_summary(lat: StepLatencies, bound_s: float, t0_unix_s: float | None = None) -> dict:
+    """Median, 95th percentile and maximum of the step latencies, s, and the steps over ``bound_s``.
+
+    Parameters
+    ----------
+    lat : StepLatencies
+    bound_s : float
+        The stated bound, s (recording time).
+    t0_unix_s : float, optional
+        Epoch time of the session's ``t_s = 0`` (its first sample's own time stamp): then also the
+        wall latency, the pipeline's clock when it counted a step minus the step's time stamp
+        (``wall_*``; meaningful when the sender's clock is the server's and it sends in real time).
+
+    Returns
+    -------
+    dict
+        ``n``, ``median_s``, ``p95_s``, ``max_s``, ``over_bound`` (None values when no steps).
+    """
+    def stats(x, prefix=""):
+        if x.size == 0:
+            return {prefix + "median_s": None, prefix + "p95_s": None, prefix + "max_s": None}
+        return {prefix + "median_s": round(float(np.median(x)), 3), prefix + "p95_s": round(float(np.percentile(x, 95)), 3),
+                prefix + "max_s": round(float(np.max(x)), 3)}
+
+    out = {"n": int(lat.t_s.size), **stats(lat.data_s), "over_bound": int(np.sum(lat.data_s > bound_s)),
+           "bound_s": bound_s}
+    if t0_unix_s is not None:
+        out.update(stats(lat.wall_unix_s - (t0_unix_s + lat.t_s), "wall_"))
+    return out
+
+
+def _nearest(table: np.ndarray, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the nearest entry of the sorted ``table`` to each of ``ts``, and its distance
+    (inf for an empty table)."""
+    if table.size == 0:
+        return np.zeros(ts.size, dtype=int), np.full(ts.size, np.inf)
+    i = np.clip(np.searchsorted(table, ts), 1, max(table.size - 1, 1))
+    lo, hi = np.clip(i - 1, 0, table.size - 1), np.clip(i, 0, table.size - 1)
+    pick = np.where(np.abs(table[lo] - ts) <= np.abs(table[hi] - ts), lo, hi)
+    return pick, np.abs(table[pick] - ts)
+
+
+class _FirstSeen:
+    """Sorted step times with the data time and wall time each was first in the live count."""
+
+    def __init__(self, match_s: float):
+        self.match_s = match_s
+        self.t = np.empty(0)
+        self.data = np.empty(0)
+        self.wall = np.empty(0)
+
+    def _nearest(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of the nearest record of each time, and whether it is within ``match_s``."""
+        pick, dist = _nearest(self.t, ts)
+        return pick, dist <= self.match_s
+
+    def note(self, ts, data_t: float) -> None:
+        """Record the times not seen before (no record within ``match_s``)."""
+        ts = np.asarray(ts, dtype=float)
+        if ts.size == 0:
+            return
+        _, seen = self._nearest(ts)
+        new = ts[~seen]
+        if new.size:
+            at = np.searchsorted(self.t, new)
+            self.t = np.insert(self.t, at, new)
+            self.data = np.insert(self.data, at, data_t)
+            self.wall = np.insert(self.wall, at, time.time())
+
+    def of(self, ts) -> StepLatencies:
+        ts = np.asarray(ts, dtype=float)
+        i, _ = self._nearest(ts)  # every counted step was noted when counted
+        return StepLatencies(ts, self.data[i] - ts, self.wall[i]) if ts.size else \
+            StepLatencies(ts, ts.copy(), ts.copy())
 
 
 def rows_to_arrays(rows) -> tuple[np.ndarray, np.ndarray]:
@@ -195,7 +345,16 @@ class StreamingPipeline:
         self._acc = SampleHistory()
         self._reconciled_to = -math.inf  # newest acceleration time of the last whole-history run
         self._settled_to = -math.inf  # ... and the end of the steps it settled
-        self._newest_counted = -math.inf
+        self._early_settings = StepSettings(min_sequence=self.settings.early_min_sequence)
+        self._first_seen = _FirstSeen(self.settings.match_s)
+        self._f0 = math.nan  # the session's step frequency (the last whole-history run with steps)
+        self._profile = StepLengthProfile()
+        self._gyro_hist = SampleHistory()
+        self._mag_hist = SampleHistory()
+        self._fit = None  # (t, heading) of the last run of the causal heading filter on the history
+        self._mag_cal = None  # (its magnetometer calibration, the span it was fitted on, s)
+        self._lengths_hist = (np.empty(0), np.empty(0))  # (t, length) of the last whole-history run
+        self._lengths_window = (np.empty(0), np.empty(0))  # ... and of the last windowed run
         self._up = None
         self._up_t = -math.inf
         self._kf = None
@@ -206,17 +365,86 @@ class StreamingPipeline:
 
     @property
     def steps(self) -> int:
-        """The live count: final plus provisional steps."""
-        return len(self.track.step_t_s) + len(self.track.provisional_t_s)
+        """The live count: final, provisional and early steps."""
+        return len(self.track.step_t_s) + len(self.track.provisional_t_s) + len(self.track.early_t_s)
+
+    @property
+    def newest_s(self) -> float:
+        """Time of the newest acceleration sample received, s (-inf before the first)."""
+        return self._acc.newest
+
+    def step_times(self) -> list:
+        """Times of the live count's steps (final, provisional, early), s."""
+        return self.track.step_t_s + self.track.provisional_t_s + self.track.early_t_s
+
+    def step_latencies(self) -> StepLatencies:
+        """When each step of the live count was first counted (after :meth:`flush`: every step
+        of the offline detector on the samples received)."""
+        return self._first_seen.of(self.step_times())
 
     def positions(self) -> tuple[list, list]:
-        """East and north, m, of the start, the final steps, then the provisional ones."""
-        ts = np.array(self.track.step_t_s + self.track.provisional_t_s, dtype=float)
-        h = np.interp(ts, self._heading_t, self._heading) if self._heading_t else np.zeros(ts.size)
-        length = self.settings.step_length_m
+        """East and north, m, of the start, then each step of the live count: each step moves its
+        length (:meth:`step_lengths_m`) along the heading at its time (:meth:`heading_at`)."""
+        ts = np.array(self.step_times(), dtype=float)
+        h = self.heading_at(ts)
+        length = self.step_lengths_m(ts)
         east = np.concatenate([[0.0], np.cumsum(length * np.sin(h))])
         north = np.concatenate([[0.0], np.cumsum(length * np.cos(h))])
         return east.tolist(), north.tolist()
+
+    def heading_at(self, ts: np.ndarray) -> np.ndarray:
+        """Heading at times ``ts`` (s), rad clockwise from ``track.heading_reference``'s north: the
+        causal filter's (with compass updates) up to the end of its last run on the history, then
+        that heading plus the gyroscope's turn since (the streaming filter's prediction)."""
+        ts = np.asarray(ts, dtype=float)
+        h = np.interp(ts, self._heading_t, self._heading) if self._heading_t else np.zeros(ts.size)
+        if self._fit is None:
+            return h
+        ft, fh = self._fit
+        inside = ts <= ft[-1]
+        h_end = np.interp(ft[-1], self._heading_t, self._heading) if self._heading_t else 0.0
+        return np.where(inside, np.interp(ts, ft, fh), fh[-1] + (h - h_end))
+
+    def step_lengths_m(self, ts: np.ndarray) -> np.ndarray:
+        """Length of the steps at times ``ts`` (s), m, by ``pdrkit run``'s default model
+        (:func:`pdrkit.step_length.step_lengths`): from the last whole-history run for the steps
+        it has, else from the last windowed run, else (an early step) the median of the latter."""
+        ts = np.asarray(ts, dtype=float)
+        out = np.full(ts.size, np.nan)
+        for tab_t, tab_l in (self._lengths_hist, self._lengths_window):
+            j, dist = _nearest(tab_t, ts)
+            ok = np.isnan(out) & (dist <= self.settings.match_s)
+            out[ok] = tab_l[j[ok]]
+        recent = self._lengths_window[1]
+        fill = float(np.median(recent)) if recent.size else self._profile.fixed_length_m
+        return np.where(np.isnan(out), fill, out)
+
+    def _refit_heading(self, lo: float, ta: np.ndarray, acc: np.ndarray, final: bool = False) -> None:
+        """Run the heading estimator's causal path on the history since ``lo``.
+
+        Its magnetometer self-calibration (most of its cost) is fitted again only when the history
+        has doubled since the last fit, and at the end (``final``: the estimator exactly as
+        ``pdrkit run`` with ``smoother=None``); in between the last fit's calibration is given."""
+        self._gyro_hist.compact(lo)
+        self._mag_hist.compact(lo)
+        streams = {"accelerometer": Stream("accelerometer", ta, acc, STREAM_UNITS["accelerometer"])}
+        for name, hist in (("gyroscope", self._gyro_hist), ("magnetometer", self._mag_hist)):
+            t, v = hist.since(lo)
+            if len(t) >= 2:
+                streams[name] = Stream(name, t, v, STREAM_UNITS[name])
+        if len(streams) == 1:
+            return
+        span = float(ta[-1] - ta[0])
+        cal = None if final or self._mag_cal is None or span >= 2 * self._mag_cal[1] else self._mag_cal[0]
+        try:
+            est = estimate_heading(Recording(streams, source="live session"), settings=CAUSAL_HEADING,
+                                   mag_calibration=cal)
+        except PdrkitError:  # too little to estimate yet: the streaming filter's heading stays
+            return
+        if cal is None and est.mag_calibration is not None:
+            self._mag_cal = (est.mag_calibration, span)
+        self._fit = (np.asarray(est.t_s, dtype=float), np.asarray(est.fused_rad, dtype=float))
+        self.track.heading_reference = est.reference
 
     def flush(self) -> None:
         """Count every step of a run on the whole history (the session has ended: no latency needed)."""
@@ -259,8 +487,10 @@ class StreamingPipeline:
             self._add_acc(t, arr)
         elif name == "gyroscope":
             self._add_gyro(t, arr)
-        elif self._kf is None and self._up is not None:
-            self._start_heading(float(compass_heading(arr[:1], self._up)[0]), "magnetic")
+        else:
+            self._mag_hist.add(t, arr)
+            if self._kf is None and self._up is not None:
+                self._start_heading(float(compass_heading(arr[:1], self._up)[0]), "magnetic")
 
     def _add_acc(self, t, acc) -> None:
         s = self.settings
@@ -285,6 +515,7 @@ class StreamingPipeline:
         self.track.heading_reference = reference
 
     def _add_gyro(self, t, w) -> None:
+        self._gyro_hist.add(t, w)
         if self._up is None:
             return
         if self._kf is None:
@@ -318,7 +549,12 @@ class StreamingPipeline:
         self.track.reconciled += 1
         if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
             return
-        det = detect_steps(t, a).t_s
+        found = detect_steps(t, a)
+        det = found.t_s
+        if found.count:
+            self._f0 = found.step_frequency_hz
+        self._lengths_hist = (found.t_s, step_lengths(found, self._profile))
+        self._refit_heading(lo, t, a, final)
         hi = math.inf if final else t[-1] - s.window_s / 2
         old = self.track.step_t_s
         before = [x for x in old if x < t[0]]  # older than the history kept
@@ -330,13 +566,20 @@ class StreamingPipeline:
         self._settled_to = hi
         if final:
             self.track.provisional_t_s = []
+            self.track.early_t_s = []
+        self._first_seen.note(self.track.step_t_s, self._acc.newest)
 
     def _count_steps(self) -> None:
+        """The windowed run (final and provisional steps) and the early run (``early_t_s``)."""
         s = self.settings
-        t, a = self._acc.since(self._acc.newest - s.window_s)
+        newest = self._acc.newest
+        t, a = self._acc.since(newest - s.window_s)
         if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
             return
         det = detect_steps(t, a)
+        if det.count and not math.isfinite(self._f0):
+            self._f0 = det.step_frequency_hz
+        self._lengths_window = (det.t_s, step_lengths(det, self._profile))
         settle = t[-1] - s.window_s / 2
         hi = t[-1] - s.latency_s
         provisional = []
@@ -348,7 +591,30 @@ class StreamingPipeline:
                 self.track.step_t_s.append(float(ts))
             else:
                 provisional.append(ts)
-            if ts > self._newest_counted + s.min_step_gap_s:
-                self.track.latency_s.append(float(t[-1] - ts))
-                self._newest_counted = ts
         self.track.provisional_t_s = provisional
+        self.track.early_t_s = self._early_steps(hi)
+        self._first_seen.note(self.step_times(), newest)
+
+    def _early_steps(self, hi: float) -> list:
+        """Peaks of the early detector after the newest step of the offline rules, at most
+        ``early_hold_s`` old, up to ``hi``; none while the windowed run's newest step is within
+        1.5 of the session's step periods of ``hi`` (a walk going on: the windowed run is current,
+        and the early run's cost is saved)."""
+        s = self.settings
+        newest = self._acc.newest
+        counted = self.track.provisional_t_s or self.track.step_t_s
+        newest_step = counted[-1] if counted else -math.inf
+        if math.isfinite(self._f0) and newest_step + 1.5 / self._f0 >= hi:
+            return []
+        last = max(newest_step, newest - s.early_hold_s)
+        if last + s.min_step_gap_s >= hi:
+            return []
+        t, a = self._acc.since(newest - s.early_window_s)
+        if len(t) < 16 or t[-1] - t[0] < MIN_SPAN_S:
+            return []
+        settings = self._early_settings
+        if math.isfinite(self._f0):  # the session's cadence, not a harmonic of a short window
+            settings = replace(settings, min_step_hz=max(settings.min_step_hz, self._f0 / s.early_f0_factor),
+                               max_step_hz=min(settings.max_step_hz, self._f0 * s.early_f0_factor))
+        det = detect_steps(t, a, settings=settings)
+        return [float(x) for x in det.t_s if last + s.min_step_gap_s < x <= hi]
