@@ -169,3 +169,58 @@ class TestBinMeasurements:
         z = np.where(t < 0.5, 0.2, np.nan)
         zn, vn = bin_measurements(t, z, np.ones(t.size), np.zeros(t.size), np.array([0.4, 0.9]))
         assert zn[0] == pytest.approx(0.2) and np.isnan(zn[1]) and np.isinf(vn[1])
+
+
+def _rts_reference(xf, pf, xp, pp, dt):
+    """The backward pass one node at a time from the per-node states (the smoother's first form)."""
+    xs, ps = [None] * len(xf), [None] * len(xf)
+    xs[-1], ps[-1] = xf[-1], pf[-1]
+    for k in range(len(xf) - 2, -1, -1):
+        a, c, d = pf[k]
+        e = dt[k]
+        m00, m01, m10, m11 = a - e * c, c, c - e * d, d
+        pa, pc, pd = pp[k + 1]
+        det = pa * pd - pc * pc
+        if det <= 0.0:
+            det = 1e-300
+        ia, ic, id_ = pd / det, -pc / det, pa / det
+        c00, c01 = m00 * ia + m01 * ic, m00 * ic + m01 * id_
+        c10, c11 = m10 * ia + m11 * ic, m10 * ic + m11 * id_
+        (sh, sb), (sa, sc, sd) = xs[k + 1], ps[k + 1]
+        dh, db = sh - xp[k + 1][0], sb - xp[k + 1][1]
+        xs[k] = (xf[k][0] + c00 * dh + c01 * db, xf[k][1] + c10 * dh + c11 * db)
+        ea, ec, ed = sa - pa, sc - pc, sd - pd
+        t00, t01 = c00 * ea + c01 * ec, c00 * ec + c01 * ed
+        t10, t11 = c10 * ea + c11 * ec, c10 * ec + c11 * ed
+        ps[k] = (a + t00 * c00 + t01 * c01, c + t00 * c10 + t01 * c11, d + t10 * c10 + t11 * c11)
+    return np.array(xs), np.array(ps)
+
+
+def test_smoother_equals_the_streaming_filter_and_a_node_by_node_backward_pass():
+    """smooth_heading's forward loop and backward pass (flat buffers, operations written out) give
+    the same bits as HeadingBiasFilter step by step and the RTS recursion node by node."""
+    t, h = _walk(duration_s=120.0)
+    rng = np.random.default_rng(11)
+    z = np.where(rng.random(t.size) < 0.5, h + 5 * DEG * rng.standard_normal(t.size), np.nan)
+    z[::97] = h[::97] + 3.5  # residuals beyond pi: the wrap
+    v = np.full(t.size, (5 * DEG) ** 2)
+    d = _gyro_delta(t, h, 0.02, 0.3 * DEG, seed=5)
+    still = (t > 30.0) & (t < 41.0)
+    s = SmootherSettings()
+    out = smooth_heading(t, d, [(z, v)], settings=s, still=still)
+    f = HeadingBiasFilter(s)
+    f._x[0] = float(z[np.isfinite(z)][0]) - float(np.sum(d[1:int(np.argmax(np.isfinite(z))) + 1]))
+    xf, pf, xp, pp = [], [], [], []
+    for k in range(t.size):
+        if k:
+            f.predict(t[k] - t[k - 1], d[k], still=bool(still[k]))
+        xp.append(tuple(f._x)), pp.append(tuple(f._p))
+        if still[k]:
+            f.still()
+        f.update(z[k], v[k])
+        xf.append(tuple(f._x)), pf.append(tuple(f._p))
+    np.testing.assert_array_equal(out.filtered_heading_rad, np.array(xf)[:, 0])
+    xs, ps = _rts_reference(xf, pf, xp, pp, np.diff(t).tolist())
+    np.testing.assert_array_equal(out.smoothed_heading_rad, xs[:, 0])
+    np.testing.assert_array_equal(out.smoothed_bias_radps, xs[:, 1])
+    np.testing.assert_array_equal(out.smoothed_heading_var_rad2, ps[:, 0])

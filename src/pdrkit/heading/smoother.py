@@ -26,6 +26,7 @@ integrated gyroscope is slow) and interpolate the correction back (:func:`bin_me
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -254,11 +255,6 @@ def smooth_heading(t_s, gyro_delta_rad, measurements, *, settings: SmootherSetti
         if st.shape != t.shape:
             raise PdrkitError(f"'still' must have shape {t.shape}; got {st.shape}")
         still_l = st.tolist()
-    var_still = s.still_bias_sd_radps ** 2
-    xf = np.empty((n, 2))
-    pf = np.empty((n, 3))
-    xp = np.empty((n, 2))
-    pp = np.empty((n, 3))
     flt = HeadingBiasFilter(s, initial_heading_rad=initial_heading_rad, initial_bias_radps=initial_bias_radps)
     if math.isinf(s.initial_heading_var_rad2):
         first = [int(np.argmax(np.isfinite(z))) for z, _ in streams if np.isfinite(z).any()]
@@ -266,63 +262,93 @@ def smooth_heading(t_s, gyro_delta_rad, measurements, *, settings: SmootherSetti
             k = min(first)
             z0 = next(z[k] for z, _ in streams if np.isfinite(z[k]))
             flt._x[0] = float(z0) - float(np.sum(du[1:k + 1]))
-    dt = np.diff(t).tolist()
-    dus = du.tolist()
-    zs = [(z.tolist(), v.tolist()) for z, v in streams]
-    x, p = flt._x, flt._p
-    xp, pp, xf, pf = [], [], [], []
-    inf = math.inf
-    for k in range(n):
-        if k:
-            x, p = _predict(x, p, dt[k - 1], dus[k], s, still_l[k])
-        xp.append(x)
-        pp.append(p)
-        if still_l[k]:
-            x, p = _update_bias(x, p, var_still)
-        for z, v in zs:
-            if v[k] != inf:
-                x, p = _update(x, p, z[k], v[k])
-        xf.append(x)
-        pf.append(p)
-    xp, pp, xf, pf = (np.array(a, dtype=float) for a in (xp, pp, xf, pf))
-    xs, ps = _rts(xf, pf, xp, pp, np.diff(t))
+    dt = np.diff(t)
+    buf = _forward(flt._x, flt._p, dt, du, streams, still_l, s)
+    fwd = np.frombuffer(buf, dtype=float).reshape(n, 10)
+    sm = np.frombuffer(_rts(buf, dt), dtype=float).reshape(n, 5)[::-1]
     return HeadingSmoothing(
-        filtered_heading_rad=xf[:, 0], filtered_bias_radps=xf[:, 1], filtered_heading_var_rad2=pf[:, 0],
-        smoothed_heading_rad=xs[:, 0], smoothed_bias_radps=xs[:, 1], smoothed_heading_var_rad2=ps[:, 0],
+        filtered_heading_rad=fwd[:, 5].copy(), filtered_bias_radps=fwd[:, 6].copy(), filtered_heading_var_rad2=fwd[:, 7].copy(),
+        smoothed_heading_rad=sm[:, 0].copy(), smoothed_bias_radps=sm[:, 1].copy(), smoothed_heading_var_rad2=sm[:, 2].copy(),
         measurements_used=tuple(int(np.isfinite(z).sum()) for z, _ in streams),
     )
 
 
-def _rts(xf, pf, xp, pp, dt):
-    """Backward pass: x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1]), C = P_f[k] F^T P_p[k+1]^-1."""
-    n = xf.shape[0]
-    xs = xf.copy()
-    ps = pf.copy()
-    xfl, pfl, xpl, ppl, dtl = xf.tolist(), pf.tolist(), xp.tolist(), pp.tolist(), dt.tolist()
-    sh, sb = xfl[-1]
-    sa, sc, sd = pfl[-1]
+def _forward(x0, p0, dt, du, streams, still_l, s: SmootherSettings) -> array:
+    """The forward filter: per node ``k``, 10 doubles ``[h, b, a, c, d]`` predicted, then the same
+    filtered (``P = [[a, c], [c, d]]``), as one flat ``array('d')`` (8 bytes a value, not a Python
+    object each).  The operations of :func:`_predict`, :func:`_update_bias` and :func:`_update`,
+    written out in the loop in the same order (the same bits; the streaming filter is the
+    reference, ``tests/test_smoother.py``)."""
+    dtl, dus = dt.tolist(), du.tolist()
+    zs = [(z.tolist(), v.tolist()) for z, v in streams]
+    hn, tn = s.heading_noise_rad2ps, s.turn_noise_rad2prad
+    qb = s.bias_walk_rad2ps3
+    var_still = s.still_bias_sd_radps ** 2
+    inf, pi, floor = math.inf, math.pi, math.floor
+    h, b = x0
+    a, c, d = p0
+    out = array("d")
+    put = out.extend
+    for k in range(len(dus)):
+        if k:
+            e, u = dtl[k - 1], dus[k]
+            qh = 0.0 if still_l[k] else hn * e + tn * abs(u)
+            # F P F^T + Q with F = [[1, -dt], [0, 1]]
+            a, c, d = (a - 2.0 * e * c + e * e * d + qh + qb * e ** 3 / 3.0, c - e * d - qb * e * e / 2.0, d + qb * e)
+            h = h + u - b * e
+        put((h, b, a, c, d))
+        if still_l[k]:
+            sv = d + var_still
+            k0, k1 = c / sv, d / sv
+            nu = -b
+            h, b = h + k0 * nu, b + k1 * nu
+            a, c, d = a - k0 * c, c - k0 * d, d - k1 * d
+        for z, v in zs:
+            if v[k] != inf:
+                sv = a + v[k]
+                k0, k1 = a / sv, c / sv
+                nu = z[k] - h
+                if not -pi < nu <= pi:
+                    nu = nu - _TWO_PI * floor((nu + pi) / _TWO_PI)
+                h, b = h + k0 * nu, b + k1 * nu
+                a, c, d = a - k0 * a, c - k0 * c, d - k1 * c
+        put((h, b, a, c, d))
+    return out
+
+
+def _rts(f: array, dt: np.ndarray) -> array:
+    """Backward pass: x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1]), C = P_f[k] F^T P_p[k+1]^-1.
+
+    ``f`` is :func:`_forward`'s output (10 values per node); returns ``[h, b, a, c, d]`` smoothed
+    per node, last node first, as one flat ``array('d')``."""
+    n = len(f) // 10
+    dtl = dt.tolist()
+    j = 10 * (n - 1)
+    sh, sb, sa, sc, sd = f[j + 5], f[j + 6], f[j + 7], f[j + 8], f[j + 9]
+    out = array("d", (sh, sb, sa, sc, sd))
+    put = out.extend
     for k in range(n - 2, -1, -1):
-        a, c, d = pfl[k]
+        j = 10 * k
+        a, c, d = f[j + 7], f[j + 8], f[j + 9]
         e = dtl[k]
         # P_f F^T with F = [[1, -e], [0, 1]]
         m00, m01, m10, m11 = a - e * c, c, c - e * d, d
-        pa, pc, pd = ppl[k + 1]
+        pa, pc, pd = f[j + 12], f[j + 13], f[j + 14]
         det = pa * pd - pc * pc
         if det <= 0.0:
             det = 1e-300
         ia, ic, id_ = pd / det, -pc / det, pa / det
         c00, c01 = m00 * ia + m01 * ic, m00 * ic + m01 * id_
         c10, c11 = m10 * ia + m11 * ic, m10 * ic + m11 * id_
-        dh, db = sh - xpl[k + 1][0], sb - xpl[k + 1][1]
-        sh, sb = xfl[k][0] + c00 * dh + c01 * db, xfl[k][1] + c10 * dh + c11 * db
+        dh, db = sh - f[j + 10], sb - f[j + 11]
+        sh, sb = f[j + 5] + c00 * dh + c01 * db, f[j + 6] + c10 * dh + c11 * db
         # P_s = P_f + C (P_s[k+1] - P_p[k+1]) C^T
         ea, ec, ed = sa - pa, sc - pc, sd - pd
         t00, t01 = c00 * ea + c01 * ec, c00 * ec + c01 * ed
         t10, t11 = c10 * ea + c11 * ec, c10 * ec + c11 * ed
         sa, sc, sd = a + t00 * c00 + t01 * c01, c + t00 * c10 + t01 * c11, d + t10 * c10 + t11 * c11
-        xs[k] = sh, sb
-        ps[k] = sa, sc, sd
-    return xs, ps
+        put((sh, sb, sa, sc, sd))
+    return out
 
 
 def bin_measurements(t_s, z_rad, var_rad2, reference_rad, t_nodes_s, *, correlation_s: float = 0.0):
