@@ -100,7 +100,15 @@ def interp_columns(t_out, t, values, *, left=None, right=None) -> np.ndarray:
     at ``t_out`` (shape (n,)): shape (n, k).  ``left``/``right`` as in :func:`numpy.interp`
     (default: hold the end values)."""
     v = np.asarray(values)
-    return np.column_stack([np.interp(t_out, t, v[:, i], left=left, right=right) for i in range(v.shape[1])])
+    if v.ndim != 2 or v.shape[1] == 0:
+        return np.column_stack([np.interp(t_out, t, v[:, i], left=left, right=right) for i in range(v.shape[1])])
+    out = None
+    for i in range(v.shape[1]):  # column by column into the result: one column's temporary, not k
+        c = np.atleast_1d(np.interp(t_out, t, v[:, i], left=left, right=right))
+        if out is None:
+            out = np.empty((c.shape[0], v.shape[1]), dtype=c.dtype)
+        out[:, i] = c
+    return out
 
 
 def as_vector(name: str, value, *, allow_scalar_for: int | None = None) -> np.ndarray:
