@@ -204,3 +204,44 @@ def test_cli_sets_one_blas_thread_unless_given(given):
         env["OPENBLAS_NUM_THREADS"] = given
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
     assert out.split()[-2:] == [given or "1", "1"]
+
+
+@pytest.mark.parametrize("n", [20, 4100, 50_000])
+def test_sosfiltfilt_column_by_column_with_chunk_rows_equals_all_columns(n):
+    """Filtering the columns of an (n, 3) array one at a time with ``chunk_rows=3`` gives the bits of
+    filtering the array at once (the chunk length, not the row count, shapes each row's rounding)."""
+    from pdrkit._dsp import butter_sos, sosfiltfilt
+    x = np.random.default_rng(n).normal(9.0, 2.0, (n, 3))
+    sos = butter_sos(2, 0.5, 100.0, btype="lowpass")
+    whole = sosfiltfilt(sos, x, axis=0, padlen=18)
+    for i in range(3):
+        np.testing.assert_array_equal(sosfiltfilt(sos, x[:, i].copy(), padlen=18, chunk_rows=3), whole[:, i])
+
+
+def _gravity_directions_whole(t, a, touts, cutoff_hz):
+    """gravity_directions as first written: the three axes resampled, filtered and normalised at once."""
+    from pdrkit._dsp import butter_sos, sosfiltfilt
+    from pdrkit.arrays import interp_columns
+    rate = 1.0 / float(np.median(np.diff(t)))
+    n = int(np.floor((t[-1] - t[0]) * rate)) + 1
+    tu = t[0] + np.arange(n) / rate
+    au = sosfiltfilt(butter_sos(2, cutoff_hz, rate, btype="lowpass"), interp_columns(tu, t, a), axis=0, padlen=18)
+    out = []
+    for tout in touts:
+        g = interp_columns(tout, tu, au)
+        norm = np.linalg.norm(g, axis=1, keepdims=True)
+        norm[norm == 0] = 1.0
+        out.append(g / norm)
+    return out
+
+
+def test_gravity_directions_axis_by_axis_equals_all_axes_at_once():
+    from pdrkit.heading.compass import gravity_directions
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.009, 0.011, 150_000))  # more rows than one block of the normalisation
+    a = rng.normal(0.0, 2.0, (t.size, 3)) + [0.5, 3.0, 9.0]
+    touts = [t[::2], t, t[::2].copy(), np.linspace(t[0], t[-1], 7777)]
+    got = gravity_directions(t, a, touts, 0.5)
+    assert got[2] is got[0]  # equal times: the same result
+    for g, w in zip(got, _gravity_directions_whole(t, a, touts, 0.5)):
+        np.testing.assert_array_equal(g, w)

@@ -495,13 +495,16 @@ class _SectionRun:
         return zf
 
 
-def _run_sections(sections, x2, zi3, out=None):
+def _run_sections(sections, x2, zi3, out=None, chunk_rows=None):
     """Cascade ``x2`` (r, n), n >= 1, through prepared sections from states ``zi3`` (n_sections, r,
-    2) or rest, into ``out`` (r, n) if given (it may be a reversed view); returns ``(y, zf)``."""
+    2) or rest, into ``out`` (r, n) if given (it may be a reversed view); returns ``(y, zf)``.
+    The signal goes through in chunks of ``max(4096, _CHUNK // chunk_rows)`` samples (default
+    ``chunk_rows = r``); each row's result depends on the chunk length only, so rows filtered one
+    at a time with the chunk length of a batch give the batch's bits."""
     r, n = x2.shape
     runs = [_SectionRun(sec, r, None if zi3 is None else zi3[i]) for i, sec in enumerate(sections)]
     y = np.empty((r, n)) if out is None else out
-    step = max(4096, _CHUNK // r)
+    step = max(4096, _CHUNK // (r if chunk_rows is None else chunk_rows))
     for a in range(0, n, step):
         c = x2[:, a:a + step]
         for run in runs:
@@ -609,7 +612,7 @@ def sosfilt(sos, x, axis=-1, zi=None):
     return y, zf
 
 
-def sosfiltfilt(sos, x, axis=-1, padlen=None):
+def sosfiltfilt(sos, x, axis=-1, padlen=None, *, chunk_rows=None):
     """Zero-phase filtering (forward then backward), as ``scipy.signal.sosfiltfilt(sos, x, axis=axis,
     padtype="odd", padlen=padlen)``.
 
@@ -625,6 +628,10 @@ def sosfiltfilt(sos, x, axis=-1, padlen=None):
     padlen : int, optional
         Extension at each end, samples; default ``3 * (2 * n_sections + 1 - min(#(b2 == 0),
         #(a2 == 0)))``.  ``x`` must be longer than ``padlen`` along ``axis``.
+    chunk_rows : int, optional
+        Filter in the chunks used for this many signals at once (default: the number of signals in
+        ``x``): the columns of an ``(n, 3)`` array filtered one at a time with ``chunk_rows=3`` give
+        the same bits as the ``(n, 3)`` array filtered at once, with a third of its memory.
 
     Returns
     -------
@@ -642,6 +649,8 @@ def sosfiltfilt(sos, x, axis=-1, padlen=None):
         if isinstance(padlen, bool) or not isinstance(padlen, numbers.Integral) or padlen < 0:
             raise PdrkitError(f"'padlen' must be a non-negative integer; got {padlen!r}")
         edge = int(padlen)
+    if chunk_rows is not None and (isinstance(chunk_rows, bool) or not isinstance(chunk_rows, numbers.Integral) or chunk_rows < 1):
+        raise PdrkitError(f"'chunk_rows' must be a positive integer; got {chunk_rows!r}")
     n = a.shape[ax]
     if n <= edge:
         raise PdrkitError(f"'x' must be longer than padlen = {edge} samples along axis {axis}; it has {n}")
@@ -665,10 +674,10 @@ def sosfiltfilt(sos, x, axis=-1, padlen=None):
     r, n_ext = ext.shape
     fwd = np.empty((r, n_ext))
     # the forward pass is written time-reversed, ready for the backward pass
-    _run_sections(sections, ext, zi[:, None, :] * ext[None, :, :1], out=fwd[:, ::-1])
+    _run_sections(sections, ext, zi[:, None, :] * ext[None, :, :1], out=fwd[:, ::-1], chunk_rows=chunk_rows)
     del ext  # at most two signal-sized arrays during the backward pass (memory of long recordings)
     bwd = np.empty((r, n_ext))
-    _run_sections(sections, fwd, zi[:, None, :] * fwd[None, :, :1], out=bwd[:, ::-1])
+    _run_sections(sections, fwd, zi[:, None, :] * fwd[None, :, :1], out=bwd[:, ::-1], chunk_rows=chunk_rows)
     y = bwd[:, edge:n_ext - edge] if edge > 0 else bwd
     y = y.reshape(lead + (n,))
     return np.moveaxis(y, -1, ax) if ax != a.ndim - 1 else y

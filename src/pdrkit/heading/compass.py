@@ -76,35 +76,53 @@ def gravity_direction(t_s, acc_mps2, t_out_s, *, cutoff_hz: float = 0.5) -> np.n
 
 
 def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
-    """:func:`gravity_direction` at several sets of times; the low-pass runs once."""
+    """:func:`gravity_direction` at several sets of times; the low-pass runs once.
+
+    Axis by axis (resampled, filtered, interpolated to every set of times), so that only one axis
+    of the resampled and filtered signal is in memory at a time; the filter is run in the chunks of
+    the three axes together (``chunk_rows=3``), which gives the same bits as filtering them at once.
+    """
     t = np.asarray(t_s, dtype=float)
     a = np.asarray(acc_mps2, dtype=float)
     touts = [np.asarray(x, dtype=float) for x in t_outs]
+    # Streams often share their times: the same times give the same result (not recomputed).
+    same = [next((j for j in range(k) if touts[j] is touts[k] or (touts[j].shape == touts[k].shape and np.array_equal(touts[j], touts[k]))), None)
+            for k in range(len(touts))]
     if a.shape[0] < 2:
-        gs = [np.broadcast_to(a.mean(axis=0), (tout.shape[0], 3)) for tout in touts]
+        gs = {k: np.array(np.broadcast_to(a.mean(axis=0), (tout.shape[0], 3))) for k, tout in enumerate(touts) if same[k] is None}
     else:
         dt = np.diff(t)
         rate = 1.0 / float(np.median(dt[dt > 0]))
+        del dt
         grid_length(t[-1] - t[0], rate, len(t))  # bounded by the samples, not the span
         n = int(math.floor((t[-1] - t[0]) * rate)) + 1
         tu = t[0] + np.arange(n) / rate
-        au = interp_columns(tu, t, a)
-        if cutoff_hz < 0.5 * rate and n > 15:
-            sos = butter_sos(2, cutoff_hz, rate, btype="lowpass")
-            au = sosfiltfilt(sos, au, axis=0, padlen=min(3 * 6, n - 1))
-        gs = [lambda tout=tout: interp_columns(tout, tu, au) for tout in touts]
+        gs = {k: np.empty((tout.shape[0], a.shape[1])) for k, tout in enumerate(touts) if same[k] is None}
+        sos = butter_sos(2, cutoff_hz, rate, btype="lowpass") if cutoff_hz < 0.5 * rate and n > 15 else None
+        for i in range(a.shape[1]):
+            au = np.interp(tu, t, a[:, i])
+            if sos is not None:
+                au = sosfiltfilt(sos, au, padlen=min(3 * 6, n - 1), chunk_rows=a.shape[1])
+            for k, g in gs.items():
+                g[:, i] = np.interp(touts[k], tu, au)
+            del au
     out = []
-    for k, g in enumerate(gs):
-        # Streams often share their times: the same times give the same result (not recomputed).
-        same = next((j for j in range(k) if touts[j] is touts[k] or (touts[j].shape == touts[k].shape and np.array_equal(touts[j], touts[k]))), None)
-        if same is not None:
-            out.append(out[same])
+    for k in range(len(touts)):
+        if same[k] is not None:
+            out.append(out[same[k]])
             continue
-        g = g() if callable(g) else g
-        norm = np.linalg.norm(g, axis=1, keepdims=True)
-        norm[norm == 0] = 1.0
-        out.append(g / norm)
+        g = gs.pop(k)
+        for r in range(0, g.shape[0], _ROWS):  # normalised in place, a block of rows at a time
+            blk = g[r:r + _ROWS]
+            norm = np.linalg.norm(blk, axis=1, keepdims=True)
+            norm[norm == 0] = 1.0
+            blk /= norm
+        out.append(g)
     return out
+
+
+#: Rows per block where a row-wise computation runs in blocks (memory of long recordings).
+_ROWS = 65536
 
 
 #: Self-calibration uses at most this many magnetometer samples (evenly spaced).
