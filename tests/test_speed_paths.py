@@ -245,3 +245,17 @@ def test_gravity_directions_axis_by_axis_equals_all_axes_at_once():
     assert got[2] is got[0]  # equal times: the same result
     for g, w in zip(got, _gravity_directions_whole(t, a, touts, 0.5)):
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("n", [2, 11, 4_003, 40_000])
+def test_field_consistency_block_rotations_in_chunks_equal_the_whole_array(n):
+    from pdrkit.heading.field_consistency import _block_rotations, _blocks
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.009, 0.011, n))
+    w = rng.normal(0.0, 1.0, (n, 3))
+    starts = _blocks(t, 20.0)
+    rv = np.zeros((n, 3))
+    rv[:-1] = 0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None]
+    whole = np.add.reduceat(rv, starts, axis=0)
+    for per_chunk in (1, 7, 8192):
+        np.testing.assert_array_equal(_block_rotations(t, w, starts, per_chunk), whole)

@@ -18,6 +18,7 @@ __all__ = [
     "moving_mean_zero_padded",
     "moving_mean_edge_padded",
     "interp_columns",
+    "row_blocks",
     "as_vector",
     "as_en",
     "finite_rows",
@@ -95,19 +96,33 @@ def moving_mean_edge_padded(x: np.ndarray, w: int) -> np.ndarray:
     return (c[w:] - c[:-w]) / w
 
 
-def interp_columns(t_out, t, values, *, left=None, right=None) -> np.ndarray:
+def interp_columns(t_out, t, values, *, left=None, right=None, subtract=None) -> np.ndarray:
     """Each column of ``values`` (shape (m, k), sampled at ``t``, shape (m,)) linearly interpolated
     at ``t_out`` (shape (n,)): shape (n, k).  ``left``/``right`` as in :func:`numpy.interp`
-    (default: hold the end values)."""
+    (default: hold the end values).  ``subtract`` (k,): interpolate ``values - subtract`` (the
+    same numbers, one column of the difference at a time)."""
     v = np.asarray(values)
+    sub = None
+    if subtract is not None:
+        sub = np.asarray(subtract, dtype=float)
+        if v.ndim != 2 or sub.shape != (v.shape[1],):
+            raise PdrkitError(f"'subtract' must have one value per column ({v.shape[-1]}); got shape {sub.shape}")
+        if np.iscomplexobj(v) or np.ndim(t_out) != 1:
+            v, sub = v - sub, None
     if v.ndim != 2 or v.shape[1] == 0:
         return np.column_stack([np.interp(t_out, t, v[:, i], left=left, right=right) for i in range(v.shape[1])])
-    out = None
-    for i in range(v.shape[1]):  # column by column into the result: one column's temporary, not k
-        c = np.atleast_1d(np.interp(t_out, t, v[:, i], left=left, right=right))
-        if out is None:
-            out = np.empty((c.shape[0], v.shape[1]), dtype=c.dtype)
-        out[:, i] = c
+    t_out = np.asarray(t_out)
+    if t_out.ndim != 1 or np.iscomplexobj(v):
+        return np.column_stack([np.interp(t_out, t, v[:, i], left=left, right=right) for i in range(v.shape[1])])
+    # Column by column into the result, each a block of output times at a time: np.interp's own
+    # temporaries (a contiguous copy of the column, its slopes when there are fewer samples than
+    # output times) stay a block's, and the values are the same (the slope is the same expression
+    # precomputed or not).
+    out = np.empty((t_out.shape[0], v.shape[1]))
+    for i in range(v.shape[1]):
+        col = np.ascontiguousarray(v[:, i], dtype=float) if sub is None else v[:, i] - sub[i]
+        for rows in row_blocks(t_out.shape[0]):
+            out[rows, i] = np.interp(t_out[rows], t, col, left=left, right=right)
     return out
 
 
@@ -129,3 +144,13 @@ def as_en(name: str, value) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != 2:
         raise PdrkitError(f"'{name}' must be an (n, 2) array of (east, north) metres, got shape {a.shape}")
     return a
+
+
+#: Rows per block where a row-wise computation runs in blocks (the memory of long recordings: a
+#: block's temporaries instead of the whole array's).
+ROW_BLOCK = 65536
+
+
+def row_blocks(n: int, block: int = ROW_BLOCK):
+    """Slices ``[0, block), [block, 2 block), ...`` covering ``range(n)`` (none for n = 0)."""
+    return [slice(r, min(r + block, n)) for r in range(0, n, block)]

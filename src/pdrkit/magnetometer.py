@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .arrays import row_blocks
 from .errors import PdrkitError
 
 __all__ = ["MagneticCalibration", "calibrate_magnetometer", "FITS"]
@@ -118,7 +119,12 @@ class MagneticCalibration:
         m = np.asarray(mag_uT, dtype=float)
         if m.shape[-1:] != (3,):
             raise PdrkitError(f"'mag_uT' must have shape (n, 3) or (3,); got {m.shape}")
-        return (m - self.b) @ self.A
+        if m.ndim != 2:
+            return (m - self.b) @ self.A
+        out = np.empty(m.shape, dtype=np.result_type(m, self.A))
+        for rows in row_blocks(m.shape[0]):  # a block at a time: no (n, 3) temporary for m - b
+            out[rows] = (m[rows] - self.b) @ self.A
+        return out
 
     @property
     def is_identity(self) -> bool:

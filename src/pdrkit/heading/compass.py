@@ -11,7 +11,7 @@ import numpy as np
 
 from .._dsp import butter_sos, sosfiltfilt
 from ..bounds import grid_length
-from ..arrays import interp_columns
+from ..arrays import row_blocks
 from ..errors import PdrkitError
 from ..magnetometer import MagneticCalibration, calibrate_magnetometer
 
@@ -42,6 +42,15 @@ def compass_heading(mag_uT, up) -> np.ndarray:
         east = np.cross(m, u)  # np.cross's own error for a wrong shape
         north = np.cross(u, east)
         return np.arctan2(east[..., 1], north[..., 1])
+    if m.ndim != 2:
+        return _compass_rows(m, u)
+    out = np.empty(m.shape[0])
+    for rows in row_blocks(m.shape[0]):  # a block of rows at a time: its temporaries, not the whole array's
+        out[rows] = _compass_rows(m[rows], u[rows])
+    return out
+
+
+def _compass_rows(m, u):
     # Only the y components are needed: east = m x u, north_y = u_z east_x - u_x east_z
     # (np.cross's products and differences, component by component: the same numbers).
     mx, my, mz = m[..., 0], m[..., 1], m[..., 2]
@@ -112,17 +121,13 @@ def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
             out.append(out[same[k]])
             continue
         g = gs.pop(k)
-        for r in range(0, g.shape[0], _ROWS):  # normalised in place, a block of rows at a time
-            blk = g[r:r + _ROWS]
+        for rows in row_blocks(g.shape[0]):  # normalised in place, a block of rows at a time
+            blk = g[rows]
             norm = np.linalg.norm(blk, axis=1, keepdims=True)
             norm[norm == 0] = 1.0
             blk /= norm
         out.append(g)
     return out
-
-
-#: Rows per block where a row-wise computation runs in blocks (memory of long recordings).
-_ROWS = 65536
 
 
 #: Self-calibration uses at most this many magnetometer samples (evenly spaced).
@@ -199,8 +204,10 @@ def undisturbed(b_cal, up, cal, field_model, settings, log) -> np.ndarray:
     -------
     ndarray of bool (n,)
     """
-    mag = np.linalg.norm(b_cal, axis=1)
-    incl = np.arcsin(np.clip(-np.einsum("ij,ij->i", b_cal, up) / np.where(mag > 0, mag, 1.0), -1.0, 1.0))
+    mag, incl = np.empty(b_cal.shape[0]), np.empty(b_cal.shape[0])
+    for rows in row_blocks(b_cal.shape[0]):  # a block of rows at a time (memory of long recordings)
+        m = mag[rows] = np.linalg.norm(b_cal[rows], axis=1)
+        incl[rows] = np.arcsin(np.clip(-np.einsum("ij,ij->i", b_cal[rows], up[rows]) / np.where(m > 0, m, 1.0), -1.0, 1.0))
     med_mag = float(np.median(mag))
     med_incl = float(np.median(incl))
     exp_mag, src = (cal.field_strength_uT, f"{cal.fit} calibration") if cal.fit != "none" and np.isfinite(cal.field_strength_uT) else (med_mag, "the recording's median")
@@ -219,7 +226,10 @@ def undisturbed(b_cal, up, cal, field_model, settings, log) -> np.ndarray:
                 f"the recording's median dip {math.degrees(med_incl):.1f} deg differs from the World Magnetic "
                 f"Model's {field_model.inclination_deg:.1f} deg; using the median"
             )
-    valid = (np.abs(mag / exp_mag - 1.0) <= settings.field_tolerance) & (np.abs(incl - exp_incl) <= settings.dip_tolerance_rad)
+    valid = np.empty(b_cal.shape[0], dtype=bool)
+    for rows in row_blocks(b_cal.shape[0]):
+        valid[rows] = (np.abs(mag[rows] / exp_mag - 1.0) <= settings.field_tolerance) & (np.abs(incl[rows] - exp_incl) <= settings.dip_tolerance_rad)
+    del mag, incl
     log.note(
         f"compass rejected where the field is off {exp_mag:.1f} uT (from {src}) by more than "
         f"{100 * settings.field_tolerance:.0f} % or the dip off {math.degrees(exp_incl):.1f} deg (from {isrc}) by more than "

@@ -376,7 +376,9 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     kal_used, method = None, "gyroscope" if gyro_h is not None else "compass"
     if gyro_h is not None and north.heading is not None:
         north_stream = grid.mag if north.source == "magnetometer" else ori
-        fused, kal_used, valid, r_compass, off_gyro = _fuse(grid, gyro_h, yaw_rate, north, north_stream, kalman, settings, log)
+        fused, kal_used, valid, r_compass, off_gyro = _fuse(grid, gyro_h, yaw_rate, north, north_stream, kalman, settings, log,
+                                                            heading=settings.smoother is None)
+        yaw_rate = None  # not needed past the filter (memory of long recordings)
         north, method = replace(north, valid=valid), "kalman filter"
         if off_gyro is not None:
             north = replace(north, rejections={**north.rejections, "disagrees with the gyroscope": off_gyro})
@@ -631,12 +633,13 @@ def _orientation_north(grid: _Grid, gyro_h, north: _North, ori_az, turn, have_ma
     return north
 
 
-def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, settings, log):
+def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, settings, log, heading: bool = True):
     """The Kalman filter: the gyroscope rate (corrected by the offset fit) as input, the north
     heading as measurement, R raised to its measured spread and scaled to its correlation time.
     Returns ``(fused heading, the filter settings used, the compass samples it accepted, the compass
     variance of one independent heading before the per-sample scaling, rad^2, the samples the
-    consistency gate rejected or None)``."""
+    consistency gate rejected or None)``; the fused heading is None with ``heading=False`` (the
+    smoother replaces it: the filter is set up and described, not run)."""
     t, valid = grid.t, north.valid
     r_compass = kalman.compass_variance_rad2
     init_heading, init_var = 0.0, kalman.initial_variance_rad2
@@ -646,8 +649,8 @@ def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, se
             grid, gyro_h, yaw_rate, north, r_compass, init_var, settings, log)
     kal_used = replace(kalman, compass_variance_rad2=r_compass * _variance_scale(grid.rate, north_stream, settings, log),
                        initial_variance_rad2=init_var)
-    fused = fuse_heading(t, yaw_rate, north.heading, settings=kal_used, valid=valid, initial_heading_rad=init_heading)
-    if valid.any() and math.isinf(init_var):
+    fused = fuse_heading(t, yaw_rate, north.heading, settings=kal_used, valid=valid, initial_heading_rad=init_heading) if heading else None
+    if heading and valid.any() and math.isinf(init_var):
         i0 = int(np.argmax(valid))
         if i0 > 0:  # before the first accepted compass sample the filter only integrated the gyro
             fused[:i0] = fused[i0] - (gyro_h[i0] - gyro_h[:i0])
@@ -661,7 +664,7 @@ def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, se
 def _smooth(grid: _Grid, gyro_h, bias, north: _North, r_compass, compass, ori_az, turn, settings, log):
     """The whole-recording RTS smoother (:func:`pdrkit.heading.rts.smoothed_heading`) in place of the
     causal filter's heading: ``(smoothed heading, the compass samples it used)``."""
-    gyro_grid = interp_columns(grid.t, grid.gyro.t_s, grid.gyro.values - bias)
+    gyro_grid = interp_columns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)
     sm = smoothed_heading(
         grid.t, gyro_h, north.heading, north.valid, r_compass, settings=settings.smoother,
         mag_uT=compass.field_uT if north.source == "magnetometer" else None, gyro_radps=gyro_grid,

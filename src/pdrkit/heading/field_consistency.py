@@ -138,6 +138,30 @@ def _blocks(t: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.arange(0, t.size, m)
 
 
+def _block_rotations(t: np.ndarray, w: np.ndarray, starts: np.ndarray, blocks_per_chunk: int = 8192) -> np.ndarray:
+    """Sum of the per-interval rotation vectors over each block (m, 3), rad: block ``j`` covers
+    samples ``starts[j] .. starts[j+1]-1``, its rotation taken from its first sample's time to the
+    next block's first sample's time.
+
+    ``rv[k] = 0.5 (w[k+1] + w[k]) dt[k]`` (0 after the last sample) is computed in place for a chunk
+    of whole blocks at a time, so only a chunk of it is in memory; each block's sum is over the same
+    values in the same layout as over the whole array (the same bits).
+    """
+    n = t.size
+    rv_b = np.empty((starts.size, 3))
+    for j0 in range(0, starts.size, blocks_per_chunk):
+        j1 = min(j0 + blocks_per_chunk, starts.size)
+        r0, r1 = int(starts[j0]), (int(starts[j1]) if j1 < starts.size else n)
+        hi = min(r1, n - 1)  # the intervals r0 .. hi-1 start in this chunk
+        rv = np.empty((r1 - r0, 3))
+        np.add(w[r0 + 1:hi + 1], w[r0:hi], out=rv[:hi - r0])
+        rv[:hi - r0] *= 0.5
+        rv[:hi - r0] *= np.diff(t[r0:hi + 1])[:, None]
+        rv[hi - r0:] = 0.0
+        rv_b[j0:j1] = np.add.reduceat(rv, starts[j0:j1] - r0, axis=0)
+    return rv_b
+
+
 def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz: float = 20.0) -> FieldConsistency:
     """Per-sample quasi-static field test (see the module docstring).
 
@@ -173,17 +197,7 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
     if t.size < 2:
         return FieldConsistency(np.zeros(t.size), float(window_s))
     starts = _blocks(t, rate_hz)
-    # rv[k]: rotation over the interval starting at sample k (0 after the last), computed in place
-    # (0.5 (w[k+1] + w[k]) dt[k], the same operations as a fresh expression, without its temporaries)
-    rv = np.empty((t.size, 3))
-    np.add(w[1:], w[:-1], out=rv[:-1])
-    rv[:-1] *= 0.5
-    rv[:-1] *= np.diff(t)[:, None]
-    rv[-1] = 0.0
-    # block j covers samples starts[j] .. starts[j+1]-1; its rotation is taken from the block's
-    # first sample's time to the next block's first sample's time
-    rv_b = np.add.reduceat(rv, starts, axis=0)
-    del rv
+    rv_b = _block_rotations(t, w, starts)
     count = np.diff(np.append(starts, t.size))
     b_b = np.add.reduceat(b, starts, axis=0) / count[:, None]
     t_b = np.add.reduceat(t, starts) / count

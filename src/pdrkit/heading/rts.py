@@ -222,7 +222,13 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
                      f"more than {math.degrees(s.field_gate_rad):.1f} deg within {s.field_window_s:g} s: "
                      f"{100 * np.mean(off & valid):.1f} % more of the samples")
         valid &= ~off
-        var = var + (s.field_weight * fc.deviation_rad) ** 2
+        del off
+        dev = fc.deviation_rad
+        del fc
+        dev *= s.field_weight  # in place: the same operations as var + (field_weight * deviation) ** 2
+        dev **= 2
+        var += dev
+        del dev
     idx = _nodes(t, s.node_s)
     tn, gn = t[idx], g[idx]
     still_n = None if still is None else np.asarray(still, dtype=bool)[idx]
