@@ -259,3 +259,38 @@ def test_field_consistency_block_rotations_in_chunks_equal_the_whole_array(n):
     whole = np.add.reduceat(rv, starts, axis=0)
     for per_chunk in (1, 7, 8192):
         np.testing.assert_array_equal(_block_rotations(t, w, starts, per_chunk), whole)
+
+
+@pytest.mark.parametrize("case", ["denser", "sparser", "outside", "nan and inf times", "left/right"])
+def test_interp_columns_by_blocks_of_rows_equal_np_interp_of_whole_columns(case):
+    """interp_columns and InterpolatedColumns (blocks of output rows, each from the samples around
+    it, a row-wise transform and a subtraction applied to those samples only) equal np.interp of the
+    whole transformed columns."""
+    from pdrkit.arrays import InterpolatedColumns, interp_columns
+    from pdrkit.magnetometer import MagneticCalibration
+    rng = np.random.default_rng(len(case))
+    m = 150_000 if case != "sparser" else 20_000
+    t = np.cumsum(rng.uniform(0.005, 0.015, m))
+    v = rng.normal(0.0, 30.0, (m, 3))
+    t_out = np.sort(rng.uniform(t[0], t[-1], 200_000))
+    t_out[::13] = t[rng.integers(0, m, t_out[::13].size)]  # exact sample times
+    t_out.sort()
+    kw = {}
+    if case == "outside":
+        t_out = np.linspace(t[0] - 50.0, t[-1] + 50.0, 150_001)
+    if case == "nan and inf times":
+        t_out[[5, 70_000, -3]] = [np.nan, np.inf, -np.inf]
+    if case == "left/right":
+        t_out = np.linspace(t[0] - 5.0, t[-1] + 5.0, 100_000)
+        kw = dict(left=np.nan, right=-1.0)
+    cal = MagneticCalibration(np.eye(3) + rng.normal(0, 0.05, (3, 3)), rng.normal(0, 5, 3), 50.0, "ellipsoid")
+    sub = rng.normal(0, 0.1, 3)
+    cv = cal.apply(v) - sub
+    whole = np.column_stack([np.interp(t_out, t, cv[:, i], **kw) for i in range(3)])
+    np.testing.assert_array_equal(interp_columns(t_out, t, v, transform=cal.apply, subtract=sub, **kw), whole)
+    lazy = InterpolatedColumns(t_out, t, v, transform=cal.apply, subtract=sub, **kw)
+    assert lazy.shape == whole.shape
+    for a, b in [(0, 7), (7, 70_001), (70_001, t_out.size), (100, 100)]:
+        np.testing.assert_array_equal(lazy[a:b], whole[a:b])
+    plain = np.column_stack([np.interp(t_out, t, v[:, i], **kw) for i in range(3)])
+    np.testing.assert_array_equal(interp_columns(t_out, t, v, **kw), plain)

@@ -18,6 +18,7 @@ __all__ = [
     "moving_mean_zero_padded",
     "moving_mean_edge_padded",
     "interp_columns",
+    "InterpolatedColumns",
     "row_blocks",
     "as_vector",
     "as_en",
@@ -96,34 +97,78 @@ def moving_mean_edge_padded(x: np.ndarray, w: int) -> np.ndarray:
     return (c[w:] - c[:-w]) / w
 
 
-def interp_columns(t_out, t, values, *, left=None, right=None, subtract=None) -> np.ndarray:
+def interp_columns(t_out, t, values, *, left=None, right=None, subtract=None, transform=None) -> np.ndarray:
     """Each column of ``values`` (shape (m, k), sampled at ``t``, shape (m,)) linearly interpolated
     at ``t_out`` (shape (n,)): shape (n, k).  ``left``/``right`` as in :func:`numpy.interp`
-    (default: hold the end values).  ``subtract`` (k,): interpolate ``values - subtract`` (the
-    same numbers, one column of the difference at a time)."""
-    v = np.asarray(values)
-    sub = None
-    if subtract is not None:
-        sub = np.asarray(subtract, dtype=float)
-        if v.ndim != 2 or sub.shape != (v.shape[1],):
-            raise PdrkitError(f"'subtract' must have one value per column ({v.shape[-1]}); got shape {sub.shape}")
-        if np.iscomplexobj(v) or np.ndim(t_out) != 1:
-            v, sub = v - sub, None
-    if v.ndim != 2 or v.shape[1] == 0:
-        return np.column_stack([np.interp(t_out, t, v[:, i], left=left, right=right) for i in range(v.shape[1])])
-    t_out = np.asarray(t_out)
-    if t_out.ndim != 1 or np.iscomplexobj(v):
-        return np.column_stack([np.interp(t_out, t, v[:, i], left=left, right=right) for i in range(v.shape[1])])
-    # Column by column into the result, each a block of output times at a time: np.interp's own
-    # temporaries (a contiguous copy of the column, its slopes when there are fewer samples than
-    # output times) stay a block's, and the values are the same (the slope is the same expression
-    # precomputed or not).
-    out = np.empty((t_out.shape[0], v.shape[1]))
-    for i in range(v.shape[1]):
-        col = np.ascontiguousarray(v[:, i], dtype=float) if sub is None else v[:, i] - sub[i]
-        for rows in row_blocks(t_out.shape[0]):
-            out[rows, i] = np.interp(t_out[rows], t, col, left=left, right=right)
+    (default: hold the end values).  ``transform`` (a row-wise function of an (r, k) block, e.g. a
+    calibration) and then ``subtract`` (k,) are applied to ``values`` first.
+
+    A block of output rows at a time (:class:`InterpolatedColumns`): only the samples around those
+    times are transformed and interpolated, so no (m, k) temporary is made, and the values are those
+    of interpolating the whole transformed array (``t`` increasing, as :func:`numpy.interp` needs).
+    """
+    lazy = InterpolatedColumns(t_out, t, values, left=left, right=right, subtract=subtract, transform=transform)
+    if lazy.fallback is not None:
+        return lazy.fallback
+    out = np.empty(lazy.shape)
+    for rows in row_blocks(lazy.shape[0]):
+        out[rows] = lazy[rows]
     return out
+
+
+class InterpolatedColumns:
+    """:func:`interp_columns` computed when its rows are asked for: ``x[a:b]`` is rows ``a:b`` of
+    ``interp_columns(t_out, t, values, ...)`` (the same values), made from the samples around those
+    times only; ``shape`` is (n, k).  For a long (n, k) array used a block of rows at a time
+    (e.g. :func:`pdrkit.heading.field_consistency.field_consistency`), without holding all of it.
+    """
+
+    def __init__(self, t_out, t, values, *, left=None, right=None, subtract=None, transform=None):
+        v = np.asarray(values)
+        self.fallback = None
+        sub = None if subtract is None else np.asarray(subtract, dtype=float)
+        if sub is not None and (v.ndim != 2 or sub.shape != (v.shape[1],)):
+            raise PdrkitError(f"'subtract' must have one value per column ({v.shape[-1]}); got shape {sub.shape}")
+        t_out = np.asarray(t_out)
+        if v.ndim != 2 or v.shape[1] == 0 or t_out.ndim != 1 or np.iscomplexobj(v):
+            v = v if transform is None else transform(v)
+            v = v if sub is None else v - sub
+            self.fallback = np.column_stack([np.interp(t_out, t, v[:, i], left=left, right=right) for i in range(v.shape[1])])
+            self.shape = self.fallback.shape
+            return
+        self.t_out, self.t, self.v = t_out, np.asarray(t), v
+        self.left, self.right, self.sub, self.transform = left, right, sub, transform
+        self.shape = (t_out.shape[0], v.shape[1])
+        self.ndim = 2
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, rows: slice) -> np.ndarray:
+        if self.fallback is not None:
+            return self.fallback[rows]
+        if not isinstance(rows, slice):
+            raise PdrkitError("InterpolatedColumns: index with a slice of rows")
+        x = self.t_out[rows]
+        out = np.empty((x.shape[0], self.shape[1]))
+        if x.shape[0] == 0:
+            return out
+        # the samples that bracket these times (plus one each side): np.interp finds the same
+        # interval in them as in the whole array, and holds the same end values outside it
+        fin = x[~np.isnan(x)]
+        if fin.size:
+            lo = max(int(np.searchsorted(self.t, fin.min(), side="right")) - 1, 0)
+            hi = min(int(np.searchsorted(self.t, fin.max(), side="right")) + 1, self.t.shape[0])
+        else:
+            lo, hi = 0, min(2, self.t.shape[0])
+        t, v = self.t[lo:hi], self.v[lo:hi]
+        if self.transform is not None:
+            v = self.transform(v)
+        for i in range(self.shape[1]):
+            col = np.ascontiguousarray(v[:, i], dtype=float) if self.sub is None else v[:, i] - self.sub[i]
+            # (``left``/``right`` apply only where the slice starts or ends with the whole array)
+            out[:, i] = np.interp(x, t, col, left=self.left, right=self.right)
+        return out
 
 
 def as_vector(name: str, value, *, allow_scalar_for: int | None = None) -> np.ndarray:

@@ -39,7 +39,7 @@ import numpy as np
 
 from .._dsp import cumulative_trapezoid
 from ..angles import degrees_0_360, unwrap, wrap_pi
-from ..arrays import interp_columns
+from ..arrays import InterpolatedColumns, interp_columns
 from ..attitude import estimate_attitude
 from ..bounds import grid_length
 from ..errors import PdrkitError, RecordingError
@@ -555,7 +555,7 @@ def _magnetometer(grid: _Grid, ups: _Verticals, decl, given_cal, field_model, se
         log.skip("magnetometer heading: no magnetometer stream")
         return None
     cal = self_calibration(mag.values, given_cal, settings, field_model, log, ups.mag)
-    b_cal = interp_columns(grid.t, mag.t_s, cal.apply(mag.values))
+    b_cal = interp_columns(grid.t, mag.t_s, mag.values, transform=cal.apply)
     compass = compass_heading(b_cal, ups.grid)
     if decl is not None:
         compass = compass + math.radians(decl)
@@ -664,7 +664,8 @@ def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, se
 def _smooth(grid: _Grid, gyro_h, bias, north: _North, r_compass, compass, ori_az, turn, settings, log):
     """The whole-recording RTS smoother (:func:`pdrkit.heading.rts.smoothed_heading`) in place of the
     causal filter's heading: ``(smoothed heading, the compass samples it used)``."""
-    gyro_grid = interp_columns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)
+    # the bias-free rates on the grid, interpolated a block of rows at a time where they are used
+    gyro_grid = InterpolatedColumns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)
     sm = smoothed_heading(
         grid.t, gyro_h, north.heading, north.valid, r_compass, settings=settings.smoother,
         mag_uT=compass.field_uT if north.source == "magnetometer" else None, gyro_radps=gyro_grid,

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import InterpolatedColumns
 from ..errors import PdrkitError
 
 __all__ = ["FieldConsistency", "field_consistency", "gyro_attitude_quaternions", "rotate_by_quaternions"]
@@ -77,7 +78,7 @@ def gyro_attitude_quaternions(t_s, gyro_radps) -> np.ndarray:
         Angular rate about the device axes, rad/s (bias removed).
     """
     t = np.asarray(t_s, dtype=float)
-    w = np.asarray(gyro_radps, dtype=float)
+    w = gyro_radps if isinstance(gyro_radps, InterpolatedColumns) else np.asarray(gyro_radps, dtype=float)
     if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] != t.shape[0]:
         raise PdrkitError(f"'gyro_radps' must have shape ({t.shape[0]}, 3); got {w.shape}")
     rv = np.zeros((t.size, 3))
@@ -154,7 +155,9 @@ def _block_rotations(t: np.ndarray, w: np.ndarray, starts: np.ndarray, blocks_pe
         r0, r1 = int(starts[j0]), (int(starts[j1]) if j1 < starts.size else n)
         hi = min(r1, n - 1)  # the intervals r0 .. hi-1 start in this chunk
         rv = np.empty((r1 - r0, 3))
-        np.add(w[r0 + 1:hi + 1], w[r0:hi], out=rv[:hi - r0])
+        wc = w[r0:hi + 1]
+        np.add(wc[1:], wc[:-1], out=rv[:hi - r0])
+        del wc
         rv[:hi - r0] *= 0.5
         rv[:hi - r0] *= np.diff(t[r0:hi + 1])[:, None]
         rv[hi - r0:] = 0.0
@@ -171,8 +174,9 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
         Sample times, s (uniform or not).
     mag_uT : array (n, 3)
         Calibrated magnetic field, device axes, uT.
-    gyro_radps : array (n, 3)
-        Angular rate at the same times, device axes, rad/s, bias removed.
+    gyro_radps : array (n, 3) or InterpolatedColumns
+        Angular rate at the same times, device axes, rad/s, bias removed (an
+        :class:`pdrkit.arrays.InterpolatedColumns` is used a chunk of rows at a time, never whole).
     window_s : float
         Length of the centred window over which the field must stay constant, s.
     rate_hz : float
@@ -189,7 +193,7 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
             raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
     t = np.asarray(t_s, dtype=float)
     b = np.asarray(mag_uT, dtype=float)
-    w = np.asarray(gyro_radps, dtype=float)
+    w = gyro_radps if isinstance(gyro_radps, InterpolatedColumns) else np.asarray(gyro_radps, dtype=float)
     if t.ndim != 1 or b.shape != (t.size, 3):
         raise PdrkitError(f"'mag_uT' must have shape ({t.size}, 3); got {b.shape}")
     if w.shape != (t.size, 3):

@@ -10,7 +10,7 @@ import numpy as np
 
 from .._dsp import cumulative_trapezoid
 from ..angles import circular_mean
-from ..arrays import long_true_runs, moving_mean_shrinking
+from ..arrays import long_true_runs, moving_mean_shrinking, row_blocks
 from ..errors import PdrkitError
 
 __all__ = ["steady_segments", "still_mask", "gyro_bias", "gyro_heading", "heading_rate", "turning"]
@@ -55,8 +55,11 @@ def steady_segments(t_s, heading_rad, *, max_rate_radps: float = math.radians(20
 
 def still_mask(t_s: np.ndarray, gyro: np.ndarray, threshold: float, min_duration_s: float) -> np.ndarray:
     """Samples inside periods of at least ``min_duration_s`` seconds where the gyroscope's magnitude
-    (rad/s, ``gyro`` of shape (n, 3) at times ``t_s``) stays below ``threshold`` rad/s."""
-    below = np.linalg.norm(gyro, axis=1) < threshold
+    (rad/s, ``gyro`` of shape (n, 3) at times ``t_s``, or an :class:`pdrkit.arrays.InterpolatedColumns`)
+    stays below ``threshold`` rad/s."""
+    below = np.empty(len(gyro), dtype=bool)
+    for rows in row_blocks(len(gyro)):  # a block of rows at a time (memory of long recordings)
+        below[rows] = np.linalg.norm(gyro[rows], axis=1) < threshold
     mask = np.zeros_like(below)
     for s, e in long_true_runs(t_s, below, min_duration_s):
         mask[s:e] = True

@@ -183,7 +183,7 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
         Samples the estimator's checks accepted.
     compass_var_rad2 : float
         Variance of one independent compass heading, rad^2 (the estimator's measured spread).
-    mag_uT, gyro_radps : arrays (n, 3), optional
+    mag_uT, gyro_radps : arrays (n, 3), optional (``gyro_radps`` may be an :class:`pdrkit.arrays.InterpolatedColumns`)
         Calibrated field and bias-free rates on the grid, device axes: for the quasi-static field test
         (skipped without them).
     orientation_rad : array (n,), optional
