@@ -294,3 +294,19 @@ def test_interp_columns_by_blocks_of_rows_equal_np_interp_of_whole_columns(case)
         np.testing.assert_array_equal(lazy[a:b], whole[a:b])
     plain = np.column_stack([np.interp(t_out, t, v[:, i], **kw) for i in range(3)])
     np.testing.assert_array_equal(interp_columns(t_out, t, v, **kw), plain)
+
+
+@pytest.mark.parametrize("case", ["jumps", "continuous", "nan", "exact pi steps", "short"])
+def test_unwrap_by_blocks_equals_np_unwrap(case):
+    from pdrkit.angles import unwrap
+    rng = np.random.default_rng(len(case))
+    n = 7 if case == "short" else 200_003
+    p = np.cumsum(rng.normal(0.0, 0.05, n))
+    if case != "continuous":
+        p = np.remainder(p + np.pi, 2 * np.pi) - np.pi  # wrapped: jumps of about 2 pi
+    if case == "nan":
+        p[[10, 70_000, 131_072]] = np.nan
+    if case == "exact pi steps":
+        p[1::1000] = p[0::1000][: p[1::1000].size] + np.pi
+        p[2::1000] = p[1::1000][: p[2::1000].size] - np.pi
+    np.testing.assert_array_equal(unwrap(p), np.unwrap(p))

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .arrays import as_vector
+from .arrays import as_vector, row_blocks
 from .errors import PdrkitError
 
 __all__ = [
@@ -76,17 +76,34 @@ def unwrap(p) -> np.ndarray:
 
     When every step is below pi, ``np.unwrap`` adds a zero correction to ``p[1:]``: the result is
     ``p`` with ``p[1:] + 0.0`` (the same values; -0.0 becomes 0.0), which is what this returns.
+    Otherwise :func:`numpy.unwrap`'s operations run a block of samples at a time (its running sum
+    of corrections carried from block to block, so the same bits): a block's temporaries instead
+    of five series-long ones.
     """
     p = np.asarray(p, dtype=float)
     if p.ndim != 1 or p.size < 2:
         return np.unwrap(p)
-    d = np.diff(p)
-    np.abs(d, out=d)
-    if not bool(np.all(d < np.pi)):  # a jump (or nan): the general algorithm
-        return np.unwrap(p)
-    out = p.copy()
-    out[1:] += 0.0
-    return out
+    blocks = row_blocks(p.size - 1)  # the steps p[i + 1] - p[i], i in each block
+    if all(bool(np.all(np.abs(np.diff(p[b.start:b.stop + 1])) < np.pi)) for b in blocks):
+        out = p.copy()
+        out[1:] += 0.0
+        return out
+    period = 2 * np.pi  # np.unwrap's defaults, float input
+    interval_high = period / 2
+    interval_low = -interval_high
+    discont = period / 2
+    up = p.copy()
+    carry = None
+    for b in blocks:
+        dd = np.diff(p[b.start:b.stop + 1])
+        ddmod = np.mod(dd - interval_low, period) + interval_low
+        np.copyto(ddmod, interval_high, where=(ddmod == interval_low) & (dd > 0))
+        ph_correct = ddmod - dd
+        np.copyto(ph_correct, 0, where=abs(dd) < discont)
+        csum = ph_correct.cumsum() if carry is None else np.concatenate(([carry], ph_correct)).cumsum()[1:]
+        carry = csum[-1]
+        up[b.start + 1:b.stop + 1] = p[b.start + 1:b.stop + 1] + csum
+    return up
 
 
 def circular_mean(angles_rad) -> float:
