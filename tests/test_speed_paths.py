@@ -310,3 +310,32 @@ def test_unwrap_by_blocks_equals_np_unwrap(case):
         p[1::1000] = p[0::1000][: p[1::1000].size] + np.pi
         p[2::1000] = p[1::1000][: p[2::1000].size] - np.pi
     np.testing.assert_array_equal(unwrap(p), np.unwrap(p))
+
+
+def _attitude_whole(rv):
+    """The field test's quaternion scan over the whole array at each step (its first form)."""
+    from pdrkit.heading.field_consistency import _quat_mul, _rotvec_quaternions
+    n = rv.shape[0]
+    q = np.zeros((n, 4))
+    q[:, 0] = 1.0
+    q[1:] = _rotvec_quaternions(rv[:-1])
+    step = 1
+    while step < n:
+        q[step:] = _quat_mul(q[:-step], q[step:])
+        q[step:] /= np.linalg.norm(q[step:], axis=1, keepdims=True)
+        step *= 2
+    return q
+
+
+@pytest.mark.parametrize("rows", [1, 5, 16384])
+def test_field_test_scan_and_centred_mean_by_blocks_equal_the_whole_arrays(rows, monkeypatch):
+    from pdrkit.heading import field_consistency as fc
+    rng = np.random.default_rng(rows)
+    rv = rng.normal(0.0, 0.05, (3001, 3))
+    x = rng.normal(0.0, 1.0, (3001, 3))
+    c = np.concatenate([np.zeros((1, 3)), np.cumsum(x, axis=0)])
+    i = np.arange(x.shape[0])
+    lo, hi = np.clip(i - 10, 0, x.shape[0]), np.clip(i + 11, 0, x.shape[0])
+    monkeypatch.setattr(fc, "_ROWS", rows)
+    np.testing.assert_array_equal(fc._attitude_from_rotvecs(rv), _attitude_whole(rv))
+    np.testing.assert_array_equal(fc._centred_mean(x, 10), (c[hi] - c[lo]) / (hi - lo)[:, None])

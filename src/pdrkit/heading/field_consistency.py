@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..arrays import InterpolatedColumns
+from ..arrays import InterpolatedColumns, row_blocks
 from ..errors import PdrkitError
 
 __all__ = ["FieldConsistency", "field_consistency", "gyro_attitude_quaternions", "rotate_by_quaternions"]
@@ -107,11 +107,18 @@ def _attitude_from_rotvecs(rv: np.ndarray, *, first: bool = False) -> np.ndarray
     q[:, 0] = 1.0
     if n < 2:
         return q
-    q[1:] = _rotvec_quaternions(rv if first else rv[:-1])
+    src = rv if first else rv[:-1]
+    for rows in row_blocks(n - 1, _ROWS):
+        q[1 + rows.start:1 + rows.stop] = _rotvec_quaternions(src[rows])
     step = 1
     while step < n:
-        q[step:] = _quat_mul(q[:-step], q[step:])
-        q[step:] /= np.linalg.norm(q[step:], axis=1, keepdims=True)
+        # q[k] <- q[k - step] q[k] for k >= step, a block of rows at a time from the end (each block
+        # reads rows no later block has written: the same products as the whole-array step)
+        for rows in reversed(row_blocks(n - step, _ROWS)):
+            hi = slice(step + rows.start, step + rows.stop)
+            prod = _quat_mul(q[rows], q[hi])
+            prod /= np.linalg.norm(prod, axis=1, keepdims=True)
+            q[hi] = prod
         step *= 2
     return q
 
@@ -126,10 +133,17 @@ def rotate_by_quaternions(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def _centred_mean(x: np.ndarray, half: int) -> np.ndarray:
     c = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
-    i = np.arange(x.shape[0])
-    lo = np.clip(i - half, 0, x.shape[0])
-    hi = np.clip(i + half + 1, 0, x.shape[0])
-    return (c[hi] - c[lo]) / (hi - lo)[:, None]
+    out = np.empty(x.shape)
+    for rows in row_blocks(x.shape[0], _ROWS):  # row by row: the same numbers a block at a time
+        i = np.arange(rows.start, rows.stop)
+        lo = np.clip(i - half, 0, x.shape[0])
+        hi = np.clip(i + half + 1, 0, x.shape[0])
+        out[rows] = (c[hi] - c[lo]) / (hi - lo)[:, None]
+    return out
+
+
+#: Rows per block of the block-level arrays (a block of rows at a time: their temporaries stay small).
+_ROWS = 16384
 
 
 def _blocks(t: np.ndarray, rate_hz: float) -> np.ndarray:
@@ -203,15 +217,24 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
     starts = _blocks(t, rate_hz)
     rv_b = _block_rotations(t, w, starts)
     count = np.diff(np.append(starts, t.size))
-    b_b = np.add.reduceat(b, starts, axis=0) / count[:, None]
+    u = np.add.reduceat(b, starts, axis=0)
+    u /= count[:, None]  # the block means of the field
     t_b = np.add.reduceat(t, starts) / count
-    # attitude at each block's middle (its field is the block mean): the block's start, then half its rotation
-    q = _quat_mul(_attitude_from_rotvecs(rv_b), _rotvec_quaternions(0.5 * rv_b))
-    norm = np.linalg.norm(b_b, axis=1, keepdims=True)
-    u = rotate_by_quaternions(q, b_b / np.where(norm > 0, norm, 1.0))
+    del count
+    q = _attitude_from_rotvecs(rv_b)
+    for rows in row_blocks(u.shape[0], _ROWS):  # row by row, a block of rows at a time (the same numbers)
+        # attitude at each block's middle (its field is the block mean): the block's start, then half its rotation
+        qm = _quat_mul(q[rows], _rotvec_quaternions(0.5 * rv_b[rows]))
+        norm = np.linalg.norm(u[rows], axis=1, keepdims=True)
+        u[rows] = rotate_by_quaternions(qm, u[rows] / np.where(norm > 0, norm, 1.0))
+    del q, rv_b
     dtb = float(np.median(np.diff(t_b))) if t_b.size > 1 else window_s
     half = max(int(round(0.5 * window_s / dtb)), 1)
     m = _centred_mean(u, half)
-    m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
-    dev_b = np.arccos(np.clip(np.einsum("ij,ij->i", u, m), -1.0, 1.0))
+    dev_b = np.empty(u.shape[0])
+    for rows in row_blocks(u.shape[0], _ROWS):
+        mr = m[rows]
+        mr /= np.maximum(np.linalg.norm(mr, axis=1, keepdims=True), 1e-12)
+        dev_b[rows] = np.arccos(np.clip(np.einsum("ij,ij->i", u[rows], mr), -1.0, 1.0))
+    del m, u
     return FieldConsistency(np.interp(t, t_b, dev_b), float(window_s))
