@@ -339,3 +339,21 @@ def test_field_test_scan_and_centred_mean_by_blocks_equal_the_whole_arrays(rows,
     monkeypatch.setattr(fc, "_ROWS", rows)
     np.testing.assert_array_equal(fc._attitude_from_rotvecs(rv), _attitude_whole(rv))
     np.testing.assert_array_equal(fc._centred_mean(x, 10), (c[hi] - c[lo]) / (hi - lo)[:, None])
+
+
+@pytest.mark.parametrize("per_chunk", [1, 3, 4096])
+def test_bin_measurements_by_chunks_of_nodes_equal_one_chunk(per_chunk, monkeypatch):
+    from pdrkit.heading import smoother
+    rng = np.random.default_rng(per_chunk)
+    t = np.arange(30_000) * 0.01
+    ref = np.cumsum(rng.normal(0, 0.01, t.size))
+    z = np.where(rng.random(t.size) < 0.7, ref + rng.normal(0, 0.2, t.size) + 7.0, np.nan)
+    v = np.where(rng.random(t.size) < 0.05, np.inf, 0.04)
+    nodes = t[::20].copy()
+    nodes[-1] = t[-1] - 0.5  # samples after the last node go to it
+    monkeypatch.setattr(smoother, "_NODES_PER_CHUNK", 10 ** 9)
+    whole = smoother.bin_measurements(t, z, v, ref, nodes, correlation_s=5.0)
+    monkeypatch.setattr(smoother, "_NODES_PER_CHUNK", per_chunk)
+    got = smoother.bin_measurements(t, z, v, ref, nodes, correlation_s=5.0)
+    for a, b in zip(got, whole):
+        np.testing.assert_array_equal(a, b)

@@ -351,6 +351,24 @@ def _rts(f: array, dt: np.ndarray) -> array:
     return out
 
 
+#: Nodes per chunk of :func:`bin_measurements`.
+_NODES_PER_CHUNK = 4096
+
+
+def _bin_chunk(t, z, v, ref, nodes, j0, j1, sums):
+    """Add the samples ``t, z, v, ref`` (all of nodes ``j0 .. j1-1`` and no other) into ``sums``."""
+    ok = np.isfinite(z) & np.isfinite(v) & (v > 0)
+    idx = np.searchsorted(nodes, t[ok], side="left").clip(0, nodes.size - 1) - j0
+    w = 1.0 / v[ok]
+    r = z[ok] - ref[ok]
+    r = r - _TWO_PI * np.floor((r + math.pi) / _TWO_PI)
+    # circular weighted mean of the residuals per node
+    sw, sc, ss = sums
+    sw[j0:j1] = np.bincount(idx, w, j1 - j0)
+    sc[j0:j1] = np.bincount(idx, w * np.cos(r), j1 - j0)
+    ss[j0:j1] = np.bincount(idx, w * np.sin(r), j1 - j0)
+
+
 def bin_measurements(t_s, z_rad, var_rad2, reference_rad, t_nodes_s, *, correlation_s: float = 0.0):
     """One measurement per coarse node from fine-grid heading samples.
 
@@ -372,15 +390,16 @@ def bin_measurements(t_s, z_rad, var_rad2, reference_rad, t_nodes_s, *, correlat
     ref = np.asarray(reference_rad, dtype=float)
     nodes = np.asarray(t_nodes_s, dtype=float)
     _positive("correlation_s", correlation_s, zero_ok=True)
-    ok = np.isfinite(z) & np.isfinite(v) & (v > 0)
-    idx = np.searchsorted(nodes, t[ok], side="left").clip(0, nodes.size - 1)
-    w = 1.0 / v[ok]
-    r = z[ok] - ref[ok]
-    r = r - _TWO_PI * np.floor((r + math.pi) / _TWO_PI)
-    # circular weighted mean of the residuals per node
-    sw = np.bincount(idx, w, nodes.size)
-    sc = np.bincount(idx, w * np.cos(r), nodes.size)
-    ss = np.bincount(idx, w * np.sin(r), nodes.size)
+    sw, sc, ss = np.zeros(nodes.size), np.zeros(nodes.size), np.zeros(nodes.size)
+    ordered = t.size > 1 and bool(np.all(t[1:] >= t[:-1])) and bool(np.all(nodes[1:] >= nodes[:-1]))
+    # In time order, a chunk of nodes gathers a contiguous run of samples: its sums are those of the
+    # whole array (the same samples added in the same order), with a chunk's temporaries only.
+    step = _NODES_PER_CHUNK if ordered else max(nodes.size, 1)
+    for j0 in range(0, nodes.size, step):
+        j1 = min(j0 + step, nodes.size)
+        s0 = 0 if j0 == 0 else int(np.searchsorted(t, nodes[j0 - 1], side="right"))
+        s1 = t.size if j1 == nodes.size else int(np.searchsorted(t, nodes[j1 - 1], side="right"))
+        _bin_chunk(t[s0:s1], z[s0:s1], v[s0:s1], ref[s0:s1], nodes, j0, j1, (sw, sc, ss))
     has = sw > 0
     ref_nodes = np.interp(nodes, t, ref)
     z_out = np.full(nodes.size, np.nan)
