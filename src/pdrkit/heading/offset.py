@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..angles import wrap_pi
+from ..angles import unwrap, wrap_pi
+from ..arrays import row_blocks
 from ..bounds import grid_length
 from ..errors import PdrkitError
 
@@ -102,7 +103,10 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
     g_all = np.asarray(gyro_heading_rad, dtype=float)
     g_ref = float(np.mean(g_all[ok]))
     t0 = float(t[0])
-    tb, yb, gb = _binned(t[ok], np.unwrap(wrap_pi(y[ok])), g_all[ok] - g_ref, t0, bin_s)
+    yv = unwrap(wrap_pi(y[ok]))  # np.unwrap's bits, a block at a time
+    del y
+    tb, yb, gb = _binned(t[ok], yv, g_all[ok] - g_ref, t0, bin_s)
+    del yv
     span = max(float(t[-1]) - t0, bin_s)
     m = int(math.ceil(span / knot_s)) + 1
     grid_length(span, 1.0 / knot_s, n, "'t_s'")  # the knots bounded by the samples
@@ -118,15 +122,16 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
     candidates = [_run(p, iterations // 4, iterations), _run(p, iterations // 2, iterations)]
     scale = min(float(sigma_rad), min(sg for _, sg in candidates))
     c, sigma = min(candidates, key=lambda cs: _objective(p, cs[0], scale))
-    j, f = knots.basis(t)
-    out = c[j] * (1.0 - f) + c[j + 1] * f
     bias = -np.diff(c[:m]) / knots.h if m >= 2 else np.zeros(1)
-    bias_t = bias[np.minimum(j, bias.shape[0] - 1)]
-    scale = 0.0
-    if fit_scale:
-        out += c[m] * (g_all - g_ref)
-        scale = float(-c[m])
-    return CompassGyroOffset(out, sigma, scale, bias_t)
+    out, bias_t = np.empty(n), np.empty(n)
+    for rows in row_blocks(n):  # the spline at every sample, a block at a time (the same numbers)
+        j, f = knots.basis(t[rows])
+        o = c[j] * (1.0 - f) + c[j + 1] * f
+        if fit_scale:
+            o += c[m] * (g_all[rows] - g_ref)
+        out[rows] = o
+        bias_t[rows] = bias[np.minimum(j, bias.shape[0] - 1)]
+    return CompassGyroOffset(out, sigma, float(-c[m]) if fit_scale else 0.0, bias_t)
 
 
 def _check_arguments(t, compass_rad, gyro_heading_rad, valid, *, scale_prior, iterations, **positive) -> None:
