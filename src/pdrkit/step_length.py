@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ._dsp import cumulative_trapezoid, resample_poly_up
+from .arrays import row_blocks
 from .errors import PdrkitError, read_json
 from .steps import StepDetection
 
@@ -377,7 +378,10 @@ def integrated_distance(t_s, acc_mps2):
     x = np.empty(a.shape)
     for i in range(a.shape[1]):  # axis by axis: a third of the temporaries (same operations, same bits)
         x[:, i] = cumulative_trapezoid(cumulative_trapezoid(a[:, i] - np.median(a[:, i]), t), t)
-    seg = np.linalg.norm(np.diff(x, axis=0), axis=1)
+    seg = np.empty(x.shape[0] - 1)
+    for rows in row_blocks(seg.shape[0]):  # the steps' lengths a block at a time (the same numbers)
+        seg[rows] = np.linalg.norm(np.diff(x[rows.start:rows.stop + 1], axis=0), axis=1)
+    del x
     return t, np.concatenate([[0.0], np.cumsum(seg)])
 
 

@@ -204,12 +204,10 @@ def undisturbed(b_cal, up, cal, field_model, settings, log) -> np.ndarray:
     -------
     ndarray of bool (n,)
     """
-    mag, incl = np.empty(b_cal.shape[0]), np.empty(b_cal.shape[0])
-    for rows in row_blocks(b_cal.shape[0]):  # a block of rows at a time (memory of long recordings)
-        m = mag[rows] = np.linalg.norm(b_cal[rows], axis=1)
-        incl[rows] = np.arcsin(np.clip(-np.einsum("ij,ij->i", b_cal[rows], up[rows]) / np.where(m > 0, m, 1.0), -1.0, 1.0))
-    med_mag = float(np.median(mag))
-    med_incl = float(np.median(incl))
+    # Magnitude and dip a block of rows at a time, each series whole only for its median (taken in
+    # place, the same value), then again per block for the checks: one series-long array at a time.
+    med_mag = float(np.median(_field_magnitude_dip(b_cal, up, 0), overwrite_input=True))
+    med_incl = float(np.median(_field_magnitude_dip(b_cal, up, 1), overwrite_input=True))
     exp_mag, src = (cal.field_strength_uT, f"{cal.fit} calibration") if cal.fit != "none" and np.isfinite(cal.field_strength_uT) else (med_mag, "the recording's median")
     if abs(med_mag / exp_mag - 1.0) > settings.field_tolerance:
         log.note(
@@ -228,14 +226,28 @@ def undisturbed(b_cal, up, cal, field_model, settings, log) -> np.ndarray:
             )
     valid = np.empty(b_cal.shape[0], dtype=bool)
     for rows in row_blocks(b_cal.shape[0]):
-        valid[rows] = (np.abs(mag[rows] / exp_mag - 1.0) <= settings.field_tolerance) & (np.abs(incl[rows] - exp_incl) <= settings.dip_tolerance_rad)
-    del mag, incl
+        mag, incl = _magnitude_dip_rows(b_cal[rows], up[rows])
+        valid[rows] = (np.abs(mag / exp_mag - 1.0) <= settings.field_tolerance) & (np.abs(incl - exp_incl) <= settings.dip_tolerance_rad)
     log.note(
         f"compass rejected where the field is off {exp_mag:.1f} uT (from {src}) by more than "
         f"{100 * settings.field_tolerance:.0f} % or the dip off {math.degrees(exp_incl):.1f} deg (from {isrc}) by more than "
         f"{math.degrees(settings.dip_tolerance_rad):.0f} deg: {100 * (1 - valid.mean()):.1f} % of samples"
     )
     return valid
+
+
+def _magnitude_dip_rows(b, up):
+    """Field magnitude (uT) and dip (rad, down positive) of rows of ``b`` with their up vectors."""
+    mag = np.linalg.norm(b, axis=1)
+    return mag, np.arcsin(np.clip(-np.einsum("ij,ij->i", b, up) / np.where(mag > 0, mag, 1.0), -1.0, 1.0))
+
+
+def _field_magnitude_dip(b, up, which: int) -> np.ndarray:
+    """The magnitude (``which`` 0) or the dip (1) of every row, computed a block of rows at a time."""
+    out = np.empty(b.shape[0])
+    for rows in row_blocks(b.shape[0]):
+        out[rows] = _magnitude_dip_rows(b[rows], up[rows])[which]
+    return out
 
 
 def upright(up, max_upright_rad: float) -> np.ndarray:

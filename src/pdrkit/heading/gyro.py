@@ -104,7 +104,10 @@ def gyro_heading(gyro, bias_radps, up, t_s) -> np.ndarray:
     -------
     ndarray (m,)
     """
-    rate_h = -np.einsum("ij,ij->i", gyro.values - bias_radps, up)
+    vals = gyro.values
+    rate_h = np.empty(vals.shape[0])
+    for rows in row_blocks(vals.shape[0]):  # a block of rows at a time: no (n, 3) temporary (the same numbers)
+        rate_h[rows] = -np.einsum("ij,ij->i", vals[rows] - bias_radps, up[rows])
     g_t = cumulative_trapezoid(rate_h, gyro.t_s)
     return np.interp(t_s, gyro.t_s, g_t)
 
