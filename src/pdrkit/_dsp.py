@@ -668,7 +668,8 @@ def sosfiltfilt(sos, x, axis=-1, padlen=None, *, chunk_rows=None):
         )
     else:
         ext = np.ascontiguousarray(x2)
-    del x2, xt  # the extension is a copy (or a contiguous view of the input): no longer needed
+    ndim = a.ndim
+    del x2, xt, a, x  # the extension is a copy (or a contiguous view of the input): the input is freed here unless the caller keeps it
     zi = sosfilt_zi(s)
     sections = [_Section(sec) for sec in s]
     r, n_ext = ext.shape
@@ -680,7 +681,7 @@ def sosfiltfilt(sos, x, axis=-1, padlen=None, *, chunk_rows=None):
     _run_sections(sections, fwd, zi[:, None, :] * fwd[None, :, :1], out=bwd[:, ::-1], chunk_rows=chunk_rows)
     y = bwd[:, edge:n_ext - edge] if edge > 0 else bwd
     y = y.reshape(lead + (n,))
-    return np.moveaxis(y, -1, ax) if ax != a.ndim - 1 else y
+    return np.moveaxis(y, -1, ax) if ax != ndim - 1 else y
 
 
 # ----------------------------------------------------------------------------------------------

@@ -101,7 +101,7 @@ def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
         gs = {k: np.array(np.broadcast_to(a.mean(axis=0), (tout.shape[0], 3))) for k, tout in enumerate(touts) if same[k] is None}
     else:
         dt = np.diff(t)
-        rate = 1.0 / float(np.median(dt[dt > 0]))
+        rate = 1.0 / float(np.median(dt[dt > 0], overwrite_input=True))  # (the same median, no copy)
         del dt
         grid_length(t[-1] - t[0], rate, len(t))  # bounded by the samples, not the span
         n = int(math.floor((t[-1] - t[0]) * rate)) + 1
@@ -109,11 +109,13 @@ def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
         gs = {k: np.empty((tout.shape[0], a.shape[1])) for k, tout in enumerate(touts) if same[k] is None}
         sos = butter_sos(2, cutoff_hz, rate, btype="lowpass") if cutoff_hz < 0.5 * rate and n > 15 else None
         for i in range(a.shape[1]):
-            au = np.interp(tu, t, a[:, i])
-            if sos is not None:
-                au = sosfiltfilt(sos, au, padlen=min(3 * 6, n - 1), chunk_rows=a.shape[1])
+            if sos is None:
+                au = np.interp(tu, t, a[:, i])
+            else:  # the resampled axis handed to the filter, not kept here: it frees it once extended
+                au = sosfiltfilt(sos, np.interp(tu, t, a[:, i]), padlen=min(3 * 6, n - 1), chunk_rows=a.shape[1])
             for k, g in gs.items():
-                g[:, i] = np.interp(touts[k], tu, au)
+                for rows in row_blocks(g.shape[0]):  # np.interp's slopes and result a block at a time
+                    g[rows, i] = np.interp(touts[k][rows], tu, au)
             del au
     out = []
     for k in range(len(touts)):

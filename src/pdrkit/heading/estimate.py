@@ -39,7 +39,7 @@ import numpy as np
 
 from .._dsp import cumulative_trapezoid
 from ..angles import degrees_0_360, unwrap, wrap_pi
-from ..arrays import InterpolatedColumns, interp_columns
+from ..arrays import InterpolatedColumns, interp_columns, row_blocks
 from ..attitude import estimate_attitude
 from ..bounds import grid_length
 from ..errors import PdrkitError, RecordingError
@@ -359,8 +359,10 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     reference = _reference_before_fusion(decl, grid.mag, log)
     kalman, noise_obj = _filter_noise(settings.kalman, noise, log)
     gyro_h, bias = _gyroscope(grid, ups, rec.accelerometer, settings, noise_obj, log)
-    compass = _magnetometer(grid, ups, decl, mag_calibration, field_model, settings, log)
-    del ups  # not needed past here: 3 x (n, 3) floats (260 MB for ten hours at 100 Hz)
+    cal = None if grid.mag is None else self_calibration(grid.mag.values, mag_calibration, settings, field_model, log, ups.mag)
+    ups = ups.grid  # the up vectors at the streams' own samples are not needed past here (86 MB each for ten hours at 100 Hz)
+    compass = _magnetometer(grid, ups, decl, cal, field_model, settings, log)
+    del ups  # not needed past here
     yaw_rate = turn = None
     if gyro_h is not None:
         yaw_rate = heading_rate(grid.t, gyro_h)
@@ -548,19 +550,19 @@ class _Compass:
     rejections: dict
 
 
-def _magnetometer(grid: _Grid, ups: _Verticals, decl, given_cal, field_model, settings, log) -> _Compass | None:
-    """Calibrate, tilt-compensate and screen the magnetometer (None without one)."""
+def _magnetometer(grid: _Grid, up_grid, decl, cal, field_model, settings, log) -> _Compass | None:
+    """Tilt-compensate and screen the magnetometer with its calibration ``cal`` (None without one),
+    ``up_grid`` the up vectors on the grid."""
     mag = grid.mag
     if mag is None:
         log.skip("magnetometer heading: no magnetometer stream")
         return None
-    cal = self_calibration(mag.values, given_cal, settings, field_model, log, ups.mag)
     b_cal = interp_columns(grid.t, mag.t_s, mag.values, transform=cal.apply)
-    compass = compass_heading(b_cal, ups.grid)
+    compass = compass_heading(b_cal, up_grid)
     if decl is not None:
         compass = compass + math.radians(decl)
-    valid = undisturbed(b_cal, ups.grid, cal, field_model, settings, log)
-    up_right = upright(ups.grid, settings.max_upright_rad)
+    valid = undisturbed(b_cal, up_grid, cal, field_model, settings, log)
+    up_right = upright(up_grid, settings.max_upright_rad)
     rejections = {"magnetic disturbance": ~valid, "phone upright": up_right}
     if up_right.any():
         log.note(
@@ -687,7 +689,9 @@ def _apply_offset_fit(grid: _Grid, gyro_h, yaw_rate, north: _North, r_compass, i
     t, fit, valid = grid.t, north.fit, north.valid
     offset, spread = fit.offset_rad, fit.spread_rad
     init_heading, off_gyro = 0.0, None
-    yaw_rate[1:] += np.diff(offset) / np.diff(t)
+    for rows in row_blocks(t.shape[0] - 1):  # yaw_rate[1:] += diff(offset) / diff(t), a block at a time
+        a, b = rows.start, rows.stop
+        yaw_rate[a + 1:b + 1] += (offset[a + 1:b + 1] - offset[a:b]) / (t[a + 1:b + 1] - t[a:b])
     log.note(
         f"gyroscope corrected while walking from the compass (offset spline, knots every "
         f"{settings.offset_knot_s:g} s): yaw bias {math.degrees(float(np.median(fit.bias_radps))):.3f} deg/s median, "
@@ -703,7 +707,9 @@ def _apply_offset_fit(grid: _Grid, gyro_h, yaw_rate, north: _North, r_compass, i
         r_compass = spread ** 2
         log.note(f"compass variance raised to its measured spread, ({math.degrees(spread):.1f} deg)^2")
     if math.isfinite(settings.consistency_gate_rad):
-        off_gyro = np.abs(wrap_pi(north.heading - gyro_h - offset)) > settings.consistency_gate_rad
+        off_gyro = np.empty(t.shape[0], dtype=bool)
+        for rows in row_blocks(t.shape[0]):  # a block at a time (memory of long recordings; the same numbers)
+            off_gyro[rows] = np.abs(wrap_pi(north.heading[rows] - gyro_h[rows] - offset[rows])) > settings.consistency_gate_rad
         log.note(
             f"compass rejected where it disagrees with the gyroscope-propagated heading by more than "
             f"{math.degrees(settings.consistency_gate_rad):.0f} deg: {100 * np.mean(off_gyro & valid):.1f} % more of the samples"

@@ -148,7 +148,7 @@ _ROWS = 16384
 
 def _blocks(t: np.ndarray, rate_hz: float) -> np.ndarray:
     """Start indices of consecutive blocks of about ``1 / rate_hz`` seconds."""
-    dt = float(np.median(np.diff(t)))
+    dt = float(np.median(np.diff(t), overwrite_input=True))  # in place on the fresh differences: the same median
     m = max(int(round(1.0 / (rate_hz * dt))), 1)
     return np.arange(0, t.size, m)
 

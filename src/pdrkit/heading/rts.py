@@ -148,7 +148,7 @@ def _circular_median_offset(d: np.ndarray) -> float:
 
 
 def _nodes(t: np.ndarray, node_s: float) -> np.ndarray:
-    dt = float(np.median(np.diff(t))) if t.size > 1 else node_s
+    dt = float(np.median(np.diff(t), overwrite_input=True)) if t.size > 1 else node_s  # (the same median, no copy)
     stride = max(int(round(node_s / dt)), 1)
     idx = np.arange(0, t.size, stride)
     if idx[-1] != t.size - 1:

@@ -404,7 +404,7 @@ def bin_measurements(t_s, z_rad, var_rad2, reference_rad, t_nodes_s, *, correlat
     ref_nodes = np.interp(nodes, t, ref)
     z_out = np.full(nodes.size, np.nan)
     z_out[has] = ref_nodes[has] + np.arctan2(ss[has], sc[has])
-    dt_fine = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    dt_fine = float(np.median(np.diff(t), overwrite_input=True)) if t.size > 1 else 1.0  # (the same median, no copy)
     factor = max(correlation_s / dt_fine, 1.0)
     var_out = np.full(nodes.size, np.inf)
     var_out[has] = factor / sw[has]
