@@ -132,7 +132,9 @@ def rotate_by_quaternions(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _centred_mean(x: np.ndarray, half: int) -> np.ndarray:
-    c = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    c = np.empty((x.shape[0] + 1, x.shape[1]))
+    c[0] = 0.0
+    np.cumsum(x, axis=0, out=c[1:])  # the running sums written in place (the same sums)
     out = np.empty(x.shape)
     for rows in row_blocks(x.shape[0], _ROWS):  # row by row: the same numbers a block at a time
         i = np.arange(rows.start, rows.stop)

@@ -214,7 +214,7 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     z = np.asarray(compass_rad, dtype=float)
     valid = np.asarray(compass_valid, dtype=bool).copy()
     notes: list[str] = []
-    var = np.full(t.size, float(compass_var_rad2))
+    dev = None
     if math.isfinite(s.field_gate_rad) and mag_uT is not None and gyro_radps is not None:
         fc = field_consistency(t, mag_uT, gyro_radps, window_s=s.field_window_s)
         off = ~fc.valid(s.field_gate_rad)
@@ -227,12 +227,15 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
         del fc
         dev *= s.field_weight  # in place: the same operations as var + (field_weight * deviation) ** 2
         dev **= 2
+    var = np.full(t.size, float(compass_var_rad2))  # (made after the field test: one array fewer during it)
+    if dev is not None:
         var += dev
         del dev
     idx = _nodes(t, s.node_s)
     tn, gn = t[idx], g[idx]
     still_n = None if still is None else np.asarray(still, dtype=bool)[idx]
     compass_stream = bin_measurements(t, np.where(valid, z, np.nan), var, g, tn, correlation_s=s.compass_correlation_s)
+    del var
     streams = [compass_stream]
     res = _run(tn, gn, streams, s.noise, still_n)
     ori_bias = ori_spread = math.nan
