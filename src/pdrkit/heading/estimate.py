@@ -45,6 +45,7 @@ from ..bounds import grid_length
 from ..errors import PdrkitError, RecordingError
 from ..magnetometer import MagneticCalibration
 from .compass import compass_heading, gravity_directions, self_calibration, undisturbed, upright
+from .field_consistency import field_consistency
 from .diagnostics import CompassDropped, HeadingLog, NoTrueNorth, Outcome
 from .gyro import gyro_bias, gyro_heading, heading_rate, still_mask, turning
 from .kalman import HeadingKalmanSettings, fuse_heading
@@ -363,6 +364,7 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     ups = ups.grid  # the up vectors at the streams' own samples are not needed past here (86 MB each for ten hours at 100 Hz)
     compass = _magnetometer(grid, ups, decl, cal, field_model, settings, log)
     del ups  # not needed past here
+    compass = _field_test(grid, compass, bias, settings)
     yaw_rate = turn = None
     if gyro_h is not None:
         yaw_rate = heading_rate(grid.t, gyro_h)
@@ -540,14 +542,15 @@ def _gyroscope(grid: _Grid, ups: _Verticals, acc, settings, noise_obj, log):
 @dataclass(frozen=True, eq=False)
 class _Compass:
     """The compass heading on the grid (rad, referred to true north with a declination), the samples
-    that passed the field and upright checks, the calibration applied and the calibrated field on
-    the grid (uT, (n, 3))."""
+    that passed the field and upright checks, the calibration applied, the calibrated field on the
+    grid (uT, (n, 3)) until the smoother's field test replaces it by its deviations (rad, (n,))."""
 
     heading: np.ndarray
     valid: np.ndarray
     calibration: MagneticCalibration
-    field_uT: np.ndarray
+    field_uT: np.ndarray | None
     rejections: dict
+    field_deviation_rad: np.ndarray | None = None
 
 
 def _magnetometer(grid: _Grid, up_grid, decl, cal, field_model, settings, log) -> _Compass | None:
@@ -571,6 +574,18 @@ def _magnetometer(grid: _Grid, up_grid, decl, cal, field_model, settings, log) -
         )
         valid = valid & ~up_right
     return _Compass(compass, valid, cal, b_cal, rejections)
+
+
+def _field_test(grid: _Grid, compass: _Compass | None, bias, settings) -> _Compass | None:
+    """The smoother's quasi-static field test (:func:`pdrkit.heading.field_consistency.field_consistency`)
+    run while the calibrated field is at hand, its deviations kept in place of the field (which
+    nothing else needs: an (n,) array instead of (n, 3) for the rest of the estimate)."""
+    sm = settings.smoother
+    if compass is None or grid.gyro is None or sm is None or not math.isfinite(sm.field_gate_rad):
+        return compass
+    gyro = InterpolatedColumns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)  # bias-free, by blocks
+    dev = field_consistency(grid.t, compass.field_uT, gyro, window_s=sm.field_window_s).deviation_rad
+    return replace(compass, field_uT=None, field_deviation_rad=dev)
 
 
 @dataclass(frozen=True, eq=False)
@@ -670,7 +685,7 @@ def _smooth(grid: _Grid, gyro_h, bias, north: _North, r_compass, compass, ori_az
     gyro_grid = InterpolatedColumns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)
     sm = smoothed_heading(
         grid.t, gyro_h, north.heading, north.valid, r_compass, settings=settings.smoother,
-        mag_uT=compass.field_uT if north.source == "magnetometer" else None, gyro_radps=gyro_grid,
+        field_deviation_rad=compass.field_deviation_rad if north.source == "magnetometer" else None,
         orientation_rad=None if ori_az is None or north.source == "orientation" else ori_az[0],
         orientation_usable=~turn, gyro_scale_error=north.fit.scale_error if north.fit is not None else 0.0,
         still=still_mask(grid.t, gyro_grid, settings.still_rate_radps, settings.still_min_duration_s),

@@ -25,7 +25,7 @@ import numpy as np
 
 from .building_directions import BuildingDirectionSettings, building_directions, direction_prior
 from ..errors import PdrkitError
-from .field_consistency import field_consistency
+from .field_consistency import FieldConsistency, field_consistency
 from .smoother import SmootherSettings, bin_measurements, smooth_heading
 
 __all__ = ["HeadingSmootherSettings", "SmoothedHeading", "smoothed_heading"]
@@ -167,7 +167,7 @@ def _to_fine(t, gyro_heading, t_nodes, gyro_nodes, h_nodes):
 
 def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_var_rad2, *, settings: HeadingSmootherSettings,
                      mag_uT=None, gyro_radps=None, orientation_rad=None, orientation_usable=None,
-                     gyro_scale_error: float = 0.0, still=None, offset_rad=None) -> SmoothedHeading:
+                     gyro_scale_error: float = 0.0, still=None, offset_rad=None, field_deviation_rad=None) -> SmoothedHeading:
     """RTS-smoothed heading of a recording from its integrated gyroscope and absolute references.
 
     Parameters
@@ -199,6 +199,10 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     offset_rad : array (n,), optional
         The estimator's compass-gyroscope offset (``CompassGyroOffset.offset_rad``), for
         ``settings.use_offset_fit``.
+    field_deviation_rad : array (n,), optional
+        The quasi-static field test's deviations computed by the caller,
+        ``field_consistency(t_s, mag_uT, gyro_radps, window_s=settings.field_window_s).deviation_rad``,
+        in place of ``mag_uT`` and ``gyro_radps`` (the same test, without holding the field).
 
     Returns
     -------
@@ -215,8 +219,10 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     valid = np.asarray(compass_valid, dtype=bool).copy()
     notes: list[str] = []
     dev = None
-    if math.isfinite(s.field_gate_rad) and mag_uT is not None and gyro_radps is not None:
-        fc = field_consistency(t, mag_uT, gyro_radps, window_s=s.field_window_s)
+    have_field = field_deviation_rad is not None or (mag_uT is not None and gyro_radps is not None)
+    if math.isfinite(s.field_gate_rad) and have_field:
+        fc = (FieldConsistency(np.asarray(field_deviation_rad, dtype=float).copy(), float(s.field_window_s))
+              if field_deviation_rad is not None else field_consistency(t, mag_uT, gyro_radps, window_s=s.field_window_s))
         off = ~fc.valid(s.field_gate_rad)
         notes.append(f"quasi-static field test: compass not used where its field, rotated by the gyroscope, moves "
                      f"more than {math.degrees(s.field_gate_rad):.1f} deg within {s.field_window_s:g} s: "
