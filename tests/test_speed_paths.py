@@ -357,3 +357,18 @@ def test_bin_measurements_by_chunks_of_nodes_equal_one_chunk(per_chunk, monkeypa
     got = smoother.bin_measurements(t, z, v, ref, nodes, correlation_s=5.0)
     for a, b in zip(got, whole):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("shape", [(1,), (2,), (70_001,), (140_000, 3)])
+def test_cumulative_trapezoid_by_blocks_equals_one_cumsum(shape):
+    from pdrkit._dsp import cumulative_trapezoid
+    rng = np.random.default_rng(shape[0])
+    t = np.cumsum(rng.uniform(0.005, 0.015, shape[0]))
+    y = rng.normal(0.0, 3.0, shape)
+    y[:2] = -0.0  # a first increment of -0.0 stays -0.0
+    dt = np.diff(t)[:, None] if y.ndim == 2 else np.diff(t)
+    want = np.zeros_like(y)
+    np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0, out=want[1:])
+    got = cumulative_trapezoid(y, t)
+    np.testing.assert_array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))

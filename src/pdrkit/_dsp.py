@@ -1007,10 +1007,22 @@ def cumulative_trapezoid(y, t) -> np.ndarray:
     sample (importing scipy.integrate alone costs about 0.5 s)."""
     y = np.asarray(y, dtype=float)
     t = np.asarray(t, dtype=float)
-    dt = np.diff(t)[:, None] if y.ndim == 2 else np.diff(t)
     out = np.zeros_like(y)
-    np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0, out=out[1:])
+    # A block of intervals at a time, the running sum carried into the next block (prepended to its
+    # increments, so each sum is the same sequential one): a block's temporaries, not three series.
+    for a in range(0, max(y.shape[0] - 1, 0), _CUMSUM_BLOCK):
+        b = min(a + _CUMSUM_BLOCK, y.shape[0] - 1)
+        dt = t[a + 1:b + 1] - t[a:b]
+        inc = 0.5 * (y[a + 1:b + 1] + y[a:b]) * (dt[:, None] if y.ndim == 2 else dt)
+        if a == 0:
+            np.cumsum(inc, axis=0, out=out[1:b + 1])
+        else:
+            out[a + 1:b + 1] = np.cumsum(np.concatenate((out[a:a + 1], inc), axis=0), axis=0)[1:]
     return out
+
+
+#: Intervals per block of :func:`cumulative_trapezoid`.
+_CUMSUM_BLOCK = 65536
 
 
 def _is_positive_finite(v) -> bool:
