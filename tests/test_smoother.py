@@ -224,3 +224,23 @@ def test_smoother_equals_the_streaming_filter_and_a_node_by_node_backward_pass()
     np.testing.assert_array_equal(out.smoothed_heading_rad, xs[:, 0])
     np.testing.assert_array_equal(out.smoothed_bias_radps, xs[:, 1])
     np.testing.assert_array_equal(out.smoothed_heading_var_rad2, ps[:, 0])
+
+
+@pytest.mark.parametrize("per_list", [1, 7])
+def test_smoother_lists_by_chunks_give_the_same_bits(per_list, monkeypatch):
+    """The forward and backward passes hold their inputs as Python lists a chunk of nodes at a time:
+    any chunk length gives the bits of one chunk."""
+    from pdrkit.heading import smoother
+    t, h = _walk(duration_s=60.0)
+    rng = np.random.default_rng(3)
+    z = np.where(rng.random(t.size) < 0.6, h + 4 * DEG * rng.standard_normal(t.size), np.nan)
+    d = _gyro_delta(t, h, 0.01, 0.2 * DEG, seed=4)
+    still = (t > 20.0) & (t < 25.0)
+    args = (t, d, [(z, np.full(t.size, (4 * DEG) ** 2))])
+    monkeypatch.setattr(smoother, "_NODES_PER_LIST", 10 ** 9)
+    whole = smooth_heading(*args, still=still)
+    monkeypatch.setattr(smoother, "_NODES_PER_LIST", per_list)
+    got = smooth_heading(*args, still=still)
+    for name in ("filtered_heading_rad", "filtered_bias_radps", "smoothed_heading_rad", "smoothed_bias_radps",
+                 "smoothed_heading_var_rad2"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(whole, name))

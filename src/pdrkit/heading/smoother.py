@@ -278,9 +278,8 @@ def _forward(x0, p0, dt, du, streams, still_l, s: SmootherSettings) -> array:
     filtered (``P = [[a, c], [c, d]]``), as one flat ``array('d')`` (8 bytes a value, not a Python
     object each).  The operations of :func:`_predict`, :func:`_update_bias` and :func:`_update`,
     written out in the loop in the same order (the same bits; the streaming filter is the
-    reference, ``tests/test_smoother.py``)."""
-    dtl, dus = dt.tolist(), du.tolist()
-    zs = [(z.tolist(), v.tolist()) for z, v in streams]
+    reference, ``tests/test_smoother.py``).  The inputs are made Python lists a chunk of
+    ``_NODES_PER_LIST`` nodes at a time (a list of floats costs 32 bytes a value)."""
     hn, tn = s.heading_noise_rad2ps, s.turn_noise_rad2prad
     qb = s.bias_walk_rad2ps3
     var_still = s.still_bias_sd_radps ** 2
@@ -289,31 +288,41 @@ def _forward(x0, p0, dt, du, streams, still_l, s: SmootherSettings) -> array:
     a, c, d = p0
     out = array("d")
     put = out.extend
-    for k in range(len(dus)):
-        if k:
-            e, u = dtl[k - 1], dus[k]
-            qh = 0.0 if still_l[k] else hn * e + tn * abs(u)
-            # F P F^T + Q with F = [[1, -dt], [0, 1]]
-            a, c, d = (a - 2.0 * e * c + e * e * d + qh + qb * e ** 3 / 3.0, c - e * d - qb * e * e / 2.0, d + qb * e)
-            h = h + u - b * e
-        put((h, b, a, c, d))
-        if still_l[k]:
-            sv = d + var_still
-            k0, k1 = c / sv, d / sv
-            nu = -b
-            h, b = h + k0 * nu, b + k1 * nu
-            a, c, d = a - k0 * c, c - k0 * d, d - k1 * d
-        for z, v in zs:
-            if v[k] != inf:
-                sv = a + v[k]
-                k0, k1 = a / sv, c / sv
-                nu = z[k] - h
-                if not -pi < nu <= pi:
-                    nu = nu - _TWO_PI * floor((nu + pi) / _TWO_PI)
-                h, b = h + k0 * nu, b + k1 * nu
-                a, c, d = a - k0 * a, c - k0 * c, d - k1 * c
-        put((h, b, a, c, d))
+    n = du.shape[0]
+    for k0 in range(0, n, _NODES_PER_LIST):
+        k1 = min(k0 + _NODES_PER_LIST, n)
+        dus, stl = du[k0:k1].tolist(), still_l[k0:k1]
+        dtl = dt[k0 - 1:k1 - 1].tolist() if k0 else [0.0] + dt[:k1 - 1].tolist()  # dtl[i]: the interval ending at node k0 + i
+        zs = [(z[k0:k1].tolist(), v[k0:k1].tolist()) for z, v in streams]
+        for i in range(k1 - k0):
+            if k0 + i:
+                e, u = dtl[i], dus[i]
+                qh = 0.0 if stl[i] else hn * e + tn * abs(u)
+                # F P F^T + Q with F = [[1, -dt], [0, 1]]
+                a, c, d = (a - 2.0 * e * c + e * e * d + qh + qb * e ** 3 / 3.0, c - e * d - qb * e * e / 2.0, d + qb * e)
+                h = h + u - b * e
+            put((h, b, a, c, d))
+            if stl[i]:
+                sv = d + var_still
+                k0_, k1_ = c / sv, d / sv
+                nu = -b
+                h, b = h + k0_ * nu, b + k1_ * nu
+                a, c, d = a - k0_ * c, c - k0_ * d, d - k1_ * d
+            for z, v in zs:
+                if v[i] != inf:
+                    sv = a + v[i]
+                    k0_, k1_ = a / sv, c / sv
+                    nu = z[i] - h
+                    if not -pi < nu <= pi:
+                        nu = nu - _TWO_PI * floor((nu + pi) / _TWO_PI)
+                    h, b = h + k0_ * nu, b + k1_ * nu
+                    a, c, d = a - k0_ * a, c - k0_ * c, d - k1_ * c
+            put((h, b, a, c, d))
     return out
+
+
+#: Nodes whose inputs :func:`_forward` and :func:`_rts` hold as Python lists at a time.
+_NODES_PER_LIST = 8192
 
 
 def _rts(f: array, dt: np.ndarray) -> array:
@@ -322,15 +331,18 @@ def _rts(f: array, dt: np.ndarray) -> array:
     ``f`` is :func:`_forward`'s output (10 values per node); returns ``[h, b, a, c, d]`` smoothed
     per node, last node first, as one flat ``array('d')``."""
     n = len(f) // 10
-    dtl = dt.tolist()
     j = 10 * (n - 1)
     sh, sb, sa, sc, sd = f[j + 5], f[j + 6], f[j + 7], f[j + 8], f[j + 9]
     out = array("d", (sh, sb, sa, sc, sd))
     put = out.extend
+    lo = n - 1
     for k in range(n - 2, -1, -1):
+        if k < lo:  # the intervals as a Python list a chunk at a time
+            lo = max(k + 1 - _NODES_PER_LIST, 0)
+            dtl = dt[lo:k + 1].tolist()
         j = 10 * k
         a, c, d = f[j + 7], f[j + 8], f[j + 9]
-        e = dtl[k]
+        e = dtl[k - lo]
         # P_f F^T with F = [[1, -e], [0, 1]]
         m00, m01, m10, m11 = a - e * c, c, c - e * d, d
         pa, pc, pd = f[j + 12], f[j + 13], f[j + 14]
