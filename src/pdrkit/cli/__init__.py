@@ -66,6 +66,26 @@ def _one_blas_thread() -> None:
             os.environ.setdefault(name, "1")
 
 
+def release_freed_memory() -> None:
+    """Give the heap's free pages back to the system (glibc's ``malloc_trim(0)``; nothing elsewhere).
+
+    glibc serves arrays below its mmap threshold (which rises to the largest mapped block freed so
+    far, up to 32 MiB: past one series-long array of a long recording after reading it) from the
+    heap, and keeps the pages of the freed ones.  ``pdrkit run`` calls this between the pipeline
+    and the outputs, whose many small objects would otherwise come on top of that retained space:
+    ten hours at 100 Hz, peak resident memory 1022 -> 973 MB (the pipeline's own peak).  Memory
+    placement only, never a result.
+    """
+    import ctypes
+
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):  # not glibc (macOS, Windows): its allocator's own policy
+        return
+    trim.argtypes = (ctypes.c_size_t,)
+    trim(0)
+
+
 def main(argv: list[str] | None = None) -> int:
     _one_blas_thread()
     parser = build_parser()

@@ -49,6 +49,7 @@ def main(args) -> int:
     from ..io import read
     from ..outputs import write_outputs
     from ..pipeline import run
+    from . import release_freed_memory
     from ._heading_args import heading_options
 
     profile = load_profile_arg(args)
@@ -59,6 +60,7 @@ def main(args) -> int:
         if str(rec.source) in str(e):
             raise
         raise PdrkitError(f"{rec.source}: {e}") from e
+    release_freed_memory()
     written = write_outputs(res, args.out, figures=not args.no_figures, report=not args.no_report)
     s = res.summary()
     dist = s["distance_m"]
