@@ -56,7 +56,7 @@ wrap("pdrkit.pipeline", "integrated_distance", "distance: integrated_distance")
 wrap("pdrkit.pipeline", "choose_lengths", "gps calibration: choose_lengths")
 wrap("pdrkit.pipeline", "estimate_heading", "heading: estimate_heading")
 E = "pdrkit.heading.estimate"
-for fn in ("_common_grid", "_verticals", "declination", "_gyroscope", "_magnetometer", "heading_rate", "turning",
+for fn in ("_common_grid", "_verticals", "declination", "_gyroscope", "self_calibration", "_magnetometer", "_field_test", "heading_rate", "turning",
            "_screen_compass", "orientation_azimuth", "_fuse", "_smooth", "orientation_heading", "_fit_offset", "_apply_offset_fit"):
     wrap(E, fn, f"heading.{fn}")
 wrap("pdrkit.pipeline", "source_tracks", "track: source_tracks")
