@@ -11,7 +11,7 @@ import numpy as np
 
 from .._dsp import butter_sos, sosfiltfilt
 from ..bounds import grid_length
-from ..arrays import row_blocks
+from ..arrays import interp_columns, row_blocks
 from ..errors import PdrkitError
 from ..magnetometer import MagneticCalibration, calibrate_magnetometer
 
@@ -109,10 +109,11 @@ def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
         gs = {k: np.empty((tout.shape[0], a.shape[1])) for k, tout in enumerate(touts) if same[k] is None}
         sos = butter_sos(2, cutoff_hz, rate, btype="lowpass") if cutoff_hz < 0.5 * rate and n > 15 else None
         for i in range(a.shape[1]):
+            # resampled by blocks (interp_columns: np.interp's values without its series-long copies)
             if sos is None:
-                au = np.interp(tu, t, a[:, i])
+                au = interp_columns(tu, t, a[:, i:i + 1]).ravel()
             else:  # the resampled axis handed to the filter, not kept here: it frees it once extended
-                au = sosfiltfilt(sos, np.interp(tu, t, a[:, i]), padlen=min(3 * 6, n - 1), chunk_rows=a.shape[1])
+                au = sosfiltfilt(sos, interp_columns(tu, t, a[:, i:i + 1]).ravel(), padlen=min(3 * 6, n - 1), chunk_rows=a.shape[1])
             for k, g in gs.items():
                 for rows in row_blocks(g.shape[0]):  # np.interp's slopes and result a block at a time
                     g[rows, i] = np.interp(touts[k][rows], tu, au)

@@ -125,16 +125,28 @@ class SmoothedHeading:
     directions_clear : bool or None
         Whether the building directions were clear; None when the prior is off.
     notes : tuple of str
+
+    ``filtered_rad`` and ``bias_radps`` are interpolated from the smoother's nodes when asked for
+    (the same values each time), so a caller that uses only the smoothed heading does not hold them.
     """
 
     smoothed_rad: np.ndarray
-    filtered_rad: np.ndarray
-    bias_radps: np.ndarray
     compass_used: np.ndarray
     orientation_bias_rad: float
     orientation_spread_rad: float
     directions_clear: bool | None
     notes: tuple
+    _fine: tuple = field(default=(), repr=False)  # (t, gyro heading, node times, node gyro, filtered, bias at the nodes)
+
+    @property
+    def filtered_rad(self) -> np.ndarray:
+        t, g, tn, gn, filtered, _ = self._fine
+        return _to_fine(t, g, tn, gn, filtered)
+
+    @property
+    def bias_radps(self) -> np.ndarray:
+        t, _, tn, _, _, bias = self._fine
+        return np.interp(t, tn, bias)
 
 
 def _wrap(a):
@@ -280,11 +292,10 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
                  f"yaw bias {math.degrees(float(np.median(res.smoothed_bias_radps))):+.3f} deg/s median")
     return SmoothedHeading(
         smoothed_rad=_to_fine(t, g, tn, gn, res.smoothed_heading_rad),
-        filtered_rad=_to_fine(t, g, tn, gn, res.filtered_heading_rad),
-        bias_radps=np.interp(t, tn, res.smoothed_bias_radps),
         compass_used=valid,
         orientation_bias_rad=ori_bias,
         orientation_spread_rad=ori_spread,
         directions_clear=clear,
         notes=tuple(notes),
+        _fine=(t, g, tn, gn, res.filtered_heading_rad, res.smoothed_bias_radps),
     )
