@@ -252,7 +252,10 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     idx = _nodes(t, s.node_s)
     tn, gn = t[idx], g[idx]
     still_n = None if still is None else np.asarray(still, dtype=bool)[idx]
-    compass_stream = bin_measurements(t, np.where(valid, z, np.nan), var, g, tn, correlation_s=s.compass_correlation_s)
+    # rejected samples get an infinite variance rather than a NaN heading: bin_measurements skips
+    # both alike (the same samples and sums), without a series-long copy of the compass
+    var[~valid] = np.inf
+    compass_stream = bin_measurements(t, z, var, g, tn, correlation_s=s.compass_correlation_s)
     del var
     streams = [compass_stream]
     res = _run(tn, gn, streams, s.noise, still_n)
