@@ -32,7 +32,9 @@ acc = {}
 mem = []
 def wrap(modname, fname, label):
     mod = importlib.import_module(modname)
-    f = getattr(mod, fname)
+    f = getattr(mod, fname, None)
+    if f is None:  # a step an older tree does not have (to run this script on a base tree)
+        return None
     def w(*a, **k):
         t = T()
         try:
