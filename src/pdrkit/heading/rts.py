@@ -177,6 +177,27 @@ def _to_fine(t, gyro_heading, t_nodes, gyro_nodes, h_nodes):
     return gyro_heading + np.interp(t, t_nodes, h_nodes - gyro_nodes)
 
 
+def _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s: HeadingSmootherSettings, notes):
+    """The quasi-static field test: clears ``valid`` where it fails (in place, noted) and returns
+    ``(field_weight x deviation)^2`` per sample, rad^2, or None when the test does not run."""
+    have_field = field_deviation_rad is not None or (mag_uT is not None and gyro_radps is not None)
+    if not (math.isfinite(s.field_gate_rad) and have_field):
+        return None
+    fc = (FieldConsistency(np.asarray(field_deviation_rad, dtype=float).copy(), float(s.field_window_s))
+          if field_deviation_rad is not None else field_consistency(t, mag_uT, gyro_radps, window_s=s.field_window_s))
+    off = ~fc.valid(s.field_gate_rad)
+    notes.append(f"quasi-static field test: compass not used where its field, rotated by the gyroscope, moves "
+                 f"more than {math.degrees(s.field_gate_rad):.1f} deg within {s.field_window_s:g} s: "
+                 f"{100 * np.mean(off & valid):.1f} % more of the samples")
+    valid &= ~off
+    del off
+    dev = fc.deviation_rad
+    del fc
+    dev *= s.field_weight  # in place: the same operations as var + (field_weight * deviation) ** 2
+    dev **= 2
+    return dev
+
+
 def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_var_rad2, *, settings: HeadingSmootherSettings,
                      mag_uT=None, gyro_radps=None, orientation_rad=None, orientation_usable=None,
                      gyro_scale_error: float = 0.0, still=None, offset_rad=None, field_deviation_rad=None) -> SmoothedHeading:
@@ -230,21 +251,7 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     z = np.asarray(compass_rad, dtype=float)
     valid = np.asarray(compass_valid, dtype=bool).copy()
     notes: list[str] = []
-    dev = None
-    have_field = field_deviation_rad is not None or (mag_uT is not None and gyro_radps is not None)
-    if math.isfinite(s.field_gate_rad) and have_field:
-        fc = (FieldConsistency(np.asarray(field_deviation_rad, dtype=float).copy(), float(s.field_window_s))
-              if field_deviation_rad is not None else field_consistency(t, mag_uT, gyro_radps, window_s=s.field_window_s))
-        off = ~fc.valid(s.field_gate_rad)
-        notes.append(f"quasi-static field test: compass not used where its field, rotated by the gyroscope, moves "
-                     f"more than {math.degrees(s.field_gate_rad):.1f} deg within {s.field_window_s:g} s: "
-                     f"{100 * np.mean(off & valid):.1f} % more of the samples")
-        valid &= ~off
-        del off
-        dev = fc.deviation_rad
-        del fc
-        dev *= s.field_weight  # in place: the same operations as var + (field_weight * deviation) ** 2
-        dev **= 2
+    dev = _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s, notes)
     var = np.full(t.size, float(compass_var_rad2))  # (made after the field test: one array fewer during it)
     if dev is not None:
         var += dev
