@@ -32,7 +32,9 @@ acc = {}
 mem = []
 def wrap(modname, fname, label):
     mod = importlib.import_module(modname)
-    f = getattr(mod, fname)
+    f = getattr(mod, fname, None)
+    if f is None:  # a step an older tree does not have (to run this script on a base tree)
+        return None
     def w(*a, **k):
         t = T()
         try:
@@ -56,7 +58,7 @@ wrap("pdrkit.pipeline", "integrated_distance", "distance: integrated_distance")
 wrap("pdrkit.pipeline", "choose_lengths", "gps calibration: choose_lengths")
 wrap("pdrkit.pipeline", "estimate_heading", "heading: estimate_heading")
 E = "pdrkit.heading.estimate"
-for fn in ("_common_grid", "_verticals", "declination", "_gyroscope", "_magnetometer", "heading_rate", "turning",
+for fn in ("_common_grid", "_verticals", "declination", "_gyroscope", "self_calibration", "_magnetometer", "_field_test", "heading_rate", "turning",
            "_screen_compass", "orientation_azimuth", "_fuse", "_smooth", "orientation_heading", "_fit_offset", "_apply_offset_fit"):
     wrap(E, fn, f"heading.{fn}")
 wrap("pdrkit.pipeline", "source_tracks", "track: source_tracks")

@@ -204,3 +204,171 @@ def test_cli_sets_one_blas_thread_unless_given(given):
         env["OPENBLAS_NUM_THREADS"] = given
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
     assert out.split()[-2:] == [given or "1", "1"]
+
+
+@pytest.mark.parametrize("n", [20, 4100, 50_000])
+def test_sosfiltfilt_column_by_column_with_chunk_rows_equals_all_columns(n):
+    """Filtering the columns of an (n, 3) array one at a time with ``chunk_rows=3`` gives the bits of
+    filtering the array at once (the chunk length, not the row count, shapes each row's rounding)."""
+    from pdrkit._dsp import butter_sos, sosfiltfilt
+    x = np.random.default_rng(n).normal(9.0, 2.0, (n, 3))
+    sos = butter_sos(2, 0.5, 100.0, btype="lowpass")
+    whole = sosfiltfilt(sos, x, axis=0, padlen=18)
+    for i in range(3):
+        np.testing.assert_array_equal(sosfiltfilt(sos, x[:, i].copy(), padlen=18, chunk_rows=3), whole[:, i])
+
+
+def _gravity_directions_whole(t, a, touts, cutoff_hz):
+    """gravity_directions as first written: the three axes resampled, filtered and normalised at once."""
+    from pdrkit._dsp import butter_sos, sosfiltfilt
+    from pdrkit.arrays import interp_columns
+    rate = 1.0 / float(np.median(np.diff(t)))
+    n = int(np.floor((t[-1] - t[0]) * rate)) + 1
+    tu = t[0] + np.arange(n) / rate
+    au = sosfiltfilt(butter_sos(2, cutoff_hz, rate, btype="lowpass"), interp_columns(tu, t, a), axis=0, padlen=18)
+    out = []
+    for tout in touts:
+        g = interp_columns(tout, tu, au)
+        norm = np.linalg.norm(g, axis=1, keepdims=True)
+        norm[norm == 0] = 1.0
+        out.append(g / norm)
+    return out
+
+
+def test_gravity_directions_axis_by_axis_equals_all_axes_at_once():
+    from pdrkit.heading.compass import gravity_directions
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.009, 0.011, 150_000))  # more rows than one block of the normalisation
+    a = rng.normal(0.0, 2.0, (t.size, 3)) + [0.5, 3.0, 9.0]
+    touts = [t[::2], t, t[::2].copy(), np.linspace(t[0], t[-1], 7777)]
+    got = gravity_directions(t, a, touts, 0.5)
+    assert got[2] is got[0]  # equal times: the same result
+    for g, w in zip(got, _gravity_directions_whole(t, a, touts, 0.5)):
+        np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("n", [2, 11, 4_003, 40_000])
+def test_field_consistency_block_rotations_in_chunks_equal_the_whole_array(n):
+    from pdrkit.heading.field_consistency import _block_rotations, _blocks
+    rng = np.random.default_rng(n)
+    t = np.cumsum(rng.uniform(0.009, 0.011, n))
+    w = rng.normal(0.0, 1.0, (n, 3))
+    starts = _blocks(t, 20.0)
+    rv = np.zeros((n, 3))
+    rv[:-1] = 0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None]
+    whole = np.add.reduceat(rv, starts, axis=0)
+    for per_chunk in (1, 7, 8192):
+        np.testing.assert_array_equal(_block_rotations(t, w, starts, per_chunk), whole)
+
+
+@pytest.mark.parametrize("case", ["denser", "sparser", "outside", "nan and inf times", "left/right"])
+def test_interp_columns_by_blocks_of_rows_equal_np_interp_of_whole_columns(case):
+    """interp_columns and InterpolatedColumns (blocks of output rows, each from the samples around
+    it, a row-wise transform and a subtraction applied to those samples only) equal np.interp of the
+    whole transformed columns."""
+    from pdrkit.arrays import InterpolatedColumns, interp_columns
+    from pdrkit.magnetometer import MagneticCalibration
+    rng = np.random.default_rng(len(case))
+    m = 150_000 if case != "sparser" else 20_000
+    t = np.cumsum(rng.uniform(0.005, 0.015, m))
+    v = rng.normal(0.0, 30.0, (m, 3))
+    t_out = np.sort(rng.uniform(t[0], t[-1], 200_000))
+    t_out[::13] = t[rng.integers(0, m, t_out[::13].size)]  # exact sample times
+    t_out.sort()
+    kw = {}
+    if case == "outside":
+        t_out = np.linspace(t[0] - 50.0, t[-1] + 50.0, 150_001)
+    if case == "nan and inf times":
+        t_out[[5, 70_000, -3]] = [np.nan, np.inf, -np.inf]
+    if case == "left/right":
+        t_out = np.linspace(t[0] - 5.0, t[-1] + 5.0, 100_000)
+        kw = dict(left=np.nan, right=-1.0)
+    cal = MagneticCalibration(np.eye(3) + rng.normal(0, 0.05, (3, 3)), rng.normal(0, 5, 3), 50.0, "ellipsoid")
+    sub = rng.normal(0, 0.1, 3)
+    cv = cal.apply(v) - sub
+    whole = np.column_stack([np.interp(t_out, t, cv[:, i], **kw) for i in range(3)])
+    np.testing.assert_array_equal(interp_columns(t_out, t, v, transform=cal.apply, subtract=sub, **kw), whole)
+    lazy = InterpolatedColumns(t_out, t, v, transform=cal.apply, subtract=sub, **kw)
+    assert lazy.shape == whole.shape
+    for a, b in [(0, 7), (7, 70_001), (70_001, t_out.size), (100, 100)]:
+        np.testing.assert_array_equal(lazy[a:b], whole[a:b])
+    plain = np.column_stack([np.interp(t_out, t, v[:, i], **kw) for i in range(3)])
+    np.testing.assert_array_equal(interp_columns(t_out, t, v, **kw), plain)
+
+
+@pytest.mark.parametrize("case", ["jumps", "continuous", "nan", "exact pi steps", "short"])
+def test_unwrap_by_blocks_equals_np_unwrap(case):
+    from pdrkit.angles import unwrap
+    rng = np.random.default_rng(len(case))
+    n = 7 if case == "short" else 200_003
+    p = np.cumsum(rng.normal(0.0, 0.05, n))
+    if case != "continuous":
+        p = np.remainder(p + np.pi, 2 * np.pi) - np.pi  # wrapped: jumps of about 2 pi
+    if case == "nan":
+        p[[10, 70_000, 131_072]] = np.nan
+    if case == "exact pi steps":
+        p[1::1000] = p[0::1000][: p[1::1000].size] + np.pi
+        p[2::1000] = p[1::1000][: p[2::1000].size] - np.pi
+    np.testing.assert_array_equal(unwrap(p), np.unwrap(p))
+
+
+def _attitude_whole(rv):
+    """The field test's quaternion scan over the whole array at each step (its first form)."""
+    from pdrkit.heading.field_consistency import _quat_mul, _rotvec_quaternions
+    n = rv.shape[0]
+    q = np.zeros((n, 4))
+    q[:, 0] = 1.0
+    q[1:] = _rotvec_quaternions(rv[:-1])
+    step = 1
+    while step < n:
+        q[step:] = _quat_mul(q[:-step], q[step:])
+        q[step:] /= np.linalg.norm(q[step:], axis=1, keepdims=True)
+        step *= 2
+    return q
+
+
+@pytest.mark.parametrize("rows", [1, 5, 16384])
+def test_field_test_scan_and_centred_mean_by_blocks_equal_the_whole_arrays(rows, monkeypatch):
+    from pdrkit.heading import field_consistency as fc
+    rng = np.random.default_rng(rows)
+    rv = rng.normal(0.0, 0.05, (3001, 3))
+    x = rng.normal(0.0, 1.0, (3001, 3))
+    c = np.concatenate([np.zeros((1, 3)), np.cumsum(x, axis=0)])
+    i = np.arange(x.shape[0])
+    lo, hi = np.clip(i - 10, 0, x.shape[0]), np.clip(i + 11, 0, x.shape[0])
+    monkeypatch.setattr(fc, "_ROWS", rows)
+    np.testing.assert_array_equal(fc._attitude_from_rotvecs(rv), _attitude_whole(rv))
+    np.testing.assert_array_equal(fc._centred_mean(x, 10), (c[hi] - c[lo]) / (hi - lo)[:, None])
+
+
+@pytest.mark.parametrize("per_chunk", [1, 3, 4096])
+def test_bin_measurements_by_chunks_of_nodes_equal_one_chunk(per_chunk, monkeypatch):
+    from pdrkit.heading import smoother
+    rng = np.random.default_rng(per_chunk)
+    t = np.arange(30_000) * 0.01
+    ref = np.cumsum(rng.normal(0, 0.01, t.size))
+    z = np.where(rng.random(t.size) < 0.7, ref + rng.normal(0, 0.2, t.size) + 7.0, np.nan)
+    v = np.where(rng.random(t.size) < 0.05, np.inf, 0.04)
+    nodes = t[::20].copy()
+    nodes[-1] = t[-1] - 0.5  # samples after the last node go to it
+    monkeypatch.setattr(smoother, "_NODES_PER_CHUNK", 10 ** 9)
+    whole = smoother.bin_measurements(t, z, v, ref, nodes, correlation_s=5.0)
+    monkeypatch.setattr(smoother, "_NODES_PER_CHUNK", per_chunk)
+    got = smoother.bin_measurements(t, z, v, ref, nodes, correlation_s=5.0)
+    for a, b in zip(got, whole):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("shape", [(1,), (2,), (70_001,), (140_000, 3)])
+def test_cumulative_trapezoid_by_blocks_equals_one_cumsum(shape):
+    from pdrkit._dsp import cumulative_trapezoid
+    rng = np.random.default_rng(shape[0])
+    t = np.cumsum(rng.uniform(0.005, 0.015, shape[0]))
+    y = rng.normal(0.0, 3.0, shape)
+    y[:2] = -0.0  # a first increment of -0.0 stays -0.0
+    dt = np.diff(t)[:, None] if y.ndim == 2 else np.diff(t)
+    want = np.zeros_like(y)
+    np.cumsum(0.5 * (y[1:] + y[:-1]) * dt, axis=0, out=want[1:])
+    got = cumulative_trapezoid(y, t)
+    np.testing.assert_array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))

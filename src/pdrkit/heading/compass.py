@@ -11,7 +11,7 @@ import numpy as np
 
 from .._dsp import butter_sos, sosfiltfilt
 from ..bounds import grid_length
-from ..arrays import interp_columns
+from ..arrays import interp_columns, row_blocks
 from ..errors import PdrkitError
 from ..magnetometer import MagneticCalibration, calibrate_magnetometer
 
@@ -42,6 +42,15 @@ def compass_heading(mag_uT, up) -> np.ndarray:
         east = np.cross(m, u)  # np.cross's own error for a wrong shape
         north = np.cross(u, east)
         return np.arctan2(east[..., 1], north[..., 1])
+    if m.ndim != 2:
+        return _compass_rows(m, u)
+    out = np.empty(m.shape[0])
+    for rows in row_blocks(m.shape[0]):  # a block of rows at a time: its temporaries, not the whole array's
+        out[rows] = _compass_rows(m[rows], u[rows])
+    return out
+
+
+def _compass_rows(m, u):
     # Only the y components are needed: east = m x u, north_y = u_z east_x - u_x east_z
     # (np.cross's products and differences, component by component: the same numbers).
     mx, my, mz = m[..., 0], m[..., 1], m[..., 2]
@@ -76,34 +85,51 @@ def gravity_direction(t_s, acc_mps2, t_out_s, *, cutoff_hz: float = 0.5) -> np.n
 
 
 def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
-    """:func:`gravity_direction` at several sets of times; the low-pass runs once."""
+    """:func:`gravity_direction` at several sets of times; the low-pass runs once.
+
+    Axis by axis (resampled, filtered, interpolated to every set of times), so that only one axis
+    of the resampled and filtered signal is in memory at a time; the filter is run in the chunks of
+    the three axes together (``chunk_rows=3``), which gives the same bits as filtering them at once.
+    """
     t = np.asarray(t_s, dtype=float)
     a = np.asarray(acc_mps2, dtype=float)
     touts = [np.asarray(x, dtype=float) for x in t_outs]
+    # Streams often share their times: the same times give the same result (not recomputed).
+    same = [next((j for j in range(k) if touts[j] is touts[k] or (touts[j].shape == touts[k].shape and np.array_equal(touts[j], touts[k]))), None)
+            for k in range(len(touts))]
     if a.shape[0] < 2:
-        gs = [np.broadcast_to(a.mean(axis=0), (tout.shape[0], 3)) for tout in touts]
+        gs = {k: np.array(np.broadcast_to(a.mean(axis=0), (tout.shape[0], 3))) for k, tout in enumerate(touts) if same[k] is None}
     else:
         dt = np.diff(t)
-        rate = 1.0 / float(np.median(dt[dt > 0]))
+        rate = 1.0 / float(np.median(dt[dt > 0], overwrite_input=True))  # (the same median, no copy)
+        del dt
         grid_length(t[-1] - t[0], rate, len(t))  # bounded by the samples, not the span
         n = int(math.floor((t[-1] - t[0]) * rate)) + 1
         tu = t[0] + np.arange(n) / rate
-        au = interp_columns(tu, t, a)
-        if cutoff_hz < 0.5 * rate and n > 15:
-            sos = butter_sos(2, cutoff_hz, rate, btype="lowpass")
-            au = sosfiltfilt(sos, au, axis=0, padlen=min(3 * 6, n - 1))
-        gs = [lambda tout=tout: interp_columns(tout, tu, au) for tout in touts]
+        gs = {k: np.empty((tout.shape[0], a.shape[1])) for k, tout in enumerate(touts) if same[k] is None}
+        sos = butter_sos(2, cutoff_hz, rate, btype="lowpass") if cutoff_hz < 0.5 * rate and n > 15 else None
+        for i in range(a.shape[1]):
+            # resampled by blocks (interp_columns: np.interp's values without its series-long copies)
+            if sos is None:
+                au = interp_columns(tu, t, a[:, i:i + 1]).ravel()
+            else:  # the resampled axis handed to the filter, not kept here: it frees it once extended
+                au = sosfiltfilt(sos, interp_columns(tu, t, a[:, i:i + 1]).ravel(), padlen=min(3 * 6, n - 1), chunk_rows=a.shape[1])
+            for k, g in gs.items():
+                for rows in row_blocks(g.shape[0]):  # np.interp's slopes and result a block at a time
+                    g[rows, i] = np.interp(touts[k][rows], tu, au)
+            del au
     out = []
-    for k, g in enumerate(gs):
-        # Streams often share their times: the same times give the same result (not recomputed).
-        same = next((j for j in range(k) if touts[j] is touts[k] or (touts[j].shape == touts[k].shape and np.array_equal(touts[j], touts[k]))), None)
-        if same is not None:
-            out.append(out[same])
+    for k in range(len(touts)):
+        if same[k] is not None:
+            out.append(out[same[k]])
             continue
-        g = g() if callable(g) else g
-        norm = np.linalg.norm(g, axis=1, keepdims=True)
-        norm[norm == 0] = 1.0
-        out.append(g / norm)
+        g = gs.pop(k)
+        for rows in row_blocks(g.shape[0]):  # normalised in place, a block of rows at a time
+            blk = g[rows]
+            norm = np.linalg.norm(blk, axis=1, keepdims=True)
+            norm[norm == 0] = 1.0
+            blk /= norm
+        out.append(g)
     return out
 
 
@@ -181,10 +207,10 @@ def undisturbed(b_cal, up, cal, field_model, settings, log) -> np.ndarray:
     -------
     ndarray of bool (n,)
     """
-    mag = np.linalg.norm(b_cal, axis=1)
-    incl = np.arcsin(np.clip(-np.einsum("ij,ij->i", b_cal, up) / np.where(mag > 0, mag, 1.0), -1.0, 1.0))
-    med_mag = float(np.median(mag))
-    med_incl = float(np.median(incl))
+    # Magnitude and dip a block of rows at a time, each series whole only for its median (taken in
+    # place, the same value), then again per block for the checks: one series-long array at a time.
+    med_mag = float(np.median(_field_magnitude_dip(b_cal, up, 0), overwrite_input=True))
+    med_incl = float(np.median(_field_magnitude_dip(b_cal, up, 1), overwrite_input=True))
     exp_mag, src = (cal.field_strength_uT, f"{cal.fit} calibration") if cal.fit != "none" and np.isfinite(cal.field_strength_uT) else (med_mag, "the recording's median")
     if abs(med_mag / exp_mag - 1.0) > settings.field_tolerance:
         log.note(
@@ -201,13 +227,30 @@ def undisturbed(b_cal, up, cal, field_model, settings, log) -> np.ndarray:
                 f"the recording's median dip {math.degrees(med_incl):.1f} deg differs from the World Magnetic "
                 f"Model's {field_model.inclination_deg:.1f} deg; using the median"
             )
-    valid = (np.abs(mag / exp_mag - 1.0) <= settings.field_tolerance) & (np.abs(incl - exp_incl) <= settings.dip_tolerance_rad)
+    valid = np.empty(b_cal.shape[0], dtype=bool)
+    for rows in row_blocks(b_cal.shape[0]):
+        mag, incl = _magnitude_dip_rows(b_cal[rows], up[rows])
+        valid[rows] = (np.abs(mag / exp_mag - 1.0) <= settings.field_tolerance) & (np.abs(incl - exp_incl) <= settings.dip_tolerance_rad)
     log.note(
         f"compass rejected where the field is off {exp_mag:.1f} uT (from {src}) by more than "
         f"{100 * settings.field_tolerance:.0f} % or the dip off {math.degrees(exp_incl):.1f} deg (from {isrc}) by more than "
         f"{math.degrees(settings.dip_tolerance_rad):.0f} deg: {100 * (1 - valid.mean()):.1f} % of samples"
     )
     return valid
+
+
+def _magnitude_dip_rows(b, up):
+    """Field magnitude (uT) and dip (rad, down positive) of rows of ``b`` with their up vectors."""
+    mag = np.linalg.norm(b, axis=1)
+    return mag, np.arcsin(np.clip(-np.einsum("ij,ij->i", b, up) / np.where(mag > 0, mag, 1.0), -1.0, 1.0))
+
+
+def _field_magnitude_dip(b, up, which: int) -> np.ndarray:
+    """The magnitude (``which`` 0) or the dip (1) of every row, computed a block of rows at a time."""
+    out = np.empty(b.shape[0])
+    for rows in row_blocks(b.shape[0]):
+        out[rows] = _magnitude_dip_rows(b[rows], up[rows])[which]
+    return out
 
 
 def upright(up, max_upright_rad: float) -> np.ndarray:

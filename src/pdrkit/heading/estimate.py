@@ -39,12 +39,13 @@ import numpy as np
 
 from .._dsp import cumulative_trapezoid
 from ..angles import degrees_0_360, unwrap, wrap_pi
-from ..arrays import interp_columns
+from ..arrays import InterpolatedColumns, interp_columns, row_blocks
 from ..attitude import estimate_attitude
 from ..bounds import grid_length
 from ..errors import PdrkitError, RecordingError
 from ..magnetometer import MagneticCalibration
 from .compass import compass_heading, gravity_directions, self_calibration, undisturbed, upright
+from .field_consistency import field_consistency
 from .diagnostics import CompassDropped, HeadingLog, NoTrueNorth, Outcome
 from .gyro import gyro_bias, gyro_heading, heading_rate, still_mask, turning
 from .kalman import HeadingKalmanSettings, fuse_heading
@@ -359,8 +360,11 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     reference = _reference_before_fusion(decl, grid.mag, log)
     kalman, noise_obj = _filter_noise(settings.kalman, noise, log)
     gyro_h, bias = _gyroscope(grid, ups, rec.accelerometer, settings, noise_obj, log)
-    compass = _magnetometer(grid, ups, decl, mag_calibration, field_model, settings, log)
-    del ups  # not needed past here: 3 x (n, 3) floats (260 MB for ten hours at 100 Hz)
+    cal = None if grid.mag is None else self_calibration(grid.mag.values, mag_calibration, settings, field_model, log, ups.mag)
+    ups = ups.grid  # the up vectors at the streams' own samples are not needed past here (86 MB each for ten hours at 100 Hz)
+    compass = _magnetometer(grid, ups, decl, cal, field_model, settings, log)
+    del ups  # not needed past here
+    compass = _field_test(grid, compass, bias, settings)
     yaw_rate = turn = None
     if gyro_h is not None:
         yaw_rate = heading_rate(grid.t, gyro_h)
@@ -376,7 +380,9 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     kal_used, method = None, "gyroscope" if gyro_h is not None else "compass"
     if gyro_h is not None and north.heading is not None:
         north_stream = grid.mag if north.source == "magnetometer" else ori
-        fused, kal_used, valid, r_compass, off_gyro = _fuse(grid, gyro_h, yaw_rate, north, north_stream, kalman, settings, log)
+        fused, kal_used, valid, r_compass, off_gyro = _fuse(grid, gyro_h, yaw_rate, north, north_stream, kalman, settings, log,
+                                                            heading=settings.smoother is None)
+        yaw_rate = None  # not needed past the filter (memory of long recordings)
         north, method = replace(north, valid=valid), "kalman filter"
         if off_gyro is not None:
             north = replace(north, rejections={**north.rejections, "disagrees with the gyroscope": off_gyro})
@@ -536,29 +542,30 @@ def _gyroscope(grid: _Grid, ups: _Verticals, acc, settings, noise_obj, log):
 @dataclass(frozen=True, eq=False)
 class _Compass:
     """The compass heading on the grid (rad, referred to true north with a declination), the samples
-    that passed the field and upright checks, the calibration applied and the calibrated field on
-    the grid (uT, (n, 3))."""
+    that passed the field and upright checks, the calibration applied, the calibrated field on the
+    grid (uT, (n, 3)) until the smoother's field test replaces it by its deviations (rad, (n,))."""
 
     heading: np.ndarray
     valid: np.ndarray
     calibration: MagneticCalibration
-    field_uT: np.ndarray
+    field_uT: np.ndarray | None
     rejections: dict
+    field_deviation_rad: np.ndarray | None = None
 
 
-def _magnetometer(grid: _Grid, ups: _Verticals, decl, given_cal, field_model, settings, log) -> _Compass | None:
-    """Calibrate, tilt-compensate and screen the magnetometer (None without one)."""
+def _magnetometer(grid: _Grid, up_grid, decl, cal, field_model, settings, log) -> _Compass | None:
+    """Tilt-compensate and screen the magnetometer with its calibration ``cal`` (None without one),
+    ``up_grid`` the up vectors on the grid."""
     mag = grid.mag
     if mag is None:
         log.skip("magnetometer heading: no magnetometer stream")
         return None
-    cal = self_calibration(mag.values, given_cal, settings, field_model, log, ups.mag)
-    b_cal = interp_columns(grid.t, mag.t_s, cal.apply(mag.values))
-    compass = compass_heading(b_cal, ups.grid)
+    b_cal = interp_columns(grid.t, mag.t_s, mag.values, transform=cal.apply)
+    compass = compass_heading(b_cal, up_grid)
     if decl is not None:
         compass = compass + math.radians(decl)
-    valid = undisturbed(b_cal, ups.grid, cal, field_model, settings, log)
-    up_right = upright(ups.grid, settings.max_upright_rad)
+    valid = undisturbed(b_cal, up_grid, cal, field_model, settings, log)
+    up_right = upright(up_grid, settings.max_upright_rad)
     rejections = {"magnetic disturbance": ~valid, "phone upright": up_right}
     if up_right.any():
         log.note(
@@ -567,6 +574,18 @@ def _magnetometer(grid: _Grid, ups: _Verticals, decl, given_cal, field_model, se
         )
         valid = valid & ~up_right
     return _Compass(compass, valid, cal, b_cal, rejections)
+
+
+def _field_test(grid: _Grid, compass: _Compass | None, bias, settings) -> _Compass | None:
+    """The smoother's quasi-static field test (:func:`pdrkit.heading.field_consistency.field_consistency`)
+    run while the calibrated field is at hand, its deviations kept in place of the field (which
+    nothing else needs: an (n,) array instead of (n, 3) for the rest of the estimate)."""
+    sm = settings.smoother
+    if compass is None or grid.gyro is None or sm is None or not math.isfinite(sm.field_gate_rad):
+        return compass
+    gyro = InterpolatedColumns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)  # bias-free, by blocks
+    dev = field_consistency(grid.t, compass.field_uT, gyro, window_s=sm.field_window_s).deviation_rad
+    return replace(compass, field_uT=None, field_deviation_rad=dev)
 
 
 @dataclass(frozen=True, eq=False)
@@ -631,12 +650,13 @@ def _orientation_north(grid: _Grid, gyro_h, north: _North, ori_az, turn, have_ma
     return north
 
 
-def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, settings, log):
+def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, settings, log, heading: bool = True):
     """The Kalman filter: the gyroscope rate (corrected by the offset fit) as input, the north
     heading as measurement, R raised to its measured spread and scaled to its correlation time.
     Returns ``(fused heading, the filter settings used, the compass samples it accepted, the compass
     variance of one independent heading before the per-sample scaling, rad^2, the samples the
-    consistency gate rejected or None)``."""
+    consistency gate rejected or None)``; the fused heading is None with ``heading=False`` (the
+    smoother replaces it: the filter is set up and described, not run)."""
     t, valid = grid.t, north.valid
     r_compass = kalman.compass_variance_rad2
     init_heading, init_var = 0.0, kalman.initial_variance_rad2
@@ -646,8 +666,8 @@ def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, se
             grid, gyro_h, yaw_rate, north, r_compass, init_var, settings, log)
     kal_used = replace(kalman, compass_variance_rad2=r_compass * _variance_scale(grid.rate, north_stream, settings, log),
                        initial_variance_rad2=init_var)
-    fused = fuse_heading(t, yaw_rate, north.heading, settings=kal_used, valid=valid, initial_heading_rad=init_heading)
-    if valid.any() and math.isinf(init_var):
+    fused = fuse_heading(t, yaw_rate, north.heading, settings=kal_used, valid=valid, initial_heading_rad=init_heading) if heading else None
+    if heading and valid.any() and math.isinf(init_var):
         i0 = int(np.argmax(valid))
         if i0 > 0:  # before the first accepted compass sample the filter only integrated the gyro
             fused[:i0] = fused[i0] - (gyro_h[i0] - gyro_h[:i0])
@@ -661,10 +681,11 @@ def _fuse(grid: _Grid, gyro_h, yaw_rate, north: _North, north_stream, kalman, se
 def _smooth(grid: _Grid, gyro_h, bias, north: _North, r_compass, compass, ori_az, turn, settings, log):
     """The whole-recording RTS smoother (:func:`pdrkit.heading.rts.smoothed_heading`) in place of the
     causal filter's heading: ``(smoothed heading, the compass samples it used)``."""
-    gyro_grid = interp_columns(grid.t, grid.gyro.t_s, grid.gyro.values - bias)
+    # the bias-free rates on the grid, interpolated a block of rows at a time where they are used
+    gyro_grid = InterpolatedColumns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)
     sm = smoothed_heading(
         grid.t, gyro_h, north.heading, north.valid, r_compass, settings=settings.smoother,
-        mag_uT=compass.field_uT if north.source == "magnetometer" else None, gyro_radps=gyro_grid,
+        field_deviation_rad=compass.field_deviation_rad if north.source == "magnetometer" else None,
         orientation_rad=None if ori_az is None or north.source == "orientation" else ori_az[0],
         orientation_usable=~turn, gyro_scale_error=north.fit.scale_error if north.fit is not None else 0.0,
         still=still_mask(grid.t, gyro_grid, settings.still_rate_radps, settings.still_min_duration_s),
@@ -683,7 +704,9 @@ def _apply_offset_fit(grid: _Grid, gyro_h, yaw_rate, north: _North, r_compass, i
     t, fit, valid = grid.t, north.fit, north.valid
     offset, spread = fit.offset_rad, fit.spread_rad
     init_heading, off_gyro = 0.0, None
-    yaw_rate[1:] += np.diff(offset) / np.diff(t)
+    for rows in row_blocks(t.shape[0] - 1):  # yaw_rate[1:] += diff(offset) / diff(t), a block at a time
+        a, b = rows.start, rows.stop
+        yaw_rate[a + 1:b + 1] += (offset[a + 1:b + 1] - offset[a:b]) / (t[a + 1:b + 1] - t[a:b])
     log.note(
         f"gyroscope corrected while walking from the compass (offset spline, knots every "
         f"{settings.offset_knot_s:g} s): yaw bias {math.degrees(float(np.median(fit.bias_radps))):.3f} deg/s median, "
@@ -699,7 +722,9 @@ def _apply_offset_fit(grid: _Grid, gyro_h, yaw_rate, north: _North, r_compass, i
         r_compass = spread ** 2
         log.note(f"compass variance raised to its measured spread, ({math.degrees(spread):.1f} deg)^2")
     if math.isfinite(settings.consistency_gate_rad):
-        off_gyro = np.abs(wrap_pi(north.heading - gyro_h - offset)) > settings.consistency_gate_rad
+        off_gyro = np.empty(t.shape[0], dtype=bool)
+        for rows in row_blocks(t.shape[0]):  # a block at a time (memory of long recordings; the same numbers)
+            off_gyro[rows] = np.abs(wrap_pi(north.heading[rows] - gyro_h[rows] - offset[rows])) > settings.consistency_gate_rad
         log.note(
             f"compass rejected where it disagrees with the gyroscope-propagated heading by more than "
             f"{math.degrees(settings.consistency_gate_rad):.0f} deg: {100 * np.mean(off_gyro & valid):.1f} % more of the samples"

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import InterpolatedColumns, row_blocks
 from ..errors import PdrkitError
 
 __all__ = ["FieldConsistency", "field_consistency", "gyro_attitude_quaternions", "rotate_by_quaternions"]
@@ -77,7 +78,7 @@ def gyro_attitude_quaternions(t_s, gyro_radps) -> np.ndarray:
         Angular rate about the device axes, rad/s (bias removed).
     """
     t = np.asarray(t_s, dtype=float)
-    w = np.asarray(gyro_radps, dtype=float)
+    w = gyro_radps if isinstance(gyro_radps, InterpolatedColumns) else np.asarray(gyro_radps, dtype=float)
     if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] != t.shape[0]:
         raise PdrkitError(f"'gyro_radps' must have shape ({t.shape[0]}, 3); got {w.shape}")
     rv = np.zeros((t.size, 3))
@@ -106,11 +107,18 @@ def _attitude_from_rotvecs(rv: np.ndarray, *, first: bool = False) -> np.ndarray
     q[:, 0] = 1.0
     if n < 2:
         return q
-    q[1:] = _rotvec_quaternions(rv if first else rv[:-1])
+    src = rv if first else rv[:-1]
+    for rows in row_blocks(n - 1, _ROWS):
+        q[1 + rows.start:1 + rows.stop] = _rotvec_quaternions(src[rows])
     step = 1
     while step < n:
-        q[step:] = _quat_mul(q[:-step], q[step:])
-        q[step:] /= np.linalg.norm(q[step:], axis=1, keepdims=True)
+        # q[k] <- q[k - step] q[k] for k >= step, a block of rows at a time from the end (each block
+        # reads rows no later block has written: the same products as the whole-array step)
+        for rows in reversed(row_blocks(n - step, _ROWS)):
+            hi = slice(step + rows.start, step + rows.stop)
+            prod = _quat_mul(q[rows], q[hi])
+            prod /= np.linalg.norm(prod, axis=1, keepdims=True)
+            q[hi] = prod
         step *= 2
     return q
 
@@ -124,18 +132,53 @@ def rotate_by_quaternions(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _centred_mean(x: np.ndarray, half: int) -> np.ndarray:
-    c = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
-    i = np.arange(x.shape[0])
-    lo = np.clip(i - half, 0, x.shape[0])
-    hi = np.clip(i + half + 1, 0, x.shape[0])
-    return (c[hi] - c[lo]) / (hi - lo)[:, None]
+    c = np.empty((x.shape[0] + 1, x.shape[1]))
+    c[0] = 0.0
+    np.cumsum(x, axis=0, out=c[1:])  # the running sums written in place (the same sums)
+    out = np.empty(x.shape)
+    for rows in row_blocks(x.shape[0], _ROWS):  # row by row: the same numbers a block at a time
+        i = np.arange(rows.start, rows.stop)
+        lo = np.clip(i - half, 0, x.shape[0])
+        hi = np.clip(i + half + 1, 0, x.shape[0])
+        out[rows] = (c[hi] - c[lo]) / (hi - lo)[:, None]
+    return out
+
+
+#: Rows per block of the block-level arrays (a block of rows at a time: their temporaries stay small).
+_ROWS = 16384
 
 
 def _blocks(t: np.ndarray, rate_hz: float) -> np.ndarray:
     """Start indices of consecutive blocks of about ``1 / rate_hz`` seconds."""
-    dt = float(np.median(np.diff(t)))
+    dt = float(np.median(np.diff(t), overwrite_input=True))  # in place on the fresh differences: the same median
     m = max(int(round(1.0 / (rate_hz * dt))), 1)
     return np.arange(0, t.size, m)
+
+
+def _block_rotations(t: np.ndarray, w: np.ndarray, starts: np.ndarray, blocks_per_chunk: int = 8192) -> np.ndarray:
+    """Sum of the per-interval rotation vectors over each block (m, 3), rad: block ``j`` covers
+    samples ``starts[j] .. starts[j+1]-1``, its rotation taken from its first sample's time to the
+    next block's first sample's time.
+
+    ``rv[k] = 0.5 (w[k+1] + w[k]) dt[k]`` (0 after the last sample) is computed in place for a chunk
+    of whole blocks at a time, so only a chunk of it is in memory; each block's sum is over the same
+    values in the same layout as over the whole array (the same bits).
+    """
+    n = t.size
+    rv_b = np.empty((starts.size, 3))
+    for j0 in range(0, starts.size, blocks_per_chunk):
+        j1 = min(j0 + blocks_per_chunk, starts.size)
+        r0, r1 = int(starts[j0]), (int(starts[j1]) if j1 < starts.size else n)
+        hi = min(r1, n - 1)  # the intervals r0 .. hi-1 start in this chunk
+        rv = np.empty((r1 - r0, 3))
+        wc = w[r0:hi + 1]
+        np.add(wc[1:], wc[:-1], out=rv[:hi - r0])
+        del wc
+        rv[:hi - r0] *= 0.5
+        rv[:hi - r0] *= np.diff(t[r0:hi + 1])[:, None]
+        rv[hi - r0:] = 0.0
+        rv_b[j0:j1] = np.add.reduceat(rv, starts[j0:j1] - r0, axis=0)
+    return rv_b
 
 
 def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz: float = 20.0) -> FieldConsistency:
@@ -147,8 +190,9 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
         Sample times, s (uniform or not).
     mag_uT : array (n, 3)
         Calibrated magnetic field, device axes, uT.
-    gyro_radps : array (n, 3)
-        Angular rate at the same times, device axes, rad/s, bias removed.
+    gyro_radps : array (n, 3) or InterpolatedColumns
+        Angular rate at the same times, device axes, rad/s, bias removed (an
+        :class:`pdrkit.arrays.InterpolatedColumns` is used a chunk of rows at a time, never whole).
     window_s : float
         Length of the centred window over which the field must stay constant, s.
     rate_hz : float
@@ -165,7 +209,7 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
             raise PdrkitError(f"'{name}' must be a positive number; got {v!r}")
     t = np.asarray(t_s, dtype=float)
     b = np.asarray(mag_uT, dtype=float)
-    w = np.asarray(gyro_radps, dtype=float)
+    w = gyro_radps if isinstance(gyro_radps, InterpolatedColumns) else np.asarray(gyro_radps, dtype=float)
     if t.ndim != 1 or b.shape != (t.size, 3):
         raise PdrkitError(f"'mag_uT' must have shape ({t.size}, 3); got {b.shape}")
     if w.shape != (t.size, 3):
@@ -173,27 +217,26 @@ def field_consistency(t_s, mag_uT, gyro_radps, *, window_s: float = 1.0, rate_hz
     if t.size < 2:
         return FieldConsistency(np.zeros(t.size), float(window_s))
     starts = _blocks(t, rate_hz)
-    # rv[k]: rotation over the interval starting at sample k (0 after the last), computed in place
-    # (0.5 (w[k+1] + w[k]) dt[k], the same operations as a fresh expression, without its temporaries)
-    rv = np.empty((t.size, 3))
-    np.add(w[1:], w[:-1], out=rv[:-1])
-    rv[:-1] *= 0.5
-    rv[:-1] *= np.diff(t)[:, None]
-    rv[-1] = 0.0
-    # block j covers samples starts[j] .. starts[j+1]-1; its rotation is taken from the block's
-    # first sample's time to the next block's first sample's time
-    rv_b = np.add.reduceat(rv, starts, axis=0)
-    del rv
+    rv_b = _block_rotations(t, w, starts)
     count = np.diff(np.append(starts, t.size))
-    b_b = np.add.reduceat(b, starts, axis=0) / count[:, None]
+    u = np.add.reduceat(b, starts, axis=0)
+    u /= count[:, None]  # the block means of the field
     t_b = np.add.reduceat(t, starts) / count
-    # attitude at each block's middle (its field is the block mean): the block's start, then half its rotation
-    q = _quat_mul(_attitude_from_rotvecs(rv_b), _rotvec_quaternions(0.5 * rv_b))
-    norm = np.linalg.norm(b_b, axis=1, keepdims=True)
-    u = rotate_by_quaternions(q, b_b / np.where(norm > 0, norm, 1.0))
+    del count
+    q = _attitude_from_rotvecs(rv_b)
+    for rows in row_blocks(u.shape[0], _ROWS):  # row by row, a block of rows at a time (the same numbers)
+        # attitude at each block's middle (its field is the block mean): the block's start, then half its rotation
+        qm = _quat_mul(q[rows], _rotvec_quaternions(0.5 * rv_b[rows]))
+        norm = np.linalg.norm(u[rows], axis=1, keepdims=True)
+        u[rows] = rotate_by_quaternions(qm, u[rows] / np.where(norm > 0, norm, 1.0))
+    del q, rv_b
     dtb = float(np.median(np.diff(t_b))) if t_b.size > 1 else window_s
     half = max(int(round(0.5 * window_s / dtb)), 1)
     m = _centred_mean(u, half)
-    m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
-    dev_b = np.arccos(np.clip(np.einsum("ij,ij->i", u, m), -1.0, 1.0))
+    dev_b = np.empty(u.shape[0])
+    for rows in row_blocks(u.shape[0], _ROWS):
+        mr = m[rows]
+        mr /= np.maximum(np.linalg.norm(mr, axis=1, keepdims=True), 1e-12)
+        dev_b[rows] = np.arccos(np.clip(np.einsum("ij,ij->i", u[rows], mr), -1.0, 1.0))
+    del m, u
     return FieldConsistency(np.interp(t, t_b, dev_b), float(window_s))

@@ -25,7 +25,7 @@ import numpy as np
 
 from .building_directions import BuildingDirectionSettings, building_directions, direction_prior
 from ..errors import PdrkitError
-from .field_consistency import field_consistency
+from .field_consistency import FieldConsistency, field_consistency
 from .smoother import SmootherSettings, bin_measurements, smooth_heading
 
 __all__ = ["HeadingSmootherSettings", "SmoothedHeading", "smoothed_heading"]
@@ -125,16 +125,28 @@ class SmoothedHeading:
     directions_clear : bool or None
         Whether the building directions were clear; None when the prior is off.
     notes : tuple of str
+
+    ``filtered_rad`` and ``bias_radps`` are interpolated from the smoother's nodes when asked for
+    (the same values each time), so a caller that uses only the smoothed heading does not hold them.
     """
 
     smoothed_rad: np.ndarray
-    filtered_rad: np.ndarray
-    bias_radps: np.ndarray
     compass_used: np.ndarray
     orientation_bias_rad: float
     orientation_spread_rad: float
     directions_clear: bool | None
     notes: tuple
+    _fine: tuple = field(default=(), repr=False)  # (t, gyro heading, node times, node gyro, filtered, bias at the nodes)
+
+    @property
+    def filtered_rad(self) -> np.ndarray:
+        t, g, tn, gn, filtered, _ = self._fine
+        return _to_fine(t, g, tn, gn, filtered)
+
+    @property
+    def bias_radps(self) -> np.ndarray:
+        t, _, tn, _, _, bias = self._fine
+        return np.interp(t, tn, bias)
 
 
 def _wrap(a):
@@ -148,7 +160,7 @@ def _circular_median_offset(d: np.ndarray) -> float:
 
 
 def _nodes(t: np.ndarray, node_s: float) -> np.ndarray:
-    dt = float(np.median(np.diff(t))) if t.size > 1 else node_s
+    dt = float(np.median(np.diff(t), overwrite_input=True)) if t.size > 1 else node_s  # (the same median, no copy)
     stride = max(int(round(node_s / dt)), 1)
     idx = np.arange(0, t.size, stride)
     if idx[-1] != t.size - 1:
@@ -165,9 +177,30 @@ def _to_fine(t, gyro_heading, t_nodes, gyro_nodes, h_nodes):
     return gyro_heading + np.interp(t, t_nodes, h_nodes - gyro_nodes)
 
 
+def _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s: HeadingSmootherSettings, notes):
+    """The quasi-static field test: clears ``valid`` where it fails (in place, noted) and returns
+    ``(field_weight x deviation)^2`` per sample, rad^2, or None when the test does not run."""
+    have_field = field_deviation_rad is not None or (mag_uT is not None and gyro_radps is not None)
+    if not (math.isfinite(s.field_gate_rad) and have_field):
+        return None
+    fc = (FieldConsistency(np.asarray(field_deviation_rad, dtype=float).copy(), float(s.field_window_s))
+          if field_deviation_rad is not None else field_consistency(t, mag_uT, gyro_radps, window_s=s.field_window_s))
+    off = ~fc.valid(s.field_gate_rad)
+    notes.append(f"quasi-static field test: compass not used where its field, rotated by the gyroscope, moves "
+                 f"more than {math.degrees(s.field_gate_rad):.1f} deg within {s.field_window_s:g} s: "
+                 f"{100 * np.mean(off & valid):.1f} % more of the samples")
+    valid &= ~off
+    del off
+    dev = fc.deviation_rad
+    del fc
+    dev *= s.field_weight  # in place: the same operations as var + (field_weight * deviation) ** 2
+    dev **= 2
+    return dev
+
+
 def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_var_rad2, *, settings: HeadingSmootherSettings,
                      mag_uT=None, gyro_radps=None, orientation_rad=None, orientation_usable=None,
-                     gyro_scale_error: float = 0.0, still=None, offset_rad=None) -> SmoothedHeading:
+                     gyro_scale_error: float = 0.0, still=None, offset_rad=None, field_deviation_rad=None) -> SmoothedHeading:
     """RTS-smoothed heading of a recording from its integrated gyroscope and absolute references.
 
     Parameters
@@ -183,7 +216,7 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
         Samples the estimator's checks accepted.
     compass_var_rad2 : float
         Variance of one independent compass heading, rad^2 (the estimator's measured spread).
-    mag_uT, gyro_radps : arrays (n, 3), optional
+    mag_uT, gyro_radps : arrays (n, 3), optional (``gyro_radps`` may be an :class:`pdrkit.arrays.InterpolatedColumns`)
         Calibrated field and bias-free rates on the grid, device axes: for the quasi-static field test
         (skipped without them).
     orientation_rad : array (n,), optional
@@ -199,6 +232,10 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     offset_rad : array (n,), optional
         The estimator's compass-gyroscope offset (``CompassGyroOffset.offset_rad``), for
         ``settings.use_offset_fit``.
+    field_deviation_rad : array (n,), optional
+        The quasi-static field test's deviations computed by the caller,
+        ``field_consistency(t_s, mag_uT, gyro_radps, window_s=settings.field_window_s).deviation_rad``,
+        in place of ``mag_uT`` and ``gyro_radps`` (the same test, without holding the field).
 
     Returns
     -------
@@ -214,19 +251,19 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     z = np.asarray(compass_rad, dtype=float)
     valid = np.asarray(compass_valid, dtype=bool).copy()
     notes: list[str] = []
-    var = np.full(t.size, float(compass_var_rad2))
-    if math.isfinite(s.field_gate_rad) and mag_uT is not None and gyro_radps is not None:
-        fc = field_consistency(t, mag_uT, gyro_radps, window_s=s.field_window_s)
-        off = ~fc.valid(s.field_gate_rad)
-        notes.append(f"quasi-static field test: compass not used where its field, rotated by the gyroscope, moves "
-                     f"more than {math.degrees(s.field_gate_rad):.1f} deg within {s.field_window_s:g} s: "
-                     f"{100 * np.mean(off & valid):.1f} % more of the samples")
-        valid &= ~off
-        var = var + (s.field_weight * fc.deviation_rad) ** 2
+    dev = _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s, notes)
+    var = np.full(t.size, float(compass_var_rad2))  # (made after the field test: one array fewer during it)
+    if dev is not None:
+        var += dev
+        del dev
     idx = _nodes(t, s.node_s)
     tn, gn = t[idx], g[idx]
     still_n = None if still is None else np.asarray(still, dtype=bool)[idx]
-    compass_stream = bin_measurements(t, np.where(valid, z, np.nan), var, g, tn, correlation_s=s.compass_correlation_s)
+    # rejected samples get an infinite variance rather than a NaN heading: bin_measurements skips
+    # both alike (the same samples and sums), without a series-long copy of the compass
+    var[~valid] = np.inf
+    compass_stream = bin_measurements(t, z, var, g, tn, correlation_s=s.compass_correlation_s)
+    del var
     streams = [compass_stream]
     res = _run(tn, gn, streams, s.noise, still_n)
     ori_bias = ori_spread = math.nan
@@ -265,11 +302,10 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
                  f"yaw bias {math.degrees(float(np.median(res.smoothed_bias_radps))):+.3f} deg/s median")
     return SmoothedHeading(
         smoothed_rad=_to_fine(t, g, tn, gn, res.smoothed_heading_rad),
-        filtered_rad=_to_fine(t, g, tn, gn, res.filtered_heading_rad),
-        bias_radps=np.interp(t, tn, res.smoothed_bias_radps),
         compass_used=valid,
         orientation_bias_rad=ori_bias,
         orientation_spread_rad=ori_spread,
         directions_clear=clear,
         notes=tuple(notes),
+        _fine=(t, g, tn, gn, res.filtered_heading_rad, res.smoothed_bias_radps),
     )

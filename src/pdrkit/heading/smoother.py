@@ -26,6 +26,7 @@ integrated gyroscope is slow) and interpolate the correction back (:func:`bin_me
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -254,11 +255,6 @@ def smooth_heading(t_s, gyro_delta_rad, measurements, *, settings: SmootherSetti
         if st.shape != t.shape:
             raise PdrkitError(f"'still' must have shape {t.shape}; got {st.shape}")
         still_l = st.tolist()
-    var_still = s.still_bias_sd_radps ** 2
-    xf = np.empty((n, 2))
-    pf = np.empty((n, 3))
-    xp = np.empty((n, 2))
-    pp = np.empty((n, 3))
     flt = HeadingBiasFilter(s, initial_heading_rad=initial_heading_rad, initial_bias_radps=initial_bias_radps)
     if math.isinf(s.initial_heading_var_rad2):
         first = [int(np.argmax(np.isfinite(z))) for z, _ in streams if np.isfinite(z).any()]
@@ -266,63 +262,123 @@ def smooth_heading(t_s, gyro_delta_rad, measurements, *, settings: SmootherSetti
             k = min(first)
             z0 = next(z[k] for z, _ in streams if np.isfinite(z[k]))
             flt._x[0] = float(z0) - float(np.sum(du[1:k + 1]))
-    dt = np.diff(t).tolist()
-    dus = du.tolist()
-    zs = [(z.tolist(), v.tolist()) for z, v in streams]
-    x, p = flt._x, flt._p
-    xp, pp, xf, pf = [], [], [], []
-    inf = math.inf
-    for k in range(n):
-        if k:
-            x, p = _predict(x, p, dt[k - 1], dus[k], s, still_l[k])
-        xp.append(x)
-        pp.append(p)
-        if still_l[k]:
-            x, p = _update_bias(x, p, var_still)
-        for z, v in zs:
-            if v[k] != inf:
-                x, p = _update(x, p, z[k], v[k])
-        xf.append(x)
-        pf.append(p)
-    xp, pp, xf, pf = (np.array(a, dtype=float) for a in (xp, pp, xf, pf))
-    xs, ps = _rts(xf, pf, xp, pp, np.diff(t))
+    dt = np.diff(t)
+    buf = _forward(flt._x, flt._p, dt, du, streams, still_l, s)
+    fwd = np.frombuffer(buf, dtype=float).reshape(n, 10)
+    sm = np.frombuffer(_rts(buf, dt), dtype=float).reshape(n, 5)[::-1]
     return HeadingSmoothing(
-        filtered_heading_rad=xf[:, 0], filtered_bias_radps=xf[:, 1], filtered_heading_var_rad2=pf[:, 0],
-        smoothed_heading_rad=xs[:, 0], smoothed_bias_radps=xs[:, 1], smoothed_heading_var_rad2=ps[:, 0],
+        filtered_heading_rad=fwd[:, 5].copy(), filtered_bias_radps=fwd[:, 6].copy(), filtered_heading_var_rad2=fwd[:, 7].copy(),
+        smoothed_heading_rad=sm[:, 0].copy(), smoothed_bias_radps=sm[:, 1].copy(), smoothed_heading_var_rad2=sm[:, 2].copy(),
         measurements_used=tuple(int(np.isfinite(z).sum()) for z, _ in streams),
     )
 
 
-def _rts(xf, pf, xp, pp, dt):
-    """Backward pass: x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1]), C = P_f[k] F^T P_p[k+1]^-1."""
-    n = xf.shape[0]
-    xs = xf.copy()
-    ps = pf.copy()
-    xfl, pfl, xpl, ppl, dtl = xf.tolist(), pf.tolist(), xp.tolist(), pp.tolist(), dt.tolist()
-    sh, sb = xfl[-1]
-    sa, sc, sd = pfl[-1]
+def _forward(x0, p0, dt, du, streams, still_l, s: SmootherSettings) -> array:
+    """The forward filter: per node ``k``, 10 doubles ``[h, b, a, c, d]`` predicted, then the same
+    filtered (``P = [[a, c], [c, d]]``), as one flat ``array('d')`` (8 bytes a value, not a Python
+    object each).  The operations of :func:`_predict`, :func:`_update_bias` and :func:`_update`,
+    written out in the loop in the same order (the same bits; the streaming filter is the
+    reference, ``tests/test_smoother.py``).  The inputs are made Python lists a chunk of
+    ``_NODES_PER_LIST`` nodes at a time (a list of floats costs 32 bytes a value)."""
+    hn, tn = s.heading_noise_rad2ps, s.turn_noise_rad2prad
+    qb = s.bias_walk_rad2ps3
+    var_still = s.still_bias_sd_radps ** 2
+    inf, pi, floor = math.inf, math.pi, math.floor
+    h, b = x0
+    a, c, d = p0
+    out = array("d")
+    put = out.extend
+    n = du.shape[0]
+    for k0 in range(0, n, _NODES_PER_LIST):
+        k1 = min(k0 + _NODES_PER_LIST, n)
+        dus, stl = du[k0:k1].tolist(), still_l[k0:k1]
+        dtl = dt[k0 - 1:k1 - 1].tolist() if k0 else [0.0] + dt[:k1 - 1].tolist()  # dtl[i]: the interval ending at node k0 + i
+        zs = [(z[k0:k1].tolist(), v[k0:k1].tolist()) for z, v in streams]
+        for i in range(k1 - k0):
+            if k0 + i:
+                e, u = dtl[i], dus[i]
+                qh = 0.0 if stl[i] else hn * e + tn * abs(u)
+                # F P F^T + Q with F = [[1, -dt], [0, 1]]
+                a, c, d = (a - 2.0 * e * c + e * e * d + qh + qb * e ** 3 / 3.0, c - e * d - qb * e * e / 2.0, d + qb * e)
+                h = h + u - b * e
+            put((h, b, a, c, d))
+            if stl[i]:
+                sv = d + var_still
+                k0_, k1_ = c / sv, d / sv
+                nu = -b
+                h, b = h + k0_ * nu, b + k1_ * nu
+                a, c, d = a - k0_ * c, c - k0_ * d, d - k1_ * d
+            for z, v in zs:
+                if v[i] != inf:
+                    sv = a + v[i]
+                    k0_, k1_ = a / sv, c / sv
+                    nu = z[i] - h
+                    if not -pi < nu <= pi:
+                        nu = nu - _TWO_PI * floor((nu + pi) / _TWO_PI)
+                    h, b = h + k0_ * nu, b + k1_ * nu
+                    a, c, d = a - k0_ * a, c - k0_ * c, d - k1_ * c
+            put((h, b, a, c, d))
+    return out
+
+
+#: Nodes whose inputs :func:`_forward` and :func:`_rts` hold as Python lists at a time.
+_NODES_PER_LIST = 8192
+
+
+def _rts(f: array, dt: np.ndarray) -> array:
+    """Backward pass: x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1]), C = P_f[k] F^T P_p[k+1]^-1.
+
+    ``f`` is :func:`_forward`'s output (10 values per node); returns ``[h, b, a, c, d]`` smoothed
+    per node, last node first, as one flat ``array('d')``."""
+    n = len(f) // 10
+    j = 10 * (n - 1)
+    sh, sb, sa, sc, sd = f[j + 5], f[j + 6], f[j + 7], f[j + 8], f[j + 9]
+    out = array("d", (sh, sb, sa, sc, sd))
+    put = out.extend
+    lo = n - 1
     for k in range(n - 2, -1, -1):
-        a, c, d = pfl[k]
-        e = dtl[k]
+        if k < lo:  # the intervals as a Python list a chunk at a time
+            lo = max(k + 1 - _NODES_PER_LIST, 0)
+            dtl = dt[lo:k + 1].tolist()
+        j = 10 * k
+        a, c, d = f[j + 7], f[j + 8], f[j + 9]
+        e = dtl[k - lo]
         # P_f F^T with F = [[1, -e], [0, 1]]
         m00, m01, m10, m11 = a - e * c, c, c - e * d, d
-        pa, pc, pd = ppl[k + 1]
+        pa, pc, pd = f[j + 12], f[j + 13], f[j + 14]
         det = pa * pd - pc * pc
         if det <= 0.0:
             det = 1e-300
         ia, ic, id_ = pd / det, -pc / det, pa / det
         c00, c01 = m00 * ia + m01 * ic, m00 * ic + m01 * id_
         c10, c11 = m10 * ia + m11 * ic, m10 * ic + m11 * id_
-        dh, db = sh - xpl[k + 1][0], sb - xpl[k + 1][1]
-        sh, sb = xfl[k][0] + c00 * dh + c01 * db, xfl[k][1] + c10 * dh + c11 * db
+        dh, db = sh - f[j + 10], sb - f[j + 11]
+        sh, sb = f[j + 5] + c00 * dh + c01 * db, f[j + 6] + c10 * dh + c11 * db
         # P_s = P_f + C (P_s[k+1] - P_p[k+1]) C^T
         ea, ec, ed = sa - pa, sc - pc, sd - pd
         t00, t01 = c00 * ea + c01 * ec, c00 * ec + c01 * ed
         t10, t11 = c10 * ea + c11 * ec, c10 * ec + c11 * ed
         sa, sc, sd = a + t00 * c00 + t01 * c01, c + t00 * c10 + t01 * c11, d + t10 * c10 + t11 * c11
-        xs[k] = sh, sb
-        ps[k] = sa, sc, sd
-    return xs, ps
+        put((sh, sb, sa, sc, sd))
+    return out
+
+
+#: Nodes per chunk of :func:`bin_measurements`.
+_NODES_PER_CHUNK = 4096
+
+
+def _bin_chunk(t, z, v, ref, nodes, j0, j1, sums):
+    """Add the samples ``t, z, v, ref`` (all of nodes ``j0 .. j1-1`` and no other) into ``sums``."""
+    ok = np.isfinite(z) & np.isfinite(v) & (v > 0)
+    idx = np.searchsorted(nodes, t[ok], side="left").clip(0, nodes.size - 1) - j0
+    w = 1.0 / v[ok]
+    r = z[ok] - ref[ok]
+    r = r - _TWO_PI * np.floor((r + math.pi) / _TWO_PI)
+    # circular weighted mean of the residuals per node
+    sw, sc, ss = sums
+    sw[j0:j1] = np.bincount(idx, w, j1 - j0)
+    sc[j0:j1] = np.bincount(idx, w * np.cos(r), j1 - j0)
+    ss[j0:j1] = np.bincount(idx, w * np.sin(r), j1 - j0)
 
 
 def bin_measurements(t_s, z_rad, var_rad2, reference_rad, t_nodes_s, *, correlation_s: float = 0.0):
@@ -346,20 +402,21 @@ def bin_measurements(t_s, z_rad, var_rad2, reference_rad, t_nodes_s, *, correlat
     ref = np.asarray(reference_rad, dtype=float)
     nodes = np.asarray(t_nodes_s, dtype=float)
     _positive("correlation_s", correlation_s, zero_ok=True)
-    ok = np.isfinite(z) & np.isfinite(v) & (v > 0)
-    idx = np.searchsorted(nodes, t[ok], side="left").clip(0, nodes.size - 1)
-    w = 1.0 / v[ok]
-    r = z[ok] - ref[ok]
-    r = r - _TWO_PI * np.floor((r + math.pi) / _TWO_PI)
-    # circular weighted mean of the residuals per node
-    sw = np.bincount(idx, w, nodes.size)
-    sc = np.bincount(idx, w * np.cos(r), nodes.size)
-    ss = np.bincount(idx, w * np.sin(r), nodes.size)
+    sw, sc, ss = np.zeros(nodes.size), np.zeros(nodes.size), np.zeros(nodes.size)
+    ordered = t.size > 1 and bool(np.all(t[1:] >= t[:-1])) and bool(np.all(nodes[1:] >= nodes[:-1]))
+    # In time order, a chunk of nodes gathers a contiguous run of samples: its sums are those of the
+    # whole array (the same samples added in the same order), with a chunk's temporaries only.
+    step = _NODES_PER_CHUNK if ordered else max(nodes.size, 1)
+    for j0 in range(0, nodes.size, step):
+        j1 = min(j0 + step, nodes.size)
+        s0 = 0 if j0 == 0 else int(np.searchsorted(t, nodes[j0 - 1], side="right"))
+        s1 = t.size if j1 == nodes.size else int(np.searchsorted(t, nodes[j1 - 1], side="right"))
+        _bin_chunk(t[s0:s1], z[s0:s1], v[s0:s1], ref[s0:s1], nodes, j0, j1, (sw, sc, ss))
     has = sw > 0
     ref_nodes = np.interp(nodes, t, ref)
     z_out = np.full(nodes.size, np.nan)
     z_out[has] = ref_nodes[has] + np.arctan2(ss[has], sc[has])
-    dt_fine = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    dt_fine = float(np.median(np.diff(t), overwrite_input=True)) if t.size > 1 else 1.0  # (the same median, no copy)
     factor = max(correlation_s / dt_fine, 1.0)
     var_out = np.full(nodes.size, np.inf)
     var_out[has] = factor / sw[has]
