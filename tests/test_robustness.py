@@ -235,6 +235,18 @@ def test_frozen_clock_block_is_spread():
     assert np.allclose(c.t, t) and len(c.t) == len(t)
 
 
+@pytest.mark.parametrize("t0, gap", [(0.0, 5e-324), (1.0e9, 2.4e-7)])
+def test_frozen_clock_run_too_close_to_the_next_time_drops_the_ties(t0, gap):
+    # A run of equal times followed by a time a few ulps later cannot be spread: the rounded spread
+    # times tie with their neighbours (found by hypothesis in test_fuzz: [0, 0, 0, 5e-324]).
+    t = np.r_[np.full(8, t0), t0 + gap]
+    v = np.arange(t.size * 3, dtype=float).reshape(-1, 3)
+    c = sanity.clean_stream("accelerometer", t, v)
+    assert np.all(np.diff(c.t) > 0) and c.t.size < t.size
+    removed = sum(a.count for a in c.actions if a.kind in sanity.REMOVING_KINDS)
+    assert removed == t.size - c.t.size
+
+
 def test_duplicated_block_is_dropped():
     t, v = _stream()
     t2 = np.r_[t[:500], t[400:500], t[500:]]

@@ -234,6 +234,12 @@ def _spread_runs(t: np.ndarray, min_run: int) -> tuple[np.ndarray, np.ndarray, i
     t = t.copy()
     t[on] = t[on] + (nxt[run] - t[starts[run]])[on] * pos[on] / lengths[run][on]
     keep = new | on
+    # Where the gap is too small to hold the run (a few ulps), rounding gives spread times equal to
+    # their neighbour's: those are same-time samples after all (the spread times never decrease).
+    kept = np.flatnonzero(keep)
+    tied = np.diff(t[kept]) <= 0
+    if tied.any():
+        keep[kept[1:][tied]] = False
     return t, keep, int(lengths[spread].sum()), float(t[starts[np.argmax(spread)]])
 
 
