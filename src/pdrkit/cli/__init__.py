@@ -80,7 +80,7 @@ def release_freed_memory() -> None:
 
     try:
         trim = ctypes.CDLL(None).malloc_trim
-    except (OSError, AttributeError):  # not glibc (macOS, Windows): its allocator's own policy
+    except (OSError, AttributeError, TypeError):  # not glibc (macOS; Windows refuses CDLL(None))
         return
     trim.argtypes = (ctypes.c_size_t,)
     trim(0)
