@@ -113,7 +113,9 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
                 _feed(p, _merge(pending.pop(key)))
             p.flush()
             outq.put((key, _snapshot(p, True)))
-            sent_at[key] = time.monotonic()
+            # An ended session takes no more batches (the server answers 409): its history goes.
+            del pipelines[key]
+            sent_at.pop(key, None)
             dirty.discard(key)
         for key, feeds in pending.items():
             _feed(pipelines[key], _merge(feeds) if len(feeds) > 1 else feeds[0])
