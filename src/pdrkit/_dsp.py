@@ -49,6 +49,7 @@ import numbers
 
 import numpy as np
 
+from .arrays import row_blocks
 from .errors import PdrkitError
 
 __all__ = [
@@ -1010,8 +1011,8 @@ def cumulative_trapezoid(y, t) -> np.ndarray:
     out = np.zeros_like(y)
     # A block of intervals at a time, the running sum carried into the next block (prepended to its
     # increments, so each sum is the same sequential one): a block's temporaries, not three series.
-    for a in range(0, max(y.shape[0] - 1, 0), _CUMSUM_BLOCK):
-        b = min(a + _CUMSUM_BLOCK, y.shape[0] - 1)
+    for block in row_blocks(max(y.shape[0] - 1, 0)):
+        a, b = block.start, block.stop
         dt = t[a + 1:b + 1] - t[a:b]
         inc = 0.5 * (y[a + 1:b + 1] + y[a:b]) * (dt[:, None] if y.ndim == 2 else dt)
         if a == 0:
@@ -1019,10 +1020,6 @@ def cumulative_trapezoid(y, t) -> np.ndarray:
         else:
             out[a + 1:b + 1] = np.cumsum(np.concatenate((out[a:a + 1], inc), axis=0), axis=0)[1:]
     return out
-
-
-#: Intervals per block of :func:`cumulative_trapezoid`.
-_CUMSUM_BLOCK = 65536
 
 
 def _is_positive_finite(v) -> bool:
