@@ -239,17 +239,24 @@ def undisturbed(b_cal, up, cal, field_model, settings, log) -> np.ndarray:
     return valid
 
 
+def _dip_rows(b, up, mag):
+    """Dip (rad, down positive) of rows of ``b`` with their up vectors and magnitudes ``mag`` (uT)."""
+    return np.arcsin(np.clip(-np.einsum("ij,ij->i", b, up) / np.where(mag > 0, mag, 1.0), -1.0, 1.0))
+
+
 def _magnitude_dip_rows(b, up):
     """Field magnitude (uT) and dip (rad, down positive) of rows of ``b`` with their up vectors."""
     mag = np.linalg.norm(b, axis=1)
-    return mag, np.arcsin(np.clip(-np.einsum("ij,ij->i", b, up) / np.where(mag > 0, mag, 1.0), -1.0, 1.0))
+    return mag, _dip_rows(b, up, mag)
 
 
 def _field_magnitude_dip(b, up, which: int) -> np.ndarray:
-    """The magnitude (``which`` 0) or the dip (1) of every row, computed a block of rows at a time."""
+    """The magnitude (``which`` 0) or the dip (1) of every row, computed a block of rows at a time
+    (the magnitude alone needs no dip)."""
     out = np.empty(b.shape[0])
     for rows in row_blocks(b.shape[0]):
-        out[rows] = _magnitude_dip_rows(b[rows], up[rows])[which]
+        mag = np.linalg.norm(b[rows], axis=1)
+        out[rows] = mag if which == 0 else _dip_rows(b[rows], up[rows], mag)
     return out
 
 
