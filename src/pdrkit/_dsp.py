@@ -44,6 +44,7 @@ no sensor comes near that (``pdrkit.recording.MAX_ABS_VALUE`` drops samples abov
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 
@@ -146,6 +147,14 @@ def butter_sos_wn(order, wn, btype="lowpass"):
         if not w[0] < w[1]:
             raise PdrkitError(f"the band-pass's low edge must be below its high edge; got {wn!r}")
 
+    return _butter_design(order, kind, tuple(float(x) for x in w.reshape(-1))).copy()
+
+
+@functools.lru_cache(maxsize=256)
+def _butter_design(order: int, kind: str, wn: tuple) -> np.ndarray:
+    """The sections of :func:`butter_sos_wn` (arguments checked there), cached: the live stream
+    designs the same few filters on every batch.  Callers get a copy."""
+    w = np.asarray(wn, dtype=np.float64)
     # buttap
     m = np.arange(-order + 1, order, 2, dtype=np.float64)
     p = -np.exp(1j * np.pi * m / (2 * order))
@@ -174,7 +183,9 @@ def butter_sos_wn(order, wn, btype="lowpass"):
     p_z = (fs2 + p) / (fs2 - p)
     z_z = np.concatenate((z_z, -np.ones(degree)))
     k_z = k * np.real(np.prod(fs2 - z) / np.prod(fs2 - p))
-    return _zpk2sos_nearest(z_z, p_z, k_z)
+    sos = _zpk2sos_nearest(z_z, p_z, k_z)
+    sos.flags.writeable = False
+    return sos
 
 
 def _poly(roots):
@@ -451,6 +462,19 @@ class _Section:
             self.stages = [_FirstOrder(p), _FirstOrder(p.conjugate())]
 
 
+def _sections(sos: np.ndarray) -> tuple:
+    """The prepared :class:`_Section` of each row of ``sos`` (read-only after construction),
+    cached by value: the live stream filters every batch with the same few designs, and preparing
+    a section (its power tables) costs about as much as filtering a minute of samples."""
+    sos = np.ascontiguousarray(sos, dtype=np.float64)
+    return _sections_cached(sos.shape, sos.tobytes())
+
+
+@functools.lru_cache(maxsize=32)  # at most about 2 MB each (power tables of up to _CHUNK samples)
+def _sections_cached(shape: tuple, data: bytes) -> tuple:
+    return tuple(_Section(sec) for sec in np.frombuffer(data, dtype=np.float64).reshape(shape))
+
+
 class _SectionRun:
     """The state of one section while a signal of ``r`` rows passes through it chunk by chunk."""
 
@@ -605,7 +629,7 @@ def sosfilt(sos, x, axis=-1, zi=None):
     if n == 0:
         y2, zf = x2.copy(), (zi3.copy() if zi3 is not None else None)
     else:
-        y2, zf = _run_sections([_Section(sec) for sec in s], x2, zi3)
+        y2, zf = _run_sections(_sections(s), x2, zi3)
     y = np.moveaxis(y2.reshape(lead + (n,)), -1, ax)
     if zi is None:
         return y
@@ -672,7 +696,7 @@ def sosfiltfilt(sos, x, axis=-1, padlen=None, *, chunk_rows=None):
     ndim = a.ndim
     del x2, xt, a, x  # the extension is a copy (or a contiguous view of the input): the input is freed here unless the caller keeps it
     zi = sosfilt_zi(s)
-    sections = [_Section(sec) for sec in s]
+    sections = _sections(s)
     r, n_ext = ext.shape
     fwd = np.empty((r, n_ext))
     # the forward pass is written time-reversed, ready for the backward pass
