@@ -494,16 +494,24 @@ class StreamingPipeline:
 
     def _add_acc(self, t, acc) -> None:
         s = self.settings
-        for ti, ai in zip(t, acc):
-            if ti <= self._up_t:
+        up, up_t, tau = self._up, self._up_t, s.gravity_tau_s
+        if up is not None:
+            ux, uy, uz = up.tolist()
+        for ti, (ax, ay, az) in zip(t.tolist(), acc.tolist()):  # Python floats: 3-vectors, per sample
+            if ti <= up_t:
                 continue
-            if self._up is None:
-                self._up = ai / max(np.linalg.norm(ai), 1e-9)
+            na = max(math.sqrt(ax * ax + ay * ay + az * az), 1e-9)
+            if up is None:
+                ux, uy, uz = ax / na, ay / na, az / na
+                up = True
             else:
-                a = 1.0 - math.exp(-(ti - self._up_t) / s.gravity_tau_s)
-                v = (1 - a) * self._up + a * ai / max(np.linalg.norm(ai), 1e-9)
-                self._up = v / max(np.linalg.norm(v), 1e-9)
-            self._up_t = ti
+                a = 1.0 - math.exp(-(ti - up_t) / tau)
+                vx, vy, vz = (1 - a) * ux + a * ax / na, (1 - a) * uy + a * ay / na, (1 - a) * uz + a * az / na
+                nv = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-9)
+                ux, uy, uz = vx / nv, vy / nv, vz / nv
+            up_t = ti
+        if up is not None:
+            self._up, self._up_t = np.array([ux, uy, uz]), up_t
         self._acc.add(t, acc)
         self._count_steps()
         span = self._acc.newest - max(self._acc.oldest, self._acc.newest - s.history_s)
@@ -521,11 +529,11 @@ class StreamingPipeline:
         if self._kf is None:
             self._start_heading(0.0, "relative")
         keep = self.settings.heading_keep_s
-        for ti, wi in zip(t, w):
+        yaw_rates = -(w @ self._up)  # counter-clockwise about up -> heading decreases
+        for ti, yaw_rate in zip(t.tolist(), yaw_rates.tolist()):
             if self._gyro_t is not None and ti <= self._gyro_t:
                 continue
             dt = 0.0 if self._gyro_t is None else ti - self._gyro_t
-            yaw_rate = -float(np.dot(wi, self._up))  # counter-clockwise about up -> heading decreases
             h = self._kf.update(yaw_rate, dt)
             if len(self._heading_t) >= 2 and ti - self._heading_t[-2] < keep:
                 self._heading_t[-1], self._heading[-1] = ti, h  # the newest sample of its interval
