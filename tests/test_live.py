@@ -120,6 +120,13 @@ def comparable_outputs(d: Path) -> dict:
     (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5, "values": {"x": 1, "y": 2}}]}', "wrong_type"),
     (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5, "values": {"x": NaN, "y": 2, "z": 3}}]}', "non_finite"),
     (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5, "values": {"x": 1e999, "y": 2, "z": 3}}]}', "non_finite"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5, "values": {"x": 1%s, "y": 2, "z": 3}}]}' % (b"0" * 400), "non_finite"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5, "values": {"x": true, "y": 2, "z": 3}}]}', "wrong_type"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5, "values": {"x": null, "y": 2, "z": 3}}]}', "wrong_type"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": -5, "values": {"x": 1, "y": 2, "z": 3}}]}', "wrong_type"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5.0, "values": {"x": 1, "y": 2, "z": 3}}]}', "wrong_type"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": 5, "values": [1, 2, 3]}]}', "wrong_type"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": ["gyroscope"], "time": 5, "values": {"x": 1}}]}', "wrong_type"),
     (b'{"messageId": 1, "sessionId": "../../etc", "payload": []}', "bad_id"),
     (b'{"messageId": 1, "sessionId": "..", "payload": []}', "bad_id"),
     (b'{"messageId": 1, "sessionId": "s", "deviceId": "a/b", "payload": []}', "bad_id"),
@@ -141,6 +148,31 @@ def test_parse_message_counts_unknown_sensors_and_keeps_rows():
     assert m.rows["gyroscope"] == [(7, 0.3, 0.2, 0.1)]
     assert m.rows["location"][0][-2:] == (2.5, 1.5) and m.rows["location"][0][1] is None
     assert m.n_samples == 2
+
+
+def test_parse_message_fast_path_gives_the_checked_rows():
+    """The inline path for the common entry returns what the checked path (_row) returns, on every
+    sensor and on entries each path must hand on (ints, huge ints, optional fields missing)."""
+    from pdrkit.live.messages import _row
+    rng = np.random.default_rng(5)
+    payload = []
+    for name, (_, fields, _opt) in SENSOR_FIELDS.items():
+        for k in range(20):
+            vals = {f: float(rng.normal(0, 10.0 ** rng.integers(-3, 6))) for f in fields}
+            if k % 4 == 1:
+                vals[fields[0]] = int(rng.integers(-10**6, 10**6))  # a JSON integer
+            if k % 4 == 2:
+                vals[fields[-1]] = 2**1000  # an integer a float holds, past the fast path's bound
+            if k % 4 == 3 and _opt:
+                vals.pop(_opt[0])
+            payload.append({"name": name, "time": int(rng.integers(0, 2**62)), "values": vals})
+    m = parse_message(json.dumps({"messageId": 0, "sessionId": "s", "payload": payload}).encode())
+    expect: dict = {}
+    for i, item in enumerate(json.loads(json.dumps(payload))):
+        name, row = _row(item, i)
+        expect.setdefault(name, []).append(row)
+    assert m.rows == expect
+    assert all(type(v) is float for rows in m.rows.values() for r in rows for v in r[1:] if v is not None)
 
 
 # -- the streaming pipeline on a synthetic walk with exact truth ------------------------------

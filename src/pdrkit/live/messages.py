@@ -42,6 +42,9 @@ SENSOR_FIELDS = {
 ID_PATTERN = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9_.\-]{0,63}")
 #: Largest epoch time accepted, ns (year 2262, the int64 limit).
 MAX_TIME_NS = 2**63 - 1
+#: Integers this large (in magnitude) are left to :func:`_row` (past about 2^1024 a float
+#: conversion overflows).
+_MAX_INT_FLOAT = 2**1023
 
 
 class PushError(ValueError):
@@ -100,7 +103,10 @@ def _number(v, where: str, optional: bool):
         return None
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise PushError("wrong_type", f"{where} must be a number; got {type(v).__name__}")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:  # an integer beyond the float range
+        raise PushError("non_finite", f"{where} is not finite") from None
     if not math.isfinite(v):
         raise PushError("non_finite", f"{where} is not finite")
     return v
@@ -128,6 +134,31 @@ def _row(item, i: int):
             raise PushError("wrong_type", f"payload[{i}] ({name}) has no values.{f}")
         row.append(_number(values.get(f), f"payload[{i}].values.{f}", f in optional))
     return name, tuple(row)
+
+
+#: Sensors whose value fields are all required (the fast path of :func:`parse_message`).
+_ALL_REQUIRED = {name: fields for name, (_, fields, optional) in SENSOR_FIELDS.items() if not optional}
+
+
+def _plain_row(item: dict, fields: tuple):
+    """The row of the common payload entry (what :func:`_row` returns for it), or None when it is
+    not one: its time an int epoch ns in range, each field a finite int or float (not bool).  One
+    pass with no checks named, as a 1 s batch of four sensors at 100 Hz holds 400 of them."""
+    t, values = item.get("time"), item.get("values")
+    if type(t) is not int or not 0 <= t <= MAX_TIME_NS or type(values) is not dict:
+        return None
+    row = [t]
+    for f in fields:
+        v = values.get(f)
+        if type(v) is float:
+            if not -math.inf < v < math.inf:
+                return None
+        elif type(v) is int and -_MAX_INT_FLOAT < v < _MAX_INT_FLOAT:
+            v = float(v)
+        else:
+            return None
+        row.append(v)
+    return tuple(row)
 
 
 def parse_message(body: bytes) -> PushMessage:
@@ -168,7 +199,11 @@ def parse_message(body: bytes) -> PushMessage:
     rows: dict = {}
     unknown: dict = {}
     for i, item in enumerate(payload):
-        name, row = _row(item, i)
+        name = item.get("name") if type(item) is dict else None
+        fields = _ALL_REQUIRED.get(name) if type(name) is str else None
+        row = None if fields is None else _plain_row(item, fields)
+        if row is None:  # anything but the common case: _row names what is wrong
+            name, row = _row(item, i)
         if row is None:
             unknown[name] = unknown.get(name, 0) + 1
         else:

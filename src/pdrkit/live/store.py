@@ -102,10 +102,11 @@ class SessionStore:
             return False
         self.recording.mkdir(parents=True, exist_ok=True)
         for name, rows in msg.rows.items():
-            fname, fields, _ = SENSOR_FIELDS[name]
+            fname, fields, optional = SENSOR_FIELDS[name]
             f = self.recording / fname
             new = not f.is_file() or f.stat().st_size == 0
-            lines = [",".join(map(_cell, r)) for r in rows]
+            # repr of an int or a float is _cell's text; only optional fields can be None
+            lines = [",".join(map(_cell if optional else repr, r)) for r in rows]
             with open(f, "a", encoding="ascii", newline="\n") as fh:
                 if new:
                     fh.write(",".join(("time", *fields)) + "\n")
