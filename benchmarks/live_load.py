@@ -17,6 +17,7 @@ the machine's load average during the run (sampled each second).
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import re
@@ -114,6 +115,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--latencies", type=Path, help="write every push latency (phone, message, s) to this CSV")
     args = ap.parse_args(argv)
+    # Twenty phones are twenty devices: this one process's collector pausing all their threads at
+    # once would be counted as the server's latency.  Their payloads hold no reference cycles.
+    gc.disable()
     out = args.out or Path(tempfile.mkdtemp(prefix="pdrkit-load-"))
     proc = subprocess.Popen([sys.executable, "-m", "pdrkit", "live", "--out", str(out), "--port", "0", "--no-figures",
                              "--idle-s", "600"], stdout=subprocess.PIPE, text=True)

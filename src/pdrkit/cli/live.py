@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import ipaddress
 import secrets
 import socket
@@ -71,6 +72,13 @@ def main(args) -> int:
     for p in server.pollers:
         print(f"pdrkit live: polling phyphox at {p.url} (sessions under {args.out}/{p.device_id}/)", flush=True)
     config = uvicorn.Config(server.app, log_level="warning", timeout_graceful_shutdown=5)
+    # The objects alive now (the modules: numpy, pandas, scipy, bokeh, starlette; about 150,000)
+    # leave the collector's generations.  A full collection traversed them all (0.1 s here, with
+    # the event loop stopped), and each push creates a few thousand objects, so full collections
+    # came often: they were the load test's push latency tail (benchmarks/live_load.py, 20 phones:
+    # p99 120 -> 32 ms).  What is created from here on is collected as before.
+    gc.collect()
+    gc.freeze()
     uvicorn.Server(config).run(sockets=[sock])
     print("pdrkit live: stopped", file=sys.stderr)
     return 0

@@ -10,6 +10,7 @@ second).
 
 from __future__ import annotations
 
+import gc
 import math
 import multiprocessing
 import os
@@ -88,6 +89,8 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops this process
     if hasattr(os, "nice"):
         os.nice(WORKER_NICE)
+    gc.collect()
+    gc.freeze()  # the imported modules leave the collector's generations (see LiveServer._lifespan)
     pipelines: dict = {}
     dirty: set = set()
     sent_at: dict = {}
