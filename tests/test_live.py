@@ -260,6 +260,58 @@ def test_live_track_uses_the_causal_heading_filter_and_the_default_step_lengths(
     assert p.track.heading_reference == res.heading.reference == "magnetic"
 
 
+def test_live_heading_is_true_once_the_phone_pushes_a_fix(tmp_path):
+    """A simulated 60 s walk (magnetometer, 1 Hz GPS at -37.8 deg, where the declination is about
+    11 deg) replayed in 1 s batches: with its ``location`` entries the live heading is referred to
+    true north, as `pdrkit run`'s, and after the end the live track follows the run's (causal
+    filter) within 5 % of the distance walked at every step (the tolerance of the Sensor Logger
+    test above); without them it is magnetic and rotated by the declination, off by more."""
+    from pdrkit.simulate import simulate_walk, write_simulation
+
+    rec = read(write_simulation(simulate_walk(duration_s=60, rate_hz=50, seed=2), tmp_path))
+    res = run(rec, heading_options={"settings": CAUSAL_HEADING})
+    ref, walked = res.tracks["fused"], res.summary()["distance_m"]
+    off = {}
+    for with_fix in (True, False):
+        p = StreamingPipeline()
+        for m in push_messages(rec, batch_s=1.0, end=False):
+            p.add_payload([e for e in m["payload"] if with_fix or e["name"] != "location"])
+        p.flush()
+        east, north = (np.array(x) for x in p.positions())
+        assert east.size == ref.east_m.size
+        off[with_fix] = (p.track.heading_reference, float(np.max(np.hypot(east - ref.east_m, north - ref.north_m))))
+    assert res.heading.reference == "true"
+    assert off[True][0] == "true" and off[True][1] <= 0.05 * walked
+    assert off[False][0] == "magnetic" and off[False][1] > 0.05 * walked
+
+
+def test_earliest_fix_skips_what_the_readers_drop(tmp_path):
+    from pdrkit.live.messages import PushMessage
+    from pdrkit.live.server import _stored_rows
+    from pdrkit.live.store import SessionStore
+    from pdrkit.live.worker import earliest_fix
+
+    def row(t, lat, lon, alt=None):  # a stored location row: time, 6 optional fields, altitude, lon, lat
+        return (t, None, None, None, 5.0, None, None, alt, lon, lat)
+
+    assert earliest_fix(None) is None and earliest_fix([]) is None
+    assert earliest_fix([row(5, 0.0, 0.0), row(3, math.nan, 1.0), row(9, 48.1, 11.5, 520.0), row(7, 48.2, 11.6)]) \
+        == (7, 48.2, 11.6, pytest.approx(math.nan, nan_ok=True))
+    p = StreamingPipeline()
+    for bad in ((1, 0.0, 0.0), (1, math.inf, 3.0), (1, 91.0, 3.0), (1, 3.0, -181.0)):
+        p.add_fix(*bad)
+    assert p._fix is None
+    p.add_fix(20, 48.0, 11.0, 500.0)
+    p.add_fix(10, 47.0, 10.0)  # earlier: replaces
+    p.add_fix(30, 46.0, 9.0)
+    assert p._fix[:3] == (10, 47.0, 10.0)
+    # a restarted server reads the fixes back from the stored Location.csv (empty optional cells)
+    store = SessionStore(tmp_path, "d", "s")
+    rows = [row(9, 48.1, 11.5, 520.0), row(7, 48.2, 11.6)]
+    assert store.append(PushMessage(0, "s", "d", {"location": rows}, {}))
+    assert _stored_rows(store)["location"] == rows
+
+
 # -- a real server: replays of corpus walks --------------------------------------------------
 
 WALKS = ["sensorlogger/inhand-20-steps-Zyf", "seed/capstonewalk2_22steps.mat"]

@@ -152,7 +152,8 @@ def _percentiles_ms(times_s) -> dict:
 
 
 def _stored_rows(store: SessionStore) -> dict:
-    """A restarted session's stored samples of the streaming sensors, for a new streaming pipeline."""
+    """A restarted session's stored samples of the streaming sensors and its fixes, for a new
+    streaming pipeline."""
     out = {}
     for name in STREAM_SENSORS:
         f = store.recording / SENSOR_FIELDS[name][0]
@@ -162,6 +163,12 @@ def _stored_rows(store: SessionStore) -> dict:
             next(fh, None)
             parts = (line.split(",") for line in fh if line.strip())
             out[name] = [(int(p[0]), float(p[1]), float(p[2]), float(p[3])) for p in parts]
+    f = store.recording / SENSOR_FIELDS["location"][0]
+    if f.is_file():  # its fixes place the declination (optional fields are empty cells)
+        with open(f, encoding="ascii") as fh:
+            next(fh, None)
+            parts = (line.rstrip("\n").split(",") for line in fh if line.strip())
+            out["location"] = [(int(p[0]), *(float(c) if c else None for c in p[1:])) for p in parts]
     return out
 
 

@@ -42,8 +42,10 @@ that data, the heading is its last value plus the gyroscope's turn since, from a
 :class:`pdrkit.heading.kalman.HeadingKalman` on the gyroscope's rate about the vertical (the up
 direction is the accelerometer low-passed causally, an exponential mean of time constant
 ``gravity_tau_s``; started at the first tilt-compensated compass heading, uncalibrated, before
-the first run).  Reference: the estimator's (magnetic with a magnetometer: the live pipeline has
-no GPS fix for the declination; else relative).  The streaming heading is kept at most every
+the first run).  Reference: the estimator's: true north once the session has a GNSS fix
+(:meth:`StreamingPipeline.add_fix`, the phone's pushed ``location``: the World Magnetic Model's
+declination at the earliest fix, as ``pdrkit run`` takes it from the first GPS fix), magnetic with
+a magnetometer and no fix, else relative.  The streaming heading is kept at most every
 ``heading_keep_s`` for ``history_s``, so a reconciled step is placed with the heading of its time.
 
 Step lengths: ``pdrkit run``'s default model (:func:`pdrkit.step_length.step_lengths`, the default
@@ -56,6 +58,7 @@ metres.
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -66,12 +69,13 @@ from ..errors import PdrkitError
 from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
 from ..heading.kalman import HeadingKalman
-from ..recording import STREAM_UNITS, Recording, Stream
+from ..recording import STREAM_UNITS, GpsFixes, Recording, Stream
 from ..step_length import StepLengthProfile, step_lengths
 from ..steps import StepSettings, detect_steps
 
 #: Fewest seconds of acceleration before the detector is run.
 MIN_SPAN_S = 2.0
+_EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
 #: The heading estimator's causal path (the Kalman filter with compass updates, no smoother).
 CAUSAL_HEADING = HeadingSettings(smoother=None)
 
@@ -353,6 +357,7 @@ class StreamingPipeline:
         self._mag_hist = SampleHistory()
         self._fit = None  # (t, heading) of the last run of the causal heading filter on the history
         self._mag_cal = None  # (its magnetometer calibration, the span it was fitted on, s)
+        self._fix = None  # the earliest valid GNSS fix: (time_ns, lat_deg, lon_deg, alt_m)
         self._lengths_hist = (np.empty(0), np.empty(0))  # (t, length) of the last whole-history run
         self._lengths_window = (np.empty(0), np.empty(0))  # ... and of the last windowed run
         self._up = None
@@ -434,17 +439,36 @@ class StreamingPipeline:
                 streams[name] = Stream(name, t, v, STREAM_UNITS[name])
         if len(streams) == 1:
             return
+        gps = None
+        if self._fix is not None:
+            tn, lat, lon, alt = self._fix
+            gps = GpsFixes.from_columns(np.array([(tn - self.t0_ns) / 1e9]), np.array([lat]), np.array([lon]),
+                                        alt_m=np.array([alt]))
+        start = _EPOCH + _dt.timedelta(microseconds=self.t0_ns // 1000)
         span = float(ta[-1] - ta[0])
         cal = None if final or self._mag_cal is None or span >= 2 * self._mag_cal[1] else self._mag_cal[0]
         try:
-            est = estimate_heading(Recording(streams, source="live session"), settings=CAUSAL_HEADING,
-                                   mag_calibration=cal)
+            est = estimate_heading(Recording(streams, gps=gps, source="live session", start_time=start),
+                                   settings=CAUSAL_HEADING, mag_calibration=cal)
         except PdrkitError:  # too little to estimate yet: the streaming filter's heading stays
             return
         if cal is None and est.mag_calibration is not None:
             self._mag_cal = (est.mag_calibration, span)
         self._fit = (np.asarray(est.t_s, dtype=float), np.asarray(est.fused_rad, dtype=float))
         self.track.heading_reference = est.reference
+
+    def add_fix(self, time_ns: int, lat_deg: float, lon_deg: float, alt_m: float = math.nan) -> None:
+        """A GNSS fix (UTC epoch ns; deg; m).  The earliest valid one places the World Magnetic
+        Model, as the first GPS fix does in ``pdrkit run``: from the next heading run on, the
+        heading is referred to true north (the declination there and then) and the compass's
+        expected field is the model's.  Fixes at (0, 0), outside the coordinate ranges or not
+        finite are ignored, as the readers drop them."""
+        lat, lon = float(lat_deg), float(lon_deg)
+        if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180) or (lat == 0 and lon == 0):
+            return
+        alt = float(alt_m) if alt_m is not None else math.nan
+        if self._fix is None or int(time_ns) < self._fix[0]:
+            self._fix = (int(time_ns), lat, lon, alt)
 
     def flush(self) -> None:
         """Count every step of a run on the whole history (the session has ended: no latency needed)."""
@@ -465,13 +489,16 @@ class StreamingPipeline:
     def add_payload(self, payload) -> None:
         """Add the entries of one Sensor Logger push message's ``payload`` (dicts with ``name``,
         ``time`` in UTC epoch ns and ``values`` ``{x, y, z}``); entries without ``x`` (the
-        orientation's quaternion, other sensors) are ignored.  Per message, the accelerometer, then the
-        magnetometer, then the gyroscope."""
+        orientation's quaternion, other sensors) are ignored but ``location``'s fixes
+        (:meth:`add_fix`).  Per message, the accelerometer, then the magnetometer, then the
+        gyroscope."""
         by: dict = {}
         for e in payload:
             v = e["values"]
             if "x" in v:
                 by.setdefault(e["name"], []).append((e["time"], v["z"], v["y"], v["x"]))
+            elif e["name"] == "location" and "latitude" in v and "longitude" in v:
+                self.add_fix(e["time"], v["latitude"], v["longitude"], v.get("altitude", math.nan))
         for name in ("totalacceleration", "magnetometer", "gyroscope"):
             self.add(name, by.get(name))
 

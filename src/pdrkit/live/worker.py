@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from .messages import SENSOR_FIELDS
 from .stream import StreamingPipeline, StreamSettings, latency_summary, rows_to_arrays
 
 #: Sensors the streaming pipeline uses, in the order they are fed.
@@ -54,13 +55,36 @@ def _latencies(p: StreamingPipeline) -> dict:
 
 
 def _merge(feeds: list) -> dict:
-    """The rows of several batches of one session as one batch (sensor -> (times, values))."""
+    """The rows of several batches of one session as one batch (sensor -> (times, values); ``fix``
+    -> the earliest fix)."""
     out = {}
     for name in STREAM_SENSORS:
         parts = [f[name] for f in feeds if name in f]
         if parts:
             out[name] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+    fixes = [f["fix"] for f in feeds if "fix" in f]
+    if fixes:
+        out["fix"] = min(fixes)
     return out
+
+
+#: Positions of time, latitude, longitude and altitude in a stored ``location`` row.
+_FIX_COLUMNS = tuple(1 + SENSOR_FIELDS["location"][1].index(k) for k in ("latitude", "longitude", "altitude"))
+
+
+def earliest_fix(rows) -> tuple | None:
+    """``(time_ns, lat_deg, lon_deg, alt_m)`` of the earliest ``location`` row with a finite
+    position away from (0, 0) (rows as :class:`~pdrkit.live.messages.PushMessage` holds them), or
+    None."""
+    ilat, ilon, ialt = _FIX_COLUMNS
+    best = None
+    for r in rows or ():
+        lat, lon = r[ilat], r[ilon]
+        if lat is None or lon is None or not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0 and lon == 0):
+            continue
+        if best is None or r[0] < best[0]:
+            best = (r[0], lat, lon, math.nan if r[ialt] is None else r[ialt])
+    return best
 
 
 def _drain(inq, first, max_items: int) -> list:
@@ -130,6 +154,8 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
 
 
 def _feed(p: StreamingPipeline, rows: dict) -> None:
+    if "fix" in rows:
+        p.add_fix(*rows["fix"])
     for name in STREAM_SENSORS:
         if name in rows:
             p.add_arrays(name, *rows[name])
@@ -155,9 +181,14 @@ class StreamWorker:
         self.received = 0  # snapshots taken so far
 
     def feed(self, key, rows: dict) -> None:
-        """Queue a message's rows (sensor name -> rows ``(time_ns, z, y, x)``) for session ``key``,
-        as arrays (a few objects to pickle, not one per sample)."""
-        self._in.put(("feed", key, {k: rows_to_arrays(rows[k]) for k in STREAM_SENSORS if rows.get(k)}))
+        """Queue a message's rows (sensor name -> rows ``(time_ns, z, y, x)``, and ``location`` rows)
+        for session ``key``, as arrays (a few objects to pickle, not one per sample), with the
+        message's earliest valid fix (:func:`earliest_fix`)."""
+        feed = {k: rows_to_arrays(rows[k]) for k in STREAM_SENSORS if rows.get(k)}
+        fix = earliest_fix(rows.get("location"))
+        if fix is not None:
+            feed["fix"] = fix
+        self._in.put(("feed", key, feed))
 
     def flush(self, key) -> None:
         """Queue the end of session ``key`` (its last detector run counts every step)."""
