@@ -27,7 +27,7 @@ from .stream import StreamingPipeline, StreamSettings, latency_summary, rows_to_
 STREAM_SENSORS = ("totalacceleration", "magnetometer", "gyroscope")
 #: Longest track sent back (the last positions), points.
 MAX_TRACK_POINTS = 2000
-#: Niceness added to the worker process (lower priority than the server's request path).
+#: Niceness added to the worker process where the idle scheduling class is not available.
 WORKER_NICE = 10
 #: Most queued items taken at once (batches of one session among them are fed as one).
 MAX_COALESCED = 200
@@ -100,19 +100,34 @@ def _drain(inq, first, max_items: int) -> list:
     return items
 
 
+def _lower_priority() -> str:
+    """Run this process below the server: Linux's idle scheduling class where there is one (it
+    gets a core only when nothing else wants one: a push waits for a detector rerun only until the
+    kernel preempts it), else
+    ``os.nice(WORKER_NICE)``.  Returns which."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        return "SCHED_IDLE"
+    except (AttributeError, OSError):
+        pass
+    if hasattr(os, "nice"):
+        os.nice(WORKER_NICE)
+        return f"nice {WORKER_NICE}"
+    return "normal"
+
+
 def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     """Run the pipelines; send a session's snapshot at most every ``period_s`` while batches come
     in, when the input is idle for ``period_s``, and at once on a flush (so what waits in the
     output queue stays bounded, whether or not anyone reads it).
 
-    The worker runs at a lower priority than the server (``os.nice``): storing a push comes before
+    The worker runs at a lower priority than the server (:func:`_lower_priority`): storing a push comes before
     its live view.  When batches wait in the queue (the machine is busy), each session's waiting
     batches are fed as one, so the detector reruns once for them: the live view falls behind by
     the wait, instead of the queue growing.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops this process
-    if hasattr(os, "nice"):
-        os.nice(WORKER_NICE)
+    _lower_priority()
     gc.collect()
     gc.freeze()  # the imported modules leave the collector's generations (see LiveServer._lifespan)
     pipelines: dict = {}
