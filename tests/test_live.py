@@ -295,6 +295,8 @@ def test_earliest_fix_skips_what_the_readers_drop(tmp_path):
         return (t, None, None, None, 5.0, None, None, alt, lon, lat)
 
     assert earliest_fix(None) is None and earliest_fix([]) is None
+    # an earlier fix the pipeline would refuse (out of range) does not hide a later valid one
+    assert earliest_fix([row(1, 95.0, 10.0), row(2, 48.0, 11.0)])[:3] == (2, 48.0, 11.0)
     assert earliest_fix([row(5, 0.0, 0.0), row(3, math.nan, 1.0), row(9, 48.1, 11.5, 520.0), row(7, 48.2, 11.6)]) \
         == (7, 48.2, 11.6, pytest.approx(math.nan, nan_ok=True))
     p = StreamingPipeline()
@@ -302,14 +304,22 @@ def test_earliest_fix_skips_what_the_readers_drop(tmp_path):
         p.add_fix(*bad)
     assert p._fix is None
     p.add_fix(20, 48.0, 11.0, 500.0)
-    p.add_fix(10, 47.0, 10.0)  # earlier: replaces
-    p.add_fix(30, 46.0, 9.0)
-    assert p._fix[:3] == (10, 47.0, 10.0)
+    p._mag_cal = ("a calibration fitted without the model's field", 10.0)
+    p.add_fix(10, 47.0, 10.0)  # earlier: replaces, and the calibration is fitted again
+    assert p._mag_cal is None
+    p._mag_cal = ("a calibration fitted with it", 10.0)
+    p.add_fix(30, 46.0, 9.0)  # later: changes nothing
+    assert p._fix[:3] == (10, 47.0, 10.0) and p._mag_cal is not None
     # a restarted server reads the fixes back from the stored Location.csv (empty optional cells)
     store = SessionStore(tmp_path, "d", "s")
     rows = [row(9, 48.1, 11.5, 520.0), row(7, 48.2, 11.6)]
     assert store.append(PushMessage(0, "s", "d", {"location": rows}, {}))
     assert _stored_rows(store)["location"] == rows
+    # a line cut short by a kill mid-append is skipped on the restart, not fatal
+    with open(store.recording / SENSOR_FIELDS["location"][0], "a") as fh:
+        fh.write("11,,,,5.0,,,")
+    assert _stored_rows(store)["location"] == rows
+    assert earliest_fix(_stored_rows(store)["location"])[:3] == (7, 48.2, 11.6)
 
 
 # -- a real server: replays of corpus walks --------------------------------------------------

@@ -155,21 +155,26 @@ def _stored_rows(store: SessionStore) -> dict:
     """A restarted session's stored samples of the streaming sensors and its fixes, for a new
     streaming pipeline."""
     out = {}
-    for name in STREAM_SENSORS:
-        f = store.recording / SENSOR_FIELDS[name][0]
-        if not f.is_file():
-            continue
-        with open(f, encoding="ascii") as fh:
-            next(fh, None)
-            parts = (line.split(",") for line in fh if line.strip())
-            out[name] = [(int(p[0]), float(p[1]), float(p[2]), float(p[3])) for p in parts]
-    f = store.recording / SENSOR_FIELDS["location"][0]
-    if f.is_file():  # its fixes place the declination (optional fields are empty cells)
-        with open(f, encoding="ascii") as fh:
-            next(fh, None)
-            parts = (line.rstrip("\n").split(",") for line in fh if line.strip())
-            out["location"] = [(int(p[0]), *(float(c) if c else None for c in p[1:])) for p in parts]
+    for name in (*STREAM_SENSORS, "location"):  # the fixes place the declination
+        fname, fields, _ = SENSOR_FIELDS[name]
+        f = store.recording / fname
+        if f.is_file():
+            with open(f, encoding="ascii") as fh:
+                next(fh, None)
+                out[name] = [r for r in (_stored_row(line, len(fields)) for line in fh) if r is not None]
     return out
+
+
+def _stored_row(line: str, n_fields: int):
+    """``(time_ns, value or None, ...)`` of one stored CSV line, or None for a line a kill cut
+    short (or any line that does not parse: it is skipped, not fatal to the restart)."""
+    cells = line.rstrip("\n").split(",")
+    if len(cells) != n_fields + 1:
+        return None
+    try:
+        return (int(cells[0]), *(float(c) if c else None for c in cells[1:]))
+    except ValueError:
+        return None
 
 
 class LiveServer:

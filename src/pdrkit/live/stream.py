@@ -271,6 +271,15 @@ class _FirstSeen:
             StepLatencies(ts, ts.copy(), ts.copy())
 
 
+def valid_fix(lat_deg, lon_deg) -> bool:
+    """A position to place the magnetic model at: finite, within the coordinate ranges, and not
+    (0, 0) (which the readers drop as a receiver's placeholder); None is not one."""
+    if lat_deg is None or lon_deg is None:
+        return False
+    lat, lon = float(lat_deg), float(lon_deg)
+    return math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180 and not (lat == 0 and lon == 0)
+
+
 def rows_to_arrays(rows) -> tuple[np.ndarray, np.ndarray]:
     """Rows ``(time_ns, z, y, x)`` as times (int64 ns, shape (n,)) and values (shape (n, 3))."""
     return (np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows)),
@@ -461,14 +470,15 @@ class StreamingPipeline:
         """A GNSS fix (UTC epoch ns; deg; m).  The earliest valid one places the World Magnetic
         Model, as the first GPS fix does in ``pdrkit run``: from the next heading run on, the
         heading is referred to true north (the declination there and then) and the compass's
-        expected field is the model's.  Fixes at (0, 0), outside the coordinate ranges or not
-        finite are ignored, as the readers drop them."""
-        lat, lon = float(lat_deg), float(lon_deg)
-        if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180) or (lat == 0 and lon == 0):
+        expected field (its self-calibration's and its screening's) is the model's.  Fixes that
+        are not :func:`valid_fix` are ignored."""
+        if not valid_fix(lat_deg, lon_deg):
             return
         alt = float(alt_m) if alt_m is not None else math.nan
         if self._fix is None or int(time_ns) < self._fix[0]:
-            self._fix = (int(time_ns), lat, lon, alt)
+            self._fix = (int(time_ns), float(lat_deg), float(lon_deg), alt)
+            # the self-calibration fits the model's field strength: fitted again at the next run
+            self._mag_cal = None
 
     def flush(self) -> None:
         """Count every step of a run on the whole history (the session has ended: no latency needed)."""

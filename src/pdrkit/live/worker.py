@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from .messages import SENSOR_FIELDS
-from .stream import StreamingPipeline, StreamSettings, latency_summary, rows_to_arrays
+from .stream import StreamingPipeline, StreamSettings, latency_summary, rows_to_arrays, valid_fix
 
 #: Sensors the streaming pipeline uses, in the order they are fed.
 STREAM_SENSORS = ("totalacceleration", "magnetometer", "gyroscope")
@@ -73,14 +73,14 @@ _FIX_COLUMNS = tuple(1 + SENSOR_FIELDS["location"][1].index(k) for k in ("latitu
 
 
 def earliest_fix(rows) -> tuple | None:
-    """``(time_ns, lat_deg, lon_deg, alt_m)`` of the earliest ``location`` row with a finite
-    position away from (0, 0) (rows as :class:`~pdrkit.live.messages.PushMessage` holds them), or
-    None."""
+    """``(time_ns, lat_deg, lon_deg, alt_m)`` of the earliest ``location`` row whose position is a
+    :func:`~pdrkit.live.stream.valid_fix` (rows as :class:`~pdrkit.live.messages.PushMessage`
+    holds them), or None."""
     ilat, ilon, ialt = _FIX_COLUMNS
     best = None
     for r in rows or ():
         lat, lon = r[ilat], r[ilon]
-        if lat is None or lon is None or not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0 and lon == 0):
+        if not valid_fix(lat, lon):
             continue
         if best is None or r[0] < best[0]:
             best = (r[0], lat, lon, math.nan if r[ialt] is None else r[ialt])
@@ -129,7 +129,7 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops this process
     _lower_priority()
     gc.collect()
-    gc.freeze()  # the imported modules leave the collector's generations (see LiveServer._lifespan)
+    gc.freeze()  # the imported modules leave the collector's generations (see pdrkit.cli.live)
     pipelines: dict = {}
     dirty: set = set()
     sent_at: dict = {}
