@@ -113,6 +113,7 @@ def comparable_outputs(d: Path) -> dict:
     (b'{"messageId": 1, "sessionId": "s", "payload": [', "bad_json"),
     (b'\xff\xfe', "bad_json"),
     (b'[1, 2]', "wrong_type"),
+    (b'[' * 200_000, "bad_json"),  # nested past the interpreter's recursion limit
     (b'{"messageId": "1", "sessionId": "s", "payload": []}', "wrong_type"),
     (b'{"messageId": 1, "sessionId": "s", "payload": {}}', "wrong_type"),
     (b'{"messageId": 1, "sessionId": "s", "payload": [{"name": "gyroscope", "time": "5", "values": {"x": 1, "y": 2, "z": 3}}]}', "wrong_type"),

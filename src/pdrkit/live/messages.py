@@ -186,6 +186,8 @@ def parse_message(body: bytes) -> PushMessage:
         raise
     except (ValueError, UnicodeDecodeError) as e:
         raise PushError("bad_json", f"malformed JSON: {e}") from None
+    except RecursionError:
+        raise PushError("bad_json", "malformed JSON: nested too deeply") from None
     if not isinstance(doc, dict):
         raise PushError("wrong_type", f"the body must be a JSON object; got {type(doc).__name__}")
     mid = doc.get("messageId")
