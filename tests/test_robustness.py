@@ -247,6 +247,18 @@ def test_frozen_clock_run_too_close_to_the_next_time_drops_the_ties(t0, gap):
     assert removed == t.size - c.t.size
 
 
+def test_infinite_times_inside_finite_ends_go_through_the_full_path():
+    # Found by hypothesis in test_fuzz: [0, inf, inf, 0]. The in-order fast path differenced
+    # inf - inf (a RuntimeWarning, an error under the suite's warning filter); the full path drops
+    # the non-finite times and counts them.
+    t = np.array([0.0, np.inf, np.inf, 0.0])
+    v = np.arange(12, dtype=float).reshape(4, 3)
+    c = sanity.clean_stream("accelerometer", t, v)
+    assert np.all(np.isfinite(c.t)) and np.all(np.diff(c.t) > 0)
+    assert _kinds(c)["non-finite time"].count == 2
+    assert sum(a.count for a in c.actions if a.kind in sanity.REMOVING_KINDS) == t.size - c.t.size
+
+
 def test_duplicated_block_is_dropped():
     t, v = _stream()
     t2 = np.r_[t[:500], t[400:500], t[500:]]

@@ -346,7 +346,8 @@ def _clean_in_order(name, t, v, s) -> _Cleaned | None:
         return None
     if not (np.isfinite(t[0]) and np.isfinite(t[-1])):
         return None
-    d = np.diff(t)
+    with np.errstate(invalid="ignore"):  # inf - inf inside is nan: the test below fails on it
+        d = np.diff(t)
     lo, hi = PHYSICAL_RANGES.get(name, (-MAX_ABS_VALUE, MAX_ABS_VALUE))
     # nan anywhere makes a min or max nan and the comparison False: the full path handles it.
     if not (d.min() > 0 and d.max() <= s.split_gap_s and v.min() >= lo and v.max() <= hi):
