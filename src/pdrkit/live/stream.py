@@ -531,24 +531,23 @@ class StreamingPipeline:
 
     def _add_acc(self, t, acc) -> None:
         s = self.settings
-        up, up_t, tau = self._up, self._up_t, s.gravity_tau_s
-        if up is not None:
-            ux, uy, uz = up.tolist()
+        up = None if self._up is None else tuple(self._up.tolist())
+        up_t, tau = self._up_t, s.gravity_tau_s
         for ti, (ax, ay, az) in zip(t.tolist(), acc.tolist()):  # Python floats: 3-vectors, per sample
             if ti <= up_t:
                 continue
             na = max(math.sqrt(ax * ax + ay * ay + az * az), 1e-9)
             if up is None:
-                ux, uy, uz = ax / na, ay / na, az / na
-                up = True
+                up = (ax / na, ay / na, az / na)
             else:
                 a = 1.0 - math.exp(-(ti - up_t) / tau)
-                vx, vy, vz = (1 - a) * ux + a * ax / na, (1 - a) * uy + a * ay / na, (1 - a) * uz + a * az / na
+                vx, vy, vz = (1 - a) * up[0] + a * ax / na, (1 - a) * up[1] + a * ay / na, (1 - a) * up[2] + a * az / na
                 nv = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-9)
-                ux, uy, uz = vx / nv, vy / nv, vz / nv
+                up = (vx / nv, vy / nv, vz / nv)
             up_t = ti
         if up is not None:
-            self._up, self._up_t = np.array([ux, uy, uz]), up_t
+            self._up = np.array(up)
+        self._up_t = up_t
         self._acc.add(t, acc)
         self._count_steps()
         span = self._acc.newest - max(self._acc.oldest, self._acc.newest - s.history_s)

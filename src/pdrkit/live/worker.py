@@ -100,20 +100,17 @@ def _drain(inq, first, max_items: int) -> list:
     return items
 
 
-def _lower_priority() -> str:
-    """Run this process below the server: Linux's idle scheduling class where there is one (it
-    gets a core only when nothing else wants one: a push waits for a detector rerun only until the
-    kernel preempts it), else
-    ``os.nice(WORKER_NICE)``.  Returns which."""
+def _lower_priority() -> None:
+    """Run this process below the server: in Linux's idle scheduling class where there is one (it
+    gets a core only when nothing else wants one, so a push waits for a detector rerun only until
+    the kernel preempts it), else at ``os.nice(WORKER_NICE)``."""
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        return "SCHED_IDLE"
+        return
     except (AttributeError, OSError):
         pass
     if hasattr(os, "nice"):
         os.nice(WORKER_NICE)
-        return f"nice {WORKER_NICE}"
-    return "normal"
 
 
 def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
@@ -121,8 +118,8 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     in, when the input is idle for ``period_s``, and at once on a flush (so what waits in the
     output queue stays bounded, whether or not anyone reads it).
 
-    The worker runs at a lower priority than the server (:func:`_lower_priority`): storing a push comes before
-    its live view.  When batches wait in the queue (the machine is busy), each session's waiting
+    The worker runs at a lower priority than the server (:func:`_lower_priority`): storing a push
+    comes before its live view.  When batches wait in the queue (the machine is busy), each session's waiting
     batches are fed as one, so the detector reruns once for them: the live view falls behind by
     the wait, instead of the queue growing.
     """
