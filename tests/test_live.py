@@ -323,6 +323,26 @@ def test_earliest_fix_skips_what_the_readers_drop(tmp_path):
     assert earliest_fix(_stored_rows(store)["location"])[:3] == (7, 48.2, 11.6)
 
 
+def test_live_heading_and_step_table_follow_new_gyroscope_samples():
+    """A heading asked for after more gyroscope samples came is the interpolation in the grown
+    history; the step table (one heading and length computation for the snapshot) is what
+    heading_at, step_lengths_m and positions give one by one."""
+    walk = simulate_walk(duration_s=12.0, rate_hz=50.0, seed=4)
+    t_ns = (walk.t_s * 1e9).astype(np.int64) + 1_700_000_000 * 10**9
+    p = StreamingPipeline()
+    half = walk.t_s.size // 2
+    for sl in (slice(0, half), slice(half, None)):
+        p.add_arrays("totalacceleration", t_ns[sl], walk.acc_mps2[sl][:, ::-1])
+        p.add_arrays("gyroscope", t_ns[sl], walk.gyro_radps[sl][:, ::-1])
+        ts = np.linspace(0.0, p.newest_s, 40)
+        assert np.array_equal(p.heading_at(ts), np.interp(ts, p._heading_t, p._heading))
+    t, h, length = p.step_table()
+    assert np.array_equal(h, p.heading_at(t)) and np.array_equal(length, p.step_lengths_m(t))
+    east, north = p.positions()
+    assert (east, north) == p.positions((t, h, length))
+    assert np.isclose(east[-1], np.sum(length * np.sin(h))) and np.isclose(north[-1], np.sum(length * np.cos(h)))
+
+
 # -- a real server: replays of corpus walks --------------------------------------------------
 
 WALKS = ["sensorlogger/inhand-20-steps-Zyf", "seed/capstonewalk2_22steps.mat"]

@@ -396,12 +396,17 @@ class StreamingPipeline:
         of the offline detector on the samples received)."""
         return self._first_seen.of(self.step_times())
 
-    def positions(self) -> tuple[list, list]:
-        """East and north, m, of the start, then each step of the live count: each step moves its
-        length (:meth:`step_lengths_m`) along the heading at its time (:meth:`heading_at`)."""
+    def step_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The live count's steps: times (s), headings (rad, :meth:`heading_at`) and lengths (m,
+        :meth:`step_lengths_m`), each shape (steps,)."""
         ts = np.array(self.step_times(), dtype=float)
-        h = self.heading_at(ts)
-        length = self.step_lengths_m(ts)
+        return ts, self.heading_at(ts), self.step_lengths_m(ts)
+
+    def positions(self, table: tuple | None = None) -> tuple[list, list]:
+        """East and north, m, of the start, then each step of the live count: each step moves its
+        length (:meth:`step_lengths_m`) along the heading at its time (:meth:`heading_at`);
+        ``table``: :meth:`step_table`'s result, when the caller has it."""
+        _, h, length = self.step_table() if table is None else table
         east = np.concatenate([[0.0], np.cumsum(length * np.sin(h))])
         north = np.concatenate([[0.0], np.cumsum(length * np.cos(h))])
         return east.tolist(), north.tolist()
@@ -411,12 +416,15 @@ class StreamingPipeline:
         causal filter's (with compass updates) up to the end of its last run on the history, then
         that heading plus the gyroscope's turn since (the streaming filter's prediction)."""
         ts = np.asarray(ts, dtype=float)
-        h = np.interp(ts, self._heading_t, self._heading) if self._heading_t else np.zeros(ts.size)
+        # the history's lists as arrays once per call, not once per interpolation below
+        ht, hh = (np.array(self._heading_t, dtype=float), np.array(self._heading, dtype=float)) if self._heading_t \
+            else (None, None)
+        h = np.interp(ts, ht, hh) if self._heading_t else np.zeros(ts.size)
         if self._fit is None:
             return h
         ft, fh = self._fit
         inside = ts <= ft[-1]
-        h_end = np.interp(ft[-1], self._heading_t, self._heading) if self._heading_t else 0.0
+        h_end = np.interp(ft[-1], ht, hh) if self._heading_t else 0.0
         return np.where(inside, np.interp(ts, ft, fh), fh[-1] + (h - h_end))
 
     def step_lengths_m(self, ts: np.ndarray) -> np.ndarray:

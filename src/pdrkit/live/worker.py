@@ -34,13 +34,14 @@ MAX_COALESCED = 200
 
 
 def _snapshot(p: StreamingPipeline, flushed: bool) -> dict:
-    east, north = p.positions()
+    table = p.step_table()  # the heading and lengths of every step, computed once
+    east, north = p.positions(table)
     t0 = None if p.t0_ns is None else p.t0_ns / 1e9
-    ts = np.array(p.step_times()[-MAX_TRACK_POINTS:], dtype=float)
-    heading_deg = np.degrees(p.heading_at(ts)) % 360.0
+    ts, h, length = (x[-MAX_TRACK_POINTS:] for x in table)
+    heading_deg = np.degrees(h) % 360.0
     return {"steps": p.steps, "steps_provisional": len(p.track.provisional_t_s) + len(p.track.early_t_s),
             "east_m": east[-MAX_TRACK_POINTS - 1:], "north_m": north[-MAX_TRACK_POINTS - 1:],
-            "step_t_s": np.round(ts, 3).tolist(), "length_m": np.round(p.step_lengths_m(ts), 3).tolist(),
+            "step_t_s": np.round(ts, 3).tolist(), "length_m": np.round(length, 3).tolist(),
             "heading_deg": np.round(heading_deg, 1).tolist(),
             "step_latency": latency_summary(p.step_latencies(), p.settings.bound_s, t0),
             "heading_reference": p.track.heading_reference, "flushed": flushed,
