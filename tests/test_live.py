@@ -343,6 +343,56 @@ def test_live_heading_and_step_table_follow_new_gyroscope_samples():
     assert np.isclose(east[-1], np.sum(length * np.sin(h))) and np.isclose(north[-1], np.sum(length * np.cos(h)))
 
 
+def test_replay_and_live_refuse_a_bad_url_or_port_as_bad_input(tmp_path, capsys):
+    """A typo in --url or --port is exit 2 with one line naming it (was an internal error, exit 1),
+    and the URL is checked before the recording is read."""
+    missing = str(tmp_path / "not-read.csv")
+    for url, says in (("notaurl", "http://HOST:PORT/push"), ("http://[::1", "not a URL"),
+                      ("http://127.0.0.1:99999/push", "not a URL"), ("ftp://h/push", "http://HOST:PORT/push")):
+        assert cli_main(["replay", missing, "--url", url]) == 2, url
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--url" in err and says in err, err
+    for port in ("-5", "65536"):
+        assert cli_main(["live", "--out", str(tmp_path / "out"), "--port", port]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--port" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_replay_to_a_server_that_is_not_pdrkit_is_a_one_line_refusal(tmp_path, capsys):
+    """A push URL pointing at another HTTP server (HTML replies) is exit 2 with the reply's first
+    line, not a JSON decoding traceback."""
+    import http.server
+
+    class Other(http.server.BaseHTTPRequestHandler):
+        def do_POST(self):  # noqa: N802 (the http.server name)
+            self.rfile.read(int(self.headers["Content-Length"]))
+            body = b"<!doctype html>\n<title>Not here</title>\n"
+            self.send_response(404)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *a):
+            pass
+
+    srv = http.server.HTTPServer(("127.0.0.1", 0), Other)
+    th = threading.Thread(target=srv.serve_forever, daemon=True)
+    th.start()
+    try:
+        assert post(f"http://127.0.0.1:{srv.server_port}/push", b"{}") == (404, {"message": "<!doctype html>"})
+        walk = tmp_path / "walk"
+        assert cli_main(["simulate", "--duration", "12", "--rate", "20", "--out", str(walk)]) == 0
+        capsys.readouterr()
+        rec = next(walk.glob("*.csv"))
+        assert cli_main(["replay", str(rec), "--url", f"http://127.0.0.1:{srv.server_port}/push", "--speed", "inf"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "rejected with 404" in err, err
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
 # -- a real server: replays of corpus walks --------------------------------------------------
 
 WALKS = ["sensorlogger/inhand-20-steps-Zyf", "seed/capstonewalk2_22steps.mat"]

@@ -42,6 +42,8 @@ def main(args) -> int:
         from ..live.server import LiveServer, ServerSettings
     except ImportError as e:
         raise PdrkitError(f"pdrkit live needs the 'live' extra (pip install 'pdrkit[live]'): {e}") from None
+    if not 0 <= args.port <= 65535:
+        raise PdrkitError(f"--port must be 0-65535 (0: any free port); got {args.port}")
     token = args.token
     if token is not None and not token.strip():
         raise PdrkitError("--token must not be empty")

@@ -20,8 +20,9 @@ def main(args) -> int:
     import statistics
 
     from ..io import read
-    from ..live.replay import push_messages, send
+    from ..live.replay import check_push_url, push_messages, send
 
+    check_push_url(args.url)  # before reading the recording
     rec = read(args.recording)
     msgs = push_messages(rec, batch_s=args.batch_s, device_id=args.device_id, session_id=args.session_id,
                          end=not args.no_end)

@@ -16,6 +16,7 @@ import json
 import math
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 from dataclasses import dataclass
 
@@ -120,6 +121,28 @@ class ReplayResult:
     responses: tuple
 
 
+def check_push_url(url: str) -> str:
+    """``url`` if it is an http(s) URL with a host (and a valid port), else :class:`PdrkitError`
+    naming it (a typo in ``--url`` is bad input, not an internal error)."""
+    try:
+        parts = urllib.parse.urlsplit(url)
+        parts.port  # noqa: B018 (raises ValueError for a port out of range or not a number)
+    except ValueError as e:
+        raise PdrkitError(f"--url {url!r}: not a URL ({e})") from None
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise PdrkitError(f"--url {url!r}: give the server's push URL, http://HOST:PORT/push")
+    return url
+
+
+def _reply(raw: bytes) -> dict:
+    """A reply body as JSON, or its first line as ``message`` (a server other than pdrkit live)."""
+    try:
+        out = json.loads(raw or b"{}")
+    except ValueError:
+        return {"message": raw.decode("utf-8", "replace").strip().splitlines()[0][:200] if raw.strip() else ""}
+    return out if isinstance(out, dict) else {"message": out}
+
+
 def post(url: str, body: bytes, *, token: str | None = None, timeout_s: float = 30.0) -> tuple[int, dict]:
     """POST a JSON body; (status, decoded JSON reply)."""
     headers = {"Content-Type": "application/json"}
@@ -128,10 +151,10 @@ def post(url: str, body: bytes, *, token: str | None = None, timeout_s: float = 
     req = urllib.request.Request(url, data=body, headers=headers, method="POST")
     try:
         with urllib.request.urlopen(req, timeout=timeout_s) as r:
-            return r.status, json.loads(r.read() or b"{}")
+            return r.status, _reply(r.read())
     except urllib.error.HTTPError as e:
         with e:
-            return e.code, json.loads(e.read() or b"{}")
+            return e.code, _reply(e.read())
 
 
 def send(messages, url: str, *, speed: float = 1.0, token: str | None = None,
@@ -162,6 +185,7 @@ def send(messages, url: str, *, speed: float = 1.0, token: str | None = None,
     """
     if not speed > 0:
         raise PdrkitError(f"--speed must be > 0; got {speed!r}")
+    check_push_url(url)
     t_wall0 = time.monotonic()
     latencies, statuses, samples = [], [], 0
     for m in messages:
