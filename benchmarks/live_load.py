@@ -113,6 +113,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--duration-s", type=float, default=600.0)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--stream-workers", type=int, help="passed to pdrkit live (default: its own)")
     ap.add_argument("--latencies", type=Path, help="write every push latency (phone, message, s) to this CSV")
     args = ap.parse_args(argv)
     # Twenty phones are twenty devices: this one process's collector pausing all their threads at
@@ -120,7 +121,8 @@ def main(argv=None) -> int:
     gc.disable()
     out = args.out or Path(tempfile.mkdtemp(prefix="pdrkit-load-"))
     proc = subprocess.Popen([sys.executable, "-m", "pdrkit", "live", "--out", str(out), "--port", "0", "--no-figures",
-                             "--idle-s", "600"], stdout=subprocess.PIPE, text=True)
+                             "--idle-s", "600"] + ([] if args.stream_workers is None else ["--stream-workers", str(args.stream_workers)]),
+                            stdout=subprocess.PIPE, text=True)
     try:
         base = re.search(r"(http://[^/]+)/push", proc.stdout.readline()).group(1)
         for _ in range(200):

@@ -343,6 +343,45 @@ def test_live_heading_and_step_table_follow_new_gyroscope_samples():
     assert np.isclose(east[-1], np.sum(length * np.sin(h))) and np.isclose(north[-1], np.sum(length * np.cos(h)))
 
 
+def test_stream_workers_spread_sessions_and_keep_each_in_one_process():
+    from pdrkit.live.worker import StreamWorkers
+
+    with pytest.raises(ValueError, match="integer >= 1"):
+        StreamWorkers(StreamSettings(), 0)
+    with pytest.raises(ValueError, match="stream_workers"):
+        ServerSettings(stream_workers=0)
+    walk = simulate_walk(duration_s=20.0, rate_hz=50.0, seed=5)
+    t_ns = (walk.t_s * 1e9).astype(np.int64) + 1_700_000_000 * 10**9
+    rows = {"totalacceleration": [(int(t), *a[::-1]) for t, a in zip(t_ns, walk.acc_mps2.tolist())],
+            "gyroscope": [(int(t), *g[::-1]) for t, g in zip(t_ns, walk.gyro_radps.tolist())]}
+    half = {k: v[: len(v) // 2] for k, v in rows.items()}
+    rest = {k: v[len(v) // 2:] for k, v in rows.items()}
+    pool = StreamWorkers(StreamSettings(), 2, snapshot_period_s=0.05)
+    try:
+        keys = [("d", "a"), ("d", "b"), ("d", "c")]
+        for key in keys:
+            pool.feed(key, half)
+        assert [pool._of[k] for k in keys] == [0, 1, 0]  # the fewest live sessions, ties to the first
+        for key in keys:
+            pool.feed(key, rest)
+            pool.flush(key)
+        assert pool._of == {} and pool._live == [0, 0]
+        deadline = time.monotonic() + FINISH_TIMEOUT_S
+        latest = {}
+        while not all(latest.get(k, {}).get("flushed") for k in keys):
+            assert time.monotonic() < deadline, "the workers did not flush every session"
+            latest = pool.poll()
+            time.sleep(0.05)
+        assert pool.received >= len(keys)
+    finally:
+        pool.close()
+    ref = StreamingPipeline()
+    ref.add_arrays("totalacceleration", t_ns, walk.acc_mps2[:, ::-1])
+    ref.add_arrays("gyroscope", t_ns, walk.gyro_radps[:, ::-1])
+    ref.flush()
+    assert {latest[k]["steps"] for k in keys} == {ref.steps} and ref.steps > 10
+
+
 def test_replay_and_live_refuse_a_bad_url_or_port_as_bad_input(tmp_path, capsys):
     """A typo in --url or --port is exit 2 with one line naming it (was an internal error, exit 1),
     and the URL is checked before the recording is read."""
@@ -356,6 +395,8 @@ def test_replay_and_live_refuse_a_bad_url_or_port_as_bad_input(tmp_path, capsys)
         assert cli_main(["live", "--out", str(tmp_path / "out"), "--port", port]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--port" in err, err
+    assert cli_main(["live", "--out", str(tmp_path / "out"), "--stream-workers", "0"]) == 2
+    assert "--stream-workers" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 

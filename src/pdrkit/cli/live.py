@@ -1,4 +1,4 @@
-"""``pdrkit live --out DIR [--host 127.0.0.1] [--port 8000] [--token T] [--idle-s S] [--phyphox URL] [--no-figures]``."""
+"""``pdrkit live --out DIR [--host 127.0.0.1] [--port 8000] [--token T] [--idle-s S] [--phyphox URL] [--no-figures] [--stream-workers N]``."""
 
 from __future__ import annotations
 
@@ -21,6 +21,9 @@ def register(sub) -> None:
     p.add_argument("--phyphox", action="append", default=[], metavar="URL",
                    help="also poll this phyphox phone's remote access (http://PHONE:8080, as the app shows it); repeatable")
     p.add_argument("--no-figures", action="store_true", help="a session's final outputs without the PNG figures")
+    p.add_argument("--stream-workers", type=int, metavar="N",
+                   help="processes running the sessions' streaming pipelines, each session in one (default 1; "
+                        "more for many phones on a machine with cores to spare)")
     p.set_defaults(func=main)
 
 
@@ -50,10 +53,11 @@ def main(args) -> int:
     if not is_loopback(args.host) and token is None:
         token = secrets.token_urlsafe(16)
     try:
+        extra = {} if args.stream_workers is None else {"stream_workers": args.stream_workers}
         settings = ServerSettings(token=token, idle_s=args.idle_s, max_body_bytes=int(args.max_body_mb * 2**20),
-                                  figures=not args.no_figures, phyphox=tuple(args.phyphox))
+                                  figures=not args.no_figures, phyphox=tuple(args.phyphox), **extra)
     except ValueError as e:
-        raise PdrkitError(f"--idle-s/--max-body-mb: {e}") from None
+        raise PdrkitError(f"--idle-s/--max-body-mb/--stream-workers: {e}") from None
     try:
         server = LiveServer(args.out, settings)
     except ValueError as e:  # a --phyphox URL that is not http://HOST[:PORT]

@@ -51,7 +51,8 @@ from .page import live_page, session_figure_item
 from .phyphox import PhyphoxError, PhyphoxPoller
 from .store import ENDED_MARK, SessionStore, existing_sessions
 from .stream import StreamSettings
-from .worker import STREAM_SENSORS, StreamWorker
+from .worker import STREAM_SENSORS, StreamWorkers
+
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,12 @@ class ServerSettings:
         phyphox phones to poll (``http://HOST:PORT``), :mod:`pdrkit.live.phyphox`.
     phyphox_period_s : float
         Time between two polls of a phone, s.
+    stream_workers : int
+        Processes running the streaming pipelines (:class:`~pdrkit.live.worker.StreamWorkers`);
+        each session runs in one of them.  One process takes one core: about 30 ms of CPU per
+        1 s batch and session, so one keeps up with some 20-30 phones on a core of its own; on a
+        2-core machine that also runs the server, a second one took cores the pushes needed
+        (docs/performance.md), hence the default 1.
     """
 
     token: str | None = None
@@ -91,6 +98,7 @@ class ServerSettings:
     stream: StreamSettings = field(default_factory=StreamSettings)
     phyphox: tuple = ()
     phyphox_period_s: float = 0.5
+    stream_workers: int = 1
 
     def __post_init__(self):
         if not self.phyphox_period_s > 0:
@@ -101,6 +109,10 @@ class ServerSettings:
             raise ValueError(f"max_body_bytes must be > 0; got {self.max_body_bytes!r}")
         if self.token is not None and not self.token:
             raise ValueError("token must not be empty")
+        if not (isinstance(self.stream_workers, int) and not isinstance(self.stream_workers, bool)
+                and self.stream_workers >= 1):
+            raise ValueError(f"stream_workers must be an integer >= 1; got {self.stream_workers!r}")
+
 
 
 @dataclass
@@ -204,9 +216,9 @@ class LiveServer:
         # Sessions' offline runs one at a time: many sessions ending together (the end of a class
         # walk) would otherwise hold one recording's whole pipeline in memory each, at once.
         self._finish_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdrkit-finish")
-        # One worker process runs every session's streaming pipeline, in arrival order, off the
-        # request path: a push is answered once its samples are on disk.
-        self.worker = StreamWorker(self.settings.stream)
+        # Worker processes run the sessions' streaming pipelines, each session's in arrival order,
+        # off the request path: a push is answered once its samples are on disk.
+        self.worker = StreamWorkers(self.settings.stream, self.settings.stream_workers)
         for dev, ses in existing_sessions(self.out):
             self._resume(dev, ses)
         self.app = Starlette(routes=[

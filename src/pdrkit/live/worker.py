@@ -1,16 +1,19 @@
-"""The streaming pipelines of all sessions in one worker process.
+"""The streaming pipelines of the sessions, in worker processes.
 
 The detector reruns hold the interpreter for tens of milliseconds per batch; in the server's own
 process they stalled every push (20 phones: p99 push latency 0.5-1.4 s, measured with
-``benchmarks/live_load.py``).  The server sends each stored message's rows here through a queue
-and reads back, per session, a small snapshot (count, track, latency) at most every 0.5 s while
-its batches come in (the server drains them when it sends the live page an event, and every
-second).
+``benchmarks/live_load.py``).  The server sends each stored message's rows to the session's worker
+process through a queue and reads back, per session, a small snapshot (count, track, latency) at
+most every 0.5 s while its batches come in (the server drains them when it sends the live page an
+event, and every second).  :class:`StreamWorkers` spreads the sessions over several such processes
+(each session stays in one, so its batches keep their order): one process is one core, and a
+whole-history rerun of one session then holds up only the sessions beside it in that process.
 """
 
 from __future__ import annotations
 
 import gc
+import itertools
 import math
 import multiprocessing
 import os
@@ -229,3 +232,57 @@ class StreamWorker:
         for q in (self._in, self._out):
             q.close()
             q.join_thread()
+
+
+class StreamWorkers:
+    """Sessions spread over ``n`` :class:`StreamWorker` processes, with the same interface.
+
+    A session goes to the process with the fewest live sessions when its first batch comes (ties:
+    the first), and stays there until it is flushed, so its batches are fed in order.
+
+    Parameters
+    ----------
+    settings : StreamSettings
+    n : int
+        Worker processes (at least 1).
+    snapshot_period_s : float
+        As :class:`StreamWorker`.
+    """
+
+    def __init__(self, settings: StreamSettings, n: int = 1, snapshot_period_s: float = 0.5):
+        if not (isinstance(n, int) and n >= 1):
+            raise ValueError(f"the number of stream workers must be an integer >= 1; got {n!r}")
+        self.workers = [StreamWorker(settings, snapshot_period_s) for _ in range(n)]
+        self._of: dict = {}  # session -> index of its worker
+        self._live = [0] * n  # sessions assigned to each worker and not yet flushed
+
+    def _worker(self, key) -> StreamWorker:
+        i = self._of.get(key)
+        if i is None:
+            i = min(range(len(self.workers)), key=self._live.__getitem__)
+            self._of[key] = i
+            self._live[i] += 1
+        return self.workers[i]
+
+    def feed(self, key, rows: dict) -> None:
+        """:meth:`StreamWorker.feed` on the session's worker."""
+        self._worker(key).feed(key, rows)
+
+    def flush(self, key) -> None:
+        """:meth:`StreamWorker.flush` on the session's worker, which then drops the session."""
+        self._worker(key).flush(key)
+        self._live[self._of.pop(key)] -= 1
+
+    @property
+    def received(self) -> int:
+        """Snapshots taken so far, from every worker."""
+        return sum(w.received for w in self.workers)
+
+    def poll(self) -> dict:
+        """Take every snapshot that arrived; session key -> its latest snapshot."""
+        return dict(itertools.chain.from_iterable(w.poll().items() for w in self.workers))
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Stop every worker (:meth:`StreamWorker.close`, one after the other)."""
+        for w in self.workers:
+            w.close(timeout_s)
