@@ -54,7 +54,6 @@ from .stream import StreamSettings
 from .worker import STREAM_SENSORS, StreamWorkers
 
 
-
 @dataclass(frozen=True)
 class ServerSettings:
     """Settings of :class:`LiveServer`.
@@ -112,7 +111,6 @@ class ServerSettings:
         if not (isinstance(self.stream_workers, int) and not isinstance(self.stream_workers, bool)
                 and self.stream_workers >= 1):
             raise ValueError(f"stream_workers must be an integer >= 1; got {self.stream_workers!r}")
-
 
 
 @dataclass
