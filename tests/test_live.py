@@ -568,6 +568,34 @@ def _status(base):
         return json.loads(r.read())
 
 
+
+def test_sigterm_stops_the_server_cleanly(tmp_path):
+    """A service manager's stop (SIGTERM) ends `pdrkit live` as a stop, exit 0 and one line, after
+    uvicorn's graceful shutdown (before: killed by the signal raised again, exit -15, and a
+    "leaked semaphore" warning from the worker's queues)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "pdrkit", "live", "--out", str(tmp_path / "out"), "--port", "0",
+                             "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        base = re.search(r"(http://[^/]+)/push", proc.stdout.readline()).group(1)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while True:
+            try:
+                urllib.request.urlopen(base + "/status", timeout=2).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None, "pdrkit live did not start"
+                time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert err.strip() == "pdrkit live: stopped", err
+
+
 @pytest.mark.corpus
 def test_kill_and_restart_loses_nothing_and_resumes(tmp_path):
     rec = read(corpus_path("sensorlogger/inhand-28-steps-Ido"))

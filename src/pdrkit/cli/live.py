@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import ipaddress
 import secrets
+import signal
 import socket
 import sys
 
@@ -85,6 +86,24 @@ def main(args) -> int:
     # p99 120 -> 32 ms).  What is created from here on is collected as before.
     gc.collect()
     gc.freeze()
-    uvicorn.Server(config).run(sockets=[sock])
+    # SIGTERM (a service manager's stop, `kill`) stops the server as Ctrl-C does.  uvicorn shuts
+    # down gracefully on either, then raises the signal again for the handler that was there
+    # before; with the default one, SIGTERM then killed the process before its exit clean-up
+    # (a "leaked semaphore" warning from the worker's queues).  This handler ends it normally.
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        uvicorn.Server(config).run(sockets=[sock])
+    except _Terminated:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print("pdrkit live: stopped", file=sys.stderr)
     return 0
+
+
+class _Terminated(Exception):
+    """SIGTERM, raised again by uvicorn after its graceful shutdown."""
+
+
+def _terminated(signum, frame):
+    raise _Terminated
