@@ -323,24 +323,47 @@ def test_earliest_fix_skips_what_the_readers_drop(tmp_path):
     assert earliest_fix(_stored_rows(store)["location"])[:3] == (7, 48.2, 11.6)
 
 
-def test_live_heading_and_step_table_follow_new_gyroscope_samples():
-    """A heading asked for after more gyroscope samples came is the interpolation in the grown
-    history; the step table (one heading and length computation for the snapshot) is what
-    heading_at, step_lengths_m and positions give one by one."""
-    walk = simulate_walk(duration_s=12.0, rate_hz=50.0, seed=4)
+def test_live_snapshot_equals_the_step_by_step_computation(monkeypatch):
+    """The snapshot computes each step's heading and length once (``step_table``) and hands the
+    heading history to ``np.interp`` as arrays; it must equal the former computation: the track
+    from ``heading_at``/``step_lengths_m`` on every step, the headings and lengths shown from them
+    on the last ``MAX_TRACK_POINTS`` steps only, and ``heading_at`` from the history's lists,
+    after each 1 s batch (the heading refit's branch included)."""
+    import pdrkit.live.worker as W
+
+    k = 15
+    monkeypatch.setattr(W, "MAX_TRACK_POINTS", k)
+    walk = simulate_walk(duration_s=40.0, rate_hz=50.0, seed=3)
     t_ns = (walk.t_s * 1e9).astype(np.int64) + 1_700_000_000 * 10**9
     p = StreamingPipeline()
-    half = walk.t_s.size // 2
-    for sl in (slice(0, half), slice(half, None)):
-        p.add_arrays("totalacceleration", t_ns[sl], walk.acc_mps2[sl][:, ::-1])
-        p.add_arrays("gyroscope", t_ns[sl], walk.gyro_radps[sl][:, ::-1])
-        ts = np.linspace(0.0, p.newest_s, 40)
-        assert np.array_equal(p.heading_at(ts), np.interp(ts, p._heading_t, p._heading))
-    t, h, length = p.step_table()
-    assert np.array_equal(h, p.heading_at(t)) and np.array_equal(length, p.step_lengths_m(t))
-    east, north = p.positions()
-    assert (east, north) == p.positions((t, h, length))
-    assert np.isclose(east[-1], np.sum(length * np.sin(h))) and np.isclose(north[-1], np.sum(length * np.cos(h)))
+
+    def heading_from_lists(ts):
+        h = np.interp(ts, p._heading_t, p._heading)
+        if p._fit is None:
+            return h
+        ft, fh = p._fit
+        return np.where(ts <= ft[-1], np.interp(ts, ft, fh), fh[-1] + (h - np.interp(ft[-1], p._heading_t, p._heading)))
+
+    compared = 0
+    for lo in range(0, walk.t_s.size, 50):
+        sl = slice(lo, lo + 50)
+        for name, v in (("totalacceleration", walk.acc_mps2), ("magnetometer", walk.mag_uT), ("gyroscope", walk.gyro_radps)):
+            p.add_arrays(name, t_ns[sl], v[sl][:, ::-1])
+        if not p._heading_t:
+            continue
+        snap = W._snapshot(p, False)
+        every = np.array(p.step_times(), dtype=float)
+        h_all, len_all = p.heading_at(every), p.step_lengths_m(every)
+        assert np.array_equal(h_all, heading_from_lists(every))
+        east = np.concatenate([[0.0], np.cumsum(len_all * np.sin(h_all))]).tolist()
+        north = np.concatenate([[0.0], np.cumsum(len_all * np.cos(h_all))]).tolist()
+        tail = np.array(p.step_times()[-k:], dtype=float)
+        assert snap["east_m"] == east[-k - 1:] and snap["north_m"] == north[-k - 1:]
+        assert snap["step_t_s"] == np.round(tail, 3).tolist()
+        assert snap["length_m"] == np.round(p.step_lengths_m(tail), 3).tolist()
+        assert snap["heading_deg"] == np.round(np.degrees(p.heading_at(tail)) % 360.0, 1).tolist()
+        compared += 1
+    assert p._fit is not None and p.steps > 2 * k and compared > 30
 
 
 def test_stream_workers_spread_sessions_and_keep_each_in_one_process():
@@ -365,16 +388,27 @@ def test_stream_workers_spread_sessions_and_keep_each_in_one_process():
         for key in keys:
             pool.feed(key, rest)
             pool.flush(key)
-        assert pool._of == {} and pool._live == [0, 0]
+        assert pool._live == [0, 0]
         deadline = time.monotonic() + FINISH_TIMEOUT_S
         latest = {}
         while not all(latest.get(k, {}).get("flushed") for k in keys):
             assert time.monotonic() < deadline, "the workers did not flush every session"
             latest = pool.poll()
             time.sleep(0.05)
-        assert pool.received >= len(keys)
+        assert pool.received >= len(keys) and pool.latest == latest
+        # a session fed again after its flush goes back to its own process (whose queue keeps its
+        # snapshots in order), so its old flushed snapshot cannot come after the new ones
+        pool.feed(("d", "e"), half)  # the fewest open sessions: worker 0
+        pool.feed(("d", "b"), half)  # was on worker 1; worker 0 would be the one with fewer
+        assert pool._of[("d", "b")] == 1 and pool._live == [1, 1]
+        deadline = time.monotonic() + FINISH_TIMEOUT_S
+        while pool.poll().get(("d", "b"), {}).get("flushed", True):
+            assert time.monotonic() < deadline, "no snapshot of the session fed again"
+            time.sleep(0.05)
     finally:
         pool.close()
+    with pytest.raises(ValueError, match="integer >= 1"):
+        StreamWorkers(StreamSettings(), True)
     ref = StreamingPipeline()
     ref.add_arrays("totalacceleration", t_ns, walk.acc_mps2[:, ::-1])
     ref.add_arrays("gyroscope", t_ns, walk.gyro_radps[:, ::-1])
@@ -396,7 +430,9 @@ def test_replay_and_live_refuse_a_bad_url_or_port_as_bad_input(tmp_path, capsys)
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--port" in err, err
     assert cli_main(["live", "--out", str(tmp_path / "out"), "--stream-workers", "0"]) == 2
-    assert "--stream-workers" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == "pdrkit live: error: --stream-workers must be >= 1; got 0"
+    assert cli_main(["replay", missing, "--url", "http://127.0.0.1:1/pu sh"]) == 2
+    assert "spaces or control characters" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
@@ -432,6 +468,30 @@ def test_replay_to_a_server_that_is_not_pdrkit_is_a_one_line_refusal(tmp_path, c
     finally:
         srv.shutdown()
         srv.server_close()
+    from pdrkit.live.replay import _reply
+
+    assert _reply(b"\x1c") == {"message": ""} and _reply(b"\xc2\xa0") == {"message": ""} and _reply(b"[1]") == {"message": [1]}
+    # something that is not an HTTP server at all (a bad status line)
+    lsock = socket.socket()
+    lsock.bind(("127.0.0.1", 0))
+    lsock.listen(1)
+
+    def not_http():
+        conn, _ = lsock.accept()
+        with conn:
+            conn.recv(65536)
+            conn.sendall(b"SSH-2.0-OpenSSH_9.2\r\n")
+
+    th = threading.Thread(target=not_http, daemon=True)
+    th.start()
+    try:
+        assert cli_main(["replay", str(rec), "--url", f"http://127.0.0.1:{lsock.getsockname()[1]}/push",
+                         "--speed", "inf"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "cannot push message 0" in err, err
+    finally:
+        th.join(10)
+        lsock.close()
 
 
 # -- a real server: replays of corpus walks --------------------------------------------------
@@ -570,12 +630,14 @@ def _status(base):
 
 
 def test_sigterm_stops_the_server_cleanly(tmp_path):
-    """A service manager's stop (SIGTERM) ends `pdrkit live` as a stop, exit 0 and one line, after
-    uvicorn's graceful shutdown (before: killed by the signal raised again, exit -15, and a
-    "leaked semaphore" warning from the worker's queues)."""
+    """A service manager's stop (SIGTERM to the process group: the server and its stream worker)
+    ends `pdrkit live` as a stop, exit 0 and one line, after uvicorn's graceful shutdown (before:
+    killed by the signal raised again, exit -15, and a "leaked semaphore" warning from the
+    worker's queues); the worker ignores the signal and is stopped by the server."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "pdrkit", "live", "--out", str(tmp_path / "out"), "--port", "0",
-                             "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                             "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
     try:
         base = re.search(r"(http://[^/]+)/push", proc.stdout.readline()).group(1)
         deadline = time.monotonic() + START_TIMEOUT_S
@@ -586,7 +648,7 @@ def test_sigterm_stops_the_server_cleanly(tmp_path):
             except OSError:
                 assert time.monotonic() < deadline and proc.poll() is None, "pdrkit live did not start"
                 time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
+        os.killpg(proc.pid, signal.SIGTERM)  # the server and its stream worker (a service manager's stop)
         _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:

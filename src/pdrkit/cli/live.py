@@ -8,6 +8,7 @@ import secrets
 import signal
 import socket
 import sys
+import threading
 
 
 def register(sub) -> None:
@@ -48,6 +49,8 @@ def main(args) -> int:
         raise PdrkitError(f"pdrkit live needs the 'live' extra (pip install 'pdrkit[live]'): {e}") from None
     if not 0 <= args.port <= 65535:
         raise PdrkitError(f"--port must be 0-65535 (0: any free port); got {args.port}")
+    if args.stream_workers is not None and args.stream_workers < 1:
+        raise PdrkitError(f"--stream-workers must be >= 1; got {args.stream_workers}")
     token = args.token
     if token is not None and not token.strip():
         raise PdrkitError("--token must not be empty")
@@ -58,7 +61,7 @@ def main(args) -> int:
         settings = ServerSettings(token=token, idle_s=args.idle_s, max_body_bytes=int(args.max_body_mb * 2**20),
                                   figures=not args.no_figures, phyphox=tuple(args.phyphox), **extra)
     except ValueError as e:
-        raise PdrkitError(f"--idle-s/--max-body-mb/--stream-workers: {e}") from None
+        raise PdrkitError(f"--idle-s/--max-body-mb: {e}") from None
     try:
         server = LiveServer(args.out, settings)
     except ValueError as e:  # a --phyphox URL that is not http://HOST[:PORT]
@@ -90,13 +93,15 @@ def main(args) -> int:
     # down gracefully on either, then raises the signal again for the handler that was there
     # before; with the default one, SIGTERM then killed the process before its exit clean-up
     # (a "leaked semaphore" warning from the worker's queues).  This handler ends it normally.
-    previous = signal.signal(signal.SIGTERM, _terminated)
+    main_thread = threading.current_thread() is threading.main_thread()  # (uvicorn, too, listens only there)
+    previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
     try:
         uvicorn.Server(config).run(sockets=[sock])
     except _Terminated:
         pass
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     print("pdrkit live: stopped", file=sys.stderr)
     return 0
 

@@ -12,6 +12,7 @@ not give the recording's numbers back exactly).  Sample times are ``start + roun
 from __future__ import annotations
 
 import datetime as _dt
+import http.client
 import json
 import math
 import time
@@ -122,8 +123,27 @@ class ReplayResult:
 
 
 def check_push_url(url: str) -> str:
-    """``url`` if it is an http(s) URL with a host (and a valid port), else :class:`PdrkitError`
-    naming it (a typo in ``--url`` is bad input, not an internal error)."""
+    """Check a push URL before anything is sent (a typo in ``--url`` is bad input, not an internal
+    error).
+
+    Parameters
+    ----------
+    url : str
+        The server's push URL, ``http://HOST:PORT/push`` (or https).
+
+    Returns
+    -------
+    str
+        ``url``, unchanged.
+
+    Raises
+    ------
+    PdrkitError
+        Naming ``--url``: not http(s), no host, a port out of range or not a number, a malformed
+        IPv6 address, or spaces or control characters in it.
+    """
+    if any(c.isspace() or ord(c) < 32 or ord(c) == 127 for c in url):
+        raise PdrkitError(f"--url {url!r}: spaces or control characters in a URL")
     try:
         parts = urllib.parse.urlsplit(url)
         parts.port  # noqa: B018 (raises ValueError for a port out of range or not a number)
@@ -139,7 +159,8 @@ def _reply(raw: bytes) -> dict:
     try:
         out = json.loads(raw or b"{}")
     except ValueError:
-        return {"message": raw.decode("utf-8", "replace").strip().splitlines()[0][:200] if raw.strip() else ""}
+        lines = raw.decode("utf-8", "replace").strip().splitlines()
+        return {"message": lines[0][:200] if lines else ""}
     return out if isinstance(out, dict) else {"message": out}
 
 
@@ -181,7 +202,8 @@ def send(messages, url: str, *, speed: float = 1.0, token: str | None = None,
     Raises
     ------
     PdrkitError
-        The server cannot be reached, or rejects a message.
+        The server cannot be reached, or rejects a message.  A 200 answer counts as stored,
+        whatever its body: Sensor Logger's protocol asks no more of a receiver.
     """
     if not speed > 0:
         raise PdrkitError(f"--speed must be > 0; got {speed!r}")
@@ -197,8 +219,13 @@ def send(messages, url: str, *, speed: float = 1.0, token: str | None = None,
         tick = time.monotonic()
         try:
             status, reply = post(url, body, token=token, timeout_s=timeout_s)
-        except (urllib.error.URLError, OSError) as e:
-            raise PdrkitError(f"{url}: cannot push message {m['messageId']} ({getattr(e, 'reason', e)})") from None
+        except (urllib.error.URLError, OSError, http.client.HTTPException) as e:
+            # HTTPException: what answered is not an HTTP server (a bad status line), or the URL's
+            # path cannot be sent
+            why = " ".join(str(getattr(e, "reason", e)).split())[:200]  # one line
+            if isinstance(e, http.client.BadStatusLine):
+                why = f"not an HTTP server: {why}"
+            raise PdrkitError(f"{url}: cannot push message {m['messageId']} ({why})") from None
         latencies.append(time.monotonic() - tick)
         if status != 200:
             raise PdrkitError(f"{url}: message {m['messageId']} rejected with {status}: {reply.get('message', reply)}")

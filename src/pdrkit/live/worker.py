@@ -127,7 +127,10 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     batches are fed as one, so the detector reruns once for them: the live view falls behind by
     the wait, instead of the queue growing.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the server, which stops this process
+    # Ctrl-C, and a SIGTERM sent to the whole process group (a service manager's stop), stop the
+    # server, which then stops this process once its work in hand is done (StreamWorker.close).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _lower_priority()
     gc.collect()
     gc.freeze()  # the imported modules leave the collector's generations (see pdrkit.cli.live)
@@ -221,14 +224,20 @@ class StreamWorker:
             self.received += 1
 
     def close(self, timeout_s: float = 10.0) -> None:
+        """Stop the process once it has done the work queued (killed after ``timeout_s``)."""
+        self._request_stop()
+        self._wait_stopped(time.monotonic() + timeout_s)
+
+    def _request_stop(self) -> None:
         self._in.put(None)
-        deadline = time.monotonic() + timeout_s
+
+    def _wait_stopped(self, deadline: float) -> None:
         while self._proc.is_alive() and time.monotonic() < deadline:
             self.poll()
             self._proc.join(0.1)
         if self._proc.is_alive():
-            self._proc.terminate()
-            self._proc.join(timeout_s)
+            self._proc.kill()  # it ignores SIGTERM (see _worker_main)
+            self._proc.join(10.0)
         for q in (self._in, self._out):
             q.close()
             q.join_thread()
@@ -237,8 +246,9 @@ class StreamWorker:
 class StreamWorkers:
     """Sessions spread over ``n`` :class:`StreamWorker` processes, with the same interface.
 
-    A session goes to the process with the fewest live sessions when its first batch comes (ties:
-    the first), and stays there until it is flushed, so its batches are fed in order.
+    A session goes to the process with the fewest open sessions when its first batch comes (ties:
+    the first), and stays there, also after it is flushed (should it be fed again, its snapshots
+    then keep their order in that process's queue), so its batches are fed in order.
 
     Parameters
     ----------
@@ -250,17 +260,25 @@ class StreamWorkers:
     """
 
     def __init__(self, settings: StreamSettings, n: int = 1, snapshot_period_s: float = 0.5):
-        if not (isinstance(n, int) and n >= 1):
+        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
             raise ValueError(f"the number of stream workers must be an integer >= 1; got {n!r}")
-        self.workers = [StreamWorker(settings, snapshot_period_s) for _ in range(n)]
-        self._of: dict = {}  # session -> index of its worker
-        self._live = [0] * n  # sessions assigned to each worker and not yet flushed
+        self.workers: list = []
+        try:
+            for _ in range(n):
+                self.workers.append(StreamWorker(settings, snapshot_period_s))
+        except BaseException:
+            self.close()  # the ones already started
+            raise
+        self._of: dict = {}  # session -> index of its worker (kept after a flush)
+        self._open: set = set()  # sessions fed and not flushed since
+        self._live = [0] * n  # open sessions of each worker
 
     def _worker(self, key) -> StreamWorker:
         i = self._of.get(key)
         if i is None:
-            i = min(range(len(self.workers)), key=self._live.__getitem__)
-            self._of[key] = i
+            i = self._of[key] = min(range(len(self.workers)), key=self._live.__getitem__)
+        if key not in self._open:
+            self._open.add(key)
             self._live[i] += 1
         return self.workers[i]
 
@@ -269,20 +287,32 @@ class StreamWorkers:
         self._worker(key).feed(key, rows)
 
     def flush(self, key) -> None:
-        """:meth:`StreamWorker.flush` on the session's worker, which then drops the session."""
+        """:meth:`StreamWorker.flush` on the session's worker, which then drops the session's
+        pipeline."""
         self._worker(key).flush(key)
-        self._live[self._of.pop(key)] -= 1
+        self._open.discard(key)
+        self._live[self._of[key]] -= 1
 
     @property
     def received(self) -> int:
         """Snapshots taken so far, from every worker."""
         return sum(w.received for w in self.workers)
 
+    @property
+    def latest(self) -> dict:
+        """Session key -> its latest snapshot taken (by :meth:`poll`), from every worker."""
+        return dict(itertools.chain.from_iterable(w.latest.items() for w in self.workers))
+
     def poll(self) -> dict:
         """Take every snapshot that arrived; session key -> its latest snapshot."""
-        return dict(itertools.chain.from_iterable(w.poll().items() for w in self.workers))
+        for w in self.workers:
+            w.poll()
+        return self.latest
 
     def close(self, timeout_s: float = 10.0) -> None:
-        """Stop every worker (:meth:`StreamWorker.close`, one after the other)."""
+        """Stop every worker (:meth:`StreamWorker.close`), all asked at once, within ``timeout_s``."""
         for w in self.workers:
-            w.close(timeout_s)
+            w._request_stop()
+        deadline = time.monotonic() + timeout_s
+        for w in self.workers:
+            w._wait_stopped(deadline)
