@@ -82,10 +82,10 @@ class ServerSettings:
         Time between two polls of a phone, s.
     stream_workers : int
         Processes running the streaming pipelines (:class:`~pdrkit.live.worker.StreamWorkers`);
-        each session runs in one of them.  One process takes one core: about 30 ms of CPU per
-        1 s batch and session, so one keeps up with some 20-30 phones on a core of its own; on a
-        2-core machine that also runs the server, a second one took cores the pushes needed
-        (docs/performance.md), hence the default 1.
+        each session runs in one of them.  One process takes at most one core: about 30 ms of CPU
+        per 1 s batch and session, so one keeps up with some 30 phones on a core of its own.  On a
+        2-core machine that also runs the server and the phones, two were no clear gain and, on
+        a busy moment, slowed the pushes (docs/performance.md): the default is 1.
     """
 
     token: str | None = None
