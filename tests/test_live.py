@@ -658,6 +658,23 @@ def test_sigterm_stops_the_server_cleanly(tmp_path):
     assert err.strip() == "pdrkit live: stopped", err
 
 
+
+def test_a_killed_server_leaves_no_worker_behind(tmp_path):
+    """SIGKILL to the server (nothing of it runs to stop its stream worker): the worker sees it is
+    orphaned and exits within a few seconds, instead of waiting for batches forever."""
+    proc, base = _start_cli(tmp_path / "out")
+    children = [int(c) for c in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+    workers = [c for c in children if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
+    assert workers, children
+    proc.kill()
+    proc.wait(10)
+    proc.stdout.close()
+    deadline = time.monotonic() + 15
+    while any(Path(f"/proc/{w}").exists() and "spawn_main" in Path(f"/proc/{w}/cmdline").read_text() for w in workers):
+        assert time.monotonic() < deadline, "the stream worker outlived its killed server"
+        time.sleep(0.1)
+
+
 @pytest.mark.corpus
 def test_kill_and_restart_loses_nothing_and_resumes(tmp_path):
     rec = read(corpus_path("sensorlogger/inhand-28-steps-Ido"))

@@ -19,6 +19,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import threading
 import time
 
 import numpy as np
@@ -117,6 +118,22 @@ def _lower_priority() -> None:
         os.nice(WORKER_NICE)
 
 
+def _exit_with_the_server() -> None:
+    """End this process as soon as the server's process is gone.  A server that is killed
+    (SIGKILL, a crash) cannot stop its worker, which would otherwise wait forever as an orphan:
+    blocked reading a message the server was killed while writing, or writing snapshots no one
+    reads.  Nothing is lost: the samples are on disk, and this process holds only its view."""
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch():
+        parent.join()  # waits on the parent's sentinel, which closes when it dies
+        os._exit(0)
+
+    threading.Thread(target=watch, name="pdrkit-live-stream-parent", daemon=True).start()
+
+
 def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     """Run the pipelines; send a session's snapshot at most every ``period_s`` while batches come
     in, when the input is idle for ``period_s``, and at once on a flush (so what waits in the
@@ -137,6 +154,7 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
     pipelines: dict = {}
     dirty: set = set()
     sent_at: dict = {}
+    _exit_with_the_server()
     while True:
         try:
             first = inq.get(timeout=period_s if dirty else None)
