@@ -17,6 +17,7 @@ from .errors import PdrkitError
 from .recording import GpsFixes
 
 __all__ = [
+    "valid_coordinates",
     "geodetic2local",
     "local2geodetic",
     "gps_origin",
@@ -26,6 +27,25 @@ __all__ = [
     "gps_course_legs",
     "utm_to_geodetic",
 ]
+
+
+def valid_coordinates(lat_deg, lon_deg) -> np.ndarray:
+    """Where a position is one to use: finite, latitude within +-90 deg and longitude within
+    +-180 deg, and not (0, 0) (a receiver's placeholder for no fix).
+
+    Parameters
+    ----------
+    lat_deg, lon_deg : array_like, same shape
+        Latitude and longitude, degrees.
+
+    Returns
+    -------
+    ndarray of bool, that shape
+    """
+    lat, lon = np.asarray(lat_deg, dtype=float), np.asarray(lon_deg, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return (np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90) & (np.abs(lon) <= 180)
+                & ~((lat == 0) & (lon == 0)))
 
 
 def _alt(alt_m, like: np.ndarray, alt0: float) -> np.ndarray:

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import PdrkitError
-from .geo import geodetic2local
+from .geo import geodetic2local, valid_coordinates
 from .recording import GpsFixes
 
 __all__ = [
@@ -265,12 +265,6 @@ class GpsCalibration:
         return f"distance: not GPS-calibrated: {self.reason}"
 
 
-def _valid_coordinates(lat, lon) -> np.ndarray:
-    with np.errstate(invalid="ignore"):
-        return (np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90) & (np.abs(lon) <= 180)
-                & ~((lat == 0) & (lon == 0)))
-
-
 def _window_index(t: np.ndarray, half_s: float):
     """For each sample, the [lo, hi) range of samples within ``half_s`` of it (t sorted)."""
     return np.searchsorted(t, t - half_s, side="left"), np.searchsorted(t, t + half_s, side="right")
@@ -320,7 +314,7 @@ def screen_fixes(gps: GpsFixes, settings: GpsCalibrationSettings | None = None) 
     acc = np.asarray(gps.accuracy_m, float).copy()
     with np.errstate(invalid="ignore"):
         acc[~(np.isfinite(acc) & (acc > 0))] = s.assumed_accuracy_m
-    valid = _valid_coordinates(lat, lon) & np.isfinite(t)
+    valid = valid_coordinates(lat, lon) & np.isfinite(t)
     good_acc = acc <= s.max_accuracy_m
     dropped = {"invalid": int(np.count_nonzero(~valid)), "accuracy": int(np.count_nonzero(valid & ~good_acc))}
     keep = valid & good_acc

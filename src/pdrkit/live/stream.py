@@ -66,6 +66,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import PdrkitError
+from ..geo import valid_coordinates
 from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
 from ..heading.kalman import HeadingKalman
@@ -272,12 +273,11 @@ class _FirstSeen:
 
 
 def valid_fix(lat_deg, lon_deg) -> bool:
-    """A position to place the magnetic model at: finite, within the coordinate ranges, and not
-    (0, 0) (which the readers drop as a receiver's placeholder); None is not one."""
+    """A position to place the magnetic model at (:func:`pdrkit.geo.valid_coordinates`, the test
+    the GPS calibration applies); None is not one."""
     if lat_deg is None or lon_deg is None:
         return False
-    lat, lon = float(lat_deg), float(lon_deg)
-    return math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180 and not (lat == 0 and lon == 0)
+    return bool(valid_coordinates(float(lat_deg), float(lon_deg)))
 
 
 def rows_to_arrays(rows) -> tuple[np.ndarray, np.ndarray]:
