@@ -416,16 +416,17 @@ class StreamingPipeline:
         causal filter's (with compass updates) up to the end of its last run on the history, then
         that heading plus the gyroscope's turn since (the streaming filter's prediction)."""
         ts = np.asarray(ts, dtype=float)
-        # the history's lists as arrays once per call, not once per interpolation below
-        ht, hh = (np.array(self._heading_t, dtype=float), np.array(self._heading, dtype=float)) if self._heading_t \
-            else (None, None)
-        h = np.interp(ts, ht, hh) if self._heading_t else np.zeros(ts.size)
+        if self._heading_t:  # the history's lists made arrays once per call, not once per interpolation
+            ht, hh = np.array(self._heading_t, dtype=float), np.array(self._heading, dtype=float)
+            h = np.interp(ts, ht, hh)
+        else:
+            ht = hh = None
+            h = np.zeros(ts.size)
         if self._fit is None:
             return h
         ft, fh = self._fit
-        inside = ts <= ft[-1]
-        h_end = np.interp(ft[-1], ht, hh) if self._heading_t else 0.0
-        return np.where(inside, np.interp(ts, ft, fh), fh[-1] + (h - h_end))
+        h_end = 0.0 if ht is None else np.interp(ft[-1], ht, hh)
+        return np.where(ts <= ft[-1], np.interp(ts, ft, fh), fh[-1] + (h - h_end))
 
     def step_lengths_m(self, ts: np.ndarray) -> np.ndarray:
         """Length of the steps at times ``ts`` (s), m, by ``pdrkit run``'s default model
