@@ -593,11 +593,12 @@ def test_bad_input_is_4xx_counted_and_nothing_leaves_out(tmp_path):
 
 # -- `pdrkit live` in a subprocess: killed mid-session and restarted ------------------------------
 
-def _start_cli(out: Path, *extra):
+def _start_cli(out: Path, *extra, stderr=subprocess.DEVNULL, **popen):
+    """`pdrkit live` in a subprocess (``popen``: more ``subprocess.Popen`` arguments), once it answers."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "pdrkit", "live", "--out", str(out), "--port", "0",
-                             "--no-figures", *extra], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                            text=True, env=env)
+                             "--no-figures", *extra], stdout=subprocess.PIPE, stderr=stderr,
+                            text=True, env=env, **popen)
     line = proc.stdout.readline()
     m = re.search(r"(http://[^/]+)/push", line)
     assert m, line
@@ -634,20 +635,8 @@ def test_sigterm_stops_the_server_cleanly(tmp_path):
     ends `pdrkit live` as a stop, exit 0 and one line, after uvicorn's graceful shutdown (before:
     killed by the signal raised again, exit -15, and a "leaked semaphore" warning from the
     worker's queues); the worker ignores the signal and is stopped by the server."""
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "pdrkit", "live", "--out", str(tmp_path / "out"), "--port", "0",
-                             "--no-figures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            start_new_session=True)
+    proc, _ = _start_cli(tmp_path / "out", stderr=subprocess.PIPE, start_new_session=True)
     try:
-        base = re.search(r"(http://[^/]+)/push", proc.stdout.readline()).group(1)
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while True:
-            try:
-                urllib.request.urlopen(base + "/status", timeout=2).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline and proc.poll() is None, "pdrkit live did not start"
-                time.sleep(0.05)
         os.killpg(proc.pid, signal.SIGTERM)  # the server and its stream worker (a service manager's stop)
         _, err = proc.communicate(timeout=30)
     finally:
@@ -656,7 +645,6 @@ def test_sigterm_stops_the_server_cleanly(tmp_path):
             proc.communicate(timeout=10)
     assert proc.returncode == 0, err
     assert err.strip() == "pdrkit live: stopped", err
-
 
 
 def test_a_killed_server_leaves_no_worker_behind(tmp_path):
