@@ -22,7 +22,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..errors import RecordingError
 from ..recording import Recording, build_recording
@@ -136,4 +135,6 @@ def _mocap_positions(path: Path, rec: Recording):
     if t.size < 2:
         return None
     step = max(1, int(round(1.0 / (MOCAP_REFERENCE_HZ * float(np.median(np.diff(t)))))))
+    import pandas as pd  # on first use: reading other formats does not pay pandas' import
+
     return pd.DataFrame({"t_s": t[::step], "x_m": en[::step, 0], "y_m": en[::step, 1]})
