@@ -21,7 +21,7 @@ SMOOTHER = HeadingSettings()  # the default: the smoother
 
 def test_the_default_is_the_cross_validated_choice():
     # every route held out chose this candidate of the grid (docs/accuracy.md, heading-cv block)
-    assert SMOOTHER.smoother == candidate_settings()["rts t1 c5 gate5"].smoother
+    assert SMOOTHER.smoother == candidate_settings()["rts t1 c5 gate5 rigid300"].smoother
 
 
 class TestStillPhone:
@@ -50,7 +50,7 @@ def scored():
 class TestIpinLoop:
     def test_the_default_is_not_worse_than_the_gyroscope(self, scored):
         # Route 04 is where the causal filter bent the track (here 2.45 m aligned against the gyroscope's
-        # 1.90); the smoother: 1.95 m.  (On Trial04_repetition03 it is still 0.83 m worse than the
+        # 1.90); the smoother: 1.79 m.  (On Trial04_repetition03 it is still 0.35 m worse than the
         # gyroscope: docs/accuracy.md.)
         rows, _ = scored
         assert rows["filter"].fused_aligned_p75_m > rows["filter"].gyroscope_aligned_p75_m + WORSE_THAN_GYRO_M
@@ -67,6 +67,24 @@ class TestIpinLoop:
         assert any(n.startswith("quasi-static field test") for n in s["notes"])
 
 
+ROUTE_04 = [f"getsensordata/ipin2023/IPIN2023_T3_TrainingTrial04_repetition0{k}.txt" for k in (1, 2, 3, 4)]
+
+
+@pytest.mark.parametrize("loop", ROUTE_04)
+def test_the_rigid_shape_floor_straightens_route_04(loop):
+    # On route 04 the compass passes the magnitude, dip, field and consistency checks while bending the
+    # track (its spread about the offset spline is 5-8 deg, about the gyroscope's rigid shape 13-26 deg):
+    # with the variance floored at the latter (the default), every repetition's aligned p75 is lower.
+    # Measured: 2.37 -> 2.02, 1.95 -> 1.79, 2.28 -> 1.80, 2.41 -> 2.17 m.
+    rec = read(corpus_path(loop))
+    res = run(rec, heading_options={"settings": SMOOTHER})
+    wp = truth_waypoints(truth(loop))
+    no_floor = replace(SMOOTHER, smoother=replace(SMOOTHER.smoother, rigid_spread_window_s=math.inf))
+    rows = {r.candidate: r for r in score_loop(loop, rec, res, wp, {"default": SMOOTHER, "no floor": no_floor})}
+    assert rows["default"].fused_aligned_p75_m < rows["no floor"].fused_aligned_p75_m - 0.1
+    assert any("rigid shape" in n for n in res.heading.summary()["notes"])
+
+
 def test_route_is_the_trial_number():
     assert route_of("IPIN2023_T3_TrainingTrial04_repetition03.txt") == "04"
     with pytest.raises(Exception, match="Trial"):
@@ -77,7 +95,7 @@ def test_the_grid_has_the_filter_and_names_every_candidate_once():
     c = candidate_settings()
     assert c["filter"].smoother is None
     assert len(c) == len(set(c)) and all(s.smoother is not None for k, s in c.items() if k != "filter")
-    assert len(c) == 1 + 36 + 4 + 12
+    assert len(c) == 1 + 36 + 4 + 12 + 12
 
 
 def test_run_causal_flag_gives_the_filter(tmp_path):

@@ -48,16 +48,18 @@ def route_of(path) -> str:
     return route
 
 
-def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=False, offset=False):
-    """(name, HeadingSettings) of one smoother candidate; ``ori``: None (not fused) or the north weight."""
+def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=False, offset=False, rigid_s=math.inf):
+    """(name, HeadingSettings) of one smoother candidate; ``ori``: None (not fused) or the north weight;
+    ``rigid_s``: the window of the compass spread about the gyroscope's rigid shape (inf: off)."""
     sm = HeadingSmootherSettings(
         noise=SmootherSettings(turn_noise_rad2prad=math.radians(turn_deg) ** 2), compass_correlation_s=corr,
         use_orientation=ori is not None, orientation_north_weight=0.0 if ori is None else ori,
         field_gate_rad=math.radians(gate_deg), building_directions=bd, gyro_scale_correction=scale,
-        use_offset_fit=offset)
+        use_offset_fit=offset, rigid_spread_window_s=rigid_s)
     name = " ".join(x for x in (
         f"rts t{turn_deg:g} c{corr:g}", "" if ori is None else f"ori{ori:g}",
-        f"gate{gate_deg:g}" if math.isfinite(gate_deg) else "nogate", "bd" if bd else "", "scale" if scale else "", "offset" if offset else "") if x)
+        f"gate{gate_deg:g}" if math.isfinite(gate_deg) else "nogate", "bd" if bd else "", "scale" if scale else "", "offset" if offset else "",
+        f"rigid{rigid_s:g}" if math.isfinite(rigid_s) else "") if x)
     return name, replace(HeadingSettings(), smoother=sm)
 
 
@@ -68,7 +70,9 @@ def candidate_settings() -> dict:
     orientation (not fused; fused with north from the compass; fused with north halfway) and the
     building-direction prior (off, on), with the quasi-static field gate at 5 deg; at the middle
     noise, the gate off and the gyroscope scale correction; and the smoother around the estimator's
-    compass-gyroscope offset spline (``offset``) over the same noise and correlation grid.
+    compass-gyroscope offset spline (``offset``) over the same noise and correlation grid; and, over the
+    same noise and correlation grid, the compass variance floored per 120 or 300 s at its spread about
+    the gyroscope's rigid shape (``rigid``).
     """
     out = {"filter": replace(HeadingSettings(), smoother=None)}
     for turn_deg in (1.0, 2.0, 4.0):
@@ -84,6 +88,11 @@ def candidate_settings() -> dict:
         for turn_deg in (1.0, 2.0, 4.0):
             for corr in (1.0, 5.0):
                 name, st = _candidate(turn_deg, corr, ori, 5.0, offset=True)
+                out[name] = st
+    for turn_deg in (1.0, 2.0, 4.0):
+        for corr in (1.0, 5.0):
+            for rigid_s in (120.0, 300.0):
+                name, st = _candidate(turn_deg, corr, None, 5.0, rigid_s=rigid_s)
                 out[name] = st
     return out
 

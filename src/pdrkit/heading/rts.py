@@ -71,6 +71,12 @@ class HeadingSmootherSettings:
     building_directions : bool
         Soft prior toward the walk's dominant directions where they are clear.
     directions : BuildingDirectionSettings
+    rigid_spread_window_s : float
+        Per window of this many seconds, raise the compass variance to the compass's robust spread
+        about the gyroscope's rigid shape there (the integrated gyroscope plus a constant and a linear
+        drift, fitted robustly to the accepted samples), s; inf: off.  The estimator's spread is
+        measured about its offset spline, which follows slow disturbances; this one is not.  300 s:
+        chosen by leave-one-route-out cross-validation (``pdrkit heading-cv``).
     """
 
     node_s: float = 0.2
@@ -86,6 +92,7 @@ class HeadingSmootherSettings:
     use_offset_fit: bool = False
     building_directions: bool = False
     directions: BuildingDirectionSettings = field(default_factory=BuildingDirectionSettings)
+    rigid_spread_window_s: float = 300.0
 
     def __post_init__(self) -> None:
         for name in ("node_s", "field_window_s", "orientation_correlation_s"):
@@ -99,6 +106,9 @@ class HeadingSmootherSettings:
         w = self.orientation_north_weight
         if not (isinstance(w, (int, float)) and 0.0 <= w <= 1.0):
             raise PdrkitError(f"'orientation_north_weight' must be in [0, 1]; got {w!r}")
+        w = self.rigid_spread_window_s
+        if not (isinstance(w, (int, float)) and not math.isnan(w) and w > 0):
+            raise PdrkitError(f"'rigid_spread_window_s' must be a positive number of seconds (inf: off); got {w!r}")
         g = self.field_gate_rad
         if not (isinstance(g, (int, float)) and not math.isnan(g) and g > 0):
             raise PdrkitError(f"'field_gate_rad' must be a positive number of rad (inf: off); got {g!r}")
@@ -198,6 +208,65 @@ def _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s: HeadingSmo
     return dev
 
 
+#: Fewest accepted compass samples in a window for its rigid-shape spread to be measured.
+_RIGID_MIN_SAMPLES = 50
+#: The rigid-shape spread is measured on one accepted sample in every this many seconds of the grid, s
+#: (a spread, not a fit: ten samples a second are plenty, and a finer grid only costs time).
+_RIGID_SAMPLE_S = 0.1
+
+
+def _rigid_spreads(t, z, g, valid, window_s: float) -> list:
+    """``(first, stop, spread_rad)`` of each window of about ``window_s`` (sample rows
+    ``first:stop``): the robust spread (1.4826 x MAD) of the accepted compass samples ``z`` about the
+    integrated gyroscope ``g`` plus a constant and a linear drift, the line fitted by least squares
+    trimmed at three spreads (three passes), on every accepted sample :data:`_RIGID_SAMPLE_S` apart
+    on the grid; NaN in a window with fewer than :data:`_RIGID_MIN_SAMPLES` of them."""
+    span = float(t[-1] - t[0]) if t.size else 0.0
+    k = max(int(round(span / window_s)), 1) if math.isfinite(window_s) else 1
+    edges = np.searchsorted(t, np.linspace(t[0], t[-1], k + 1)[1:-1])
+    dt = float(np.median(np.diff(t[:1001]))) if t.size > 1 else 1.0  # (the grid is uniform)
+    stride = max(int(round(_RIGID_SAMPLE_S / dt)), 1)
+    out = []
+    for a, b in zip([0, *edges.tolist()], [*edges.tolist(), t.size]):
+        sel = np.flatnonzero(valid[a:b])[::stride] + a
+        if sel.size < _RIGID_MIN_SAMPLES:
+            out.append((a, b, math.nan))
+            continue
+        r = _wrap(z[sel] - g[sel])
+        r = _wrap(r - _circular_median_offset(r))
+        x = t[sel] - float(np.mean(t[sel]))
+        keep = None
+        for _ in range(3):
+            if keep is not None and keep.sum() < 3:  # (a trim that leaves no line to fit: keep the last)
+                break
+            xk, rk = (x, r) if keep is None else (x[keep], r[keep])
+            xm, rm = float(np.mean(xk)), float(np.mean(rk))
+            xk = xk - xm
+            c1 = float(np.dot(xk, rk - rm)) / max(float(np.dot(xk, xk)), 1e-300)  # least squares line
+            e = r - (rm + c1 * (x - xm))
+            sd = _MAD_TO_SIGMA * float(np.median(np.abs(e - np.median(e))))
+            keep = np.abs(e) <= 3.0 * max(sd, math.radians(0.5))
+        out.append((a, b, sd))
+    return out
+
+
+def _floor_at_rigid_spread(t, z, g, valid, var, window_s: float, notes) -> None:
+    """Raise ``var`` (in place) to the squared rigid-shape spread of each window, and note it."""
+    raised, largest = 0, 0.0
+    for a, b, sd in _rigid_spreads(t, z, g, valid, window_s):
+        if not math.isfinite(sd):
+            continue
+        seg = var[a:b]
+        low = seg < sd * sd
+        if low.any():
+            raised += int(low.sum())
+            seg[low] = sd * sd
+            largest = max(largest, sd)
+    if raised:
+        notes.append(f"compass variance raised to its spread about the gyroscope's rigid shape (per "
+                     f"{window_s:g} s, up to {math.degrees(largest):.1f} deg) on {100 * raised / t.size:.0f} % of the walk")
+
+
 def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_var_rad2, *, settings: HeadingSmootherSettings,
                      mag_uT=None, gyro_radps=None, orientation_rad=None, orientation_usable=None,
                      gyro_scale_error: float = 0.0, still=None, offset_rad=None, field_deviation_rad=None) -> SmoothedHeading:
@@ -253,6 +322,8 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     notes: list[str] = []
     dev = _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s, notes)
     var = np.full(t.size, float(compass_var_rad2))  # (made after the field test: one array fewer during it)
+    if math.isfinite(s.rigid_spread_window_s) and valid.any():
+        _floor_at_rigid_spread(t, z, g, valid, var, s.rigid_spread_window_s, notes)
     if dev is not None:
         var += dev
         del dev
