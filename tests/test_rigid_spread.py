@@ -31,8 +31,9 @@ def _smooth(t, g, z, var, window_s):
 class TestSpread:
     def test_white_compass_noise_about_a_drifting_gyroscope(self):
         # 2 deg of white compass noise; the gyroscope drifts linearly (a yaw bias of 0.3 deg/s), which
-        # the rigid shape's linear term absorbs: the spread is the noise, within 10 % (24,000 samples
-        # pin a MAD-based spread to about 1 %).
+        # the rigid shape's linear term absorbs: the spread is the noise, within 10 % (the 2,400
+        # samples measured, ten a second, pin a MAD-based spread to about 2 %: 2.00 +- 0.04 deg over
+        # 60 seeds).
         t, h = _loop()
         rng = np.random.default_rng(3)
         z = h + 2 * DEG * rng.standard_normal(t.size)
@@ -42,13 +43,45 @@ class TestSpread:
 
     def test_gross_outliers_barely_move_it(self):
         # 10 % of the samples 90 deg off: a robust spread (1.4826 MAD) grows by the outliers' share of the
-        # median, about 15 % here, not to the tens of degrees an RMS would give.
+        # median, by about 13 % (the MAD of the clean 90 % must cover 0.5 / 0.9 of them: 0.765 against
+        # 0.674 sigma), to about 3.4 deg, not to the tens of degrees an RMS would give.  Measured
+        # 3.44 +- 0.08 deg over 60 seeds; the bounds are 3.4 +- 0.35 deg.
         t, h = _loop()
         rng = np.random.default_rng(4)
         z = h + 3 * DEG * rng.standard_normal(t.size)
         z[rng.random(t.size) < 0.1] += math.pi / 2
         (_, _, sd), = _rigid_spreads(t, z, h, np.ones(t.size, bool), 300.0)
-        assert 3.0 <= math.degrees(sd) <= 3.6
+        assert 3.05 <= math.degrees(sd) <= 3.75
+
+    def test_an_offset_near_180_deg_and_a_drift_of_turns_are_not_spread(self):
+        # The compass 179 deg off the gyroscope (the residual straddles +-pi), and a gyroscope drifting
+        # 2 deg/s (480 deg in the window, more than a turn): both are the rigid shape's constant and
+        # line, so the spread is the 2 deg noise (unwrapped in time; wrapped, it would be ~100 deg).
+        t, h = _loop()
+        rng = np.random.default_rng(6)
+        z = h + 2 * DEG * rng.standard_normal(t.size)
+        ones = np.ones(t.size, bool)
+        (_, _, sd_offset), = _rigid_spreads(t, z + math.radians(179.0), h, ones, 300.0)
+        (_, _, sd_drift), = _rigid_spreads(t, z, h + 2.0 * DEG * t, ones, 300.0)
+        assert math.degrees(sd_offset) == pytest.approx(2.0, rel=0.1)
+        assert math.degrees(sd_drift) == pytest.approx(2.0, rel=0.1)
+
+    def test_fewest_samples_are_counted_after_thinning(self):
+        # Ten measured samples a second: 49 of them (4.9 s of accepted 50 Hz samples) are too few, 50 are not.
+        t, h = _loop()
+        z = h + 2 * DEG * np.random.default_rng(7).standard_normal(t.size)
+        for n, measured in ((245, False), (250, True)):
+            valid = np.zeros(t.size, bool)
+            valid[1000:1000 + n] = True
+            (_, _, sd), = _rigid_spreads(t, z, h, valid, 300.0)
+            assert math.isfinite(sd) == measured
+
+    def test_non_finite_samples_are_left_out(self):
+        t, h = _loop()
+        z = h + 2 * DEG * np.random.default_rng(8).standard_normal(t.size)
+        z[::70] = np.nan
+        (_, _, sd), = _rigid_spreads(t, z, h, np.ones(t.size, bool), 300.0)
+        assert math.degrees(sd) == pytest.approx(2.0, rel=0.1)
 
     def test_windows_measure_their_own_spread_and_sparse_windows_none(self):
         t, h = _loop(duration_s=600.0)
@@ -83,6 +116,25 @@ class TestSmoother:
         assert rms[300.0] < 0.5 * rms[OFF]
         assert any("rigid shape" in n for n in _smooth(t, h, z, (2 * DEG) ** 2, 300.0).notes)
 
+    def test_each_window_weighs_its_own_disturbance(self):
+        # 600 s: the first 300 s window clean, the second wandering +-15 deg.  Only the second window's
+        # variance is raised, so only there does the heading improve (8.5 -> 2.8 deg RMS measured); in
+        # the first it moves by hundredths of a degree (0.11 -> 0.07), what the smoother carries across.
+        t, h = _loop(duration_s=600.0)
+        rng = np.random.default_rng(2)
+        z = h + 2 * DEG * rng.standard_normal(t.size)
+        second = t >= 300.0
+        z[second] += 15 * DEG * np.sin(2 * math.pi * t[second] / 80.0)
+        off, on = _smooth(t, h, z, (2.5 * DEG) ** 2, OFF), _smooth(t, h, z, (2.5 * DEG) ** 2, 300.0)
+
+        def rms(out, m):
+            return math.degrees(float(np.sqrt(np.mean((out.smoothed_rad[m] - h[m]) ** 2))))
+
+        late = t >= 320.0  # (the smoother carries a little of the second window's correction back across the edge)
+        assert rms(on, late) < 0.6 * rms(off, late)
+        early = t < 280.0
+        assert rms(on, early) == pytest.approx(rms(off, early), abs=0.05)
+
     def test_a_clean_compass_is_left_as_it_was(self):
         # white 2 deg noise handed over with its own variance: the floor does not raise it, the
         # heading is the same bits and no note is written
@@ -102,3 +154,11 @@ class TestSmoother:
 def test_the_window_is_checked(bad):
     with pytest.raises(PdrkitError, match="rigid_spread_window_s"):
         HeadingSmootherSettings(rigid_spread_window_s=bad)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan")])
+def test_the_compass_variance_is_checked(bad):
+    # a variance of 0 used to drop the compass silently; the floor would have revived it in some windows
+    t, h = _loop(duration_s=30.0)
+    with pytest.raises(PdrkitError, match="compass_var_rad2"):
+        _smooth(t, h, h, bad, 300.0)

@@ -50,7 +50,7 @@ def scored():
 class TestIpinLoop:
     def test_the_default_is_not_worse_than_the_gyroscope(self, scored):
         # Route 04 is where the causal filter bent the track (here 2.45 m aligned against the gyroscope's
-        # 1.90); the smoother: 1.79 m.  (On Trial04_repetition03 it is still 0.35 m worse than the
+        # 1.90); the smoother: 1.78 m.  (On Trial04_repetition03 it is still 0.35 m worse than the
         # gyroscope: docs/accuracy.md.)
         rows, _ = scored
         assert rows["filter"].fused_aligned_p75_m > rows["filter"].gyroscope_aligned_p75_m + WORSE_THAN_GYRO_M
@@ -75,7 +75,7 @@ def test_the_rigid_shape_floor_straightens_route_04(loop):
     # On route 04 the compass passes the magnitude, dip, field and consistency checks while bending the
     # track (its spread about the offset spline is 5-8 deg, about the gyroscope's rigid shape 13-26 deg):
     # with the variance floored at the latter (the default), every repetition's aligned p75 is lower.
-    # Measured: 2.37 -> 2.02, 1.95 -> 1.79, 2.28 -> 1.80, 2.41 -> 2.17 m.
+    # Measured: 2.37 -> 2.02, 1.95 -> 1.78, 2.28 -> 1.80, 2.41 -> 2.17 m.
     rec = read(corpus_path(loop))
     res = run(rec, heading_options={"settings": SMOOTHER})
     wp = truth_waypoints(truth(loop))

@@ -208,7 +208,8 @@ def _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s: HeadingSmo
     return dev
 
 
-#: Fewest accepted compass samples in a window for its rigid-shape spread to be measured.
+#: Fewest measured compass samples (accepted, :data:`_RIGID_SAMPLE_S` apart) in a window for its
+#: rigid-shape spread to be measured.
 _RIGID_MIN_SAMPLES = 50
 #: The rigid-shape spread is measured on one accepted sample in every this many seconds of the grid, s
 #: (a spread, not a fit: ten samples a second are plenty, and a finer grid only costs time).
@@ -218,9 +219,14 @@ _RIGID_SAMPLE_S = 0.1
 def _rigid_spreads(t, z, g, valid, window_s: float) -> list:
     """``(first, stop, spread_rad)`` of each window of about ``window_s`` (sample rows
     ``first:stop``): the robust spread (1.4826 x MAD) of the accepted compass samples ``z`` about the
-    integrated gyroscope ``g`` plus a constant and a linear drift, the line fitted by least squares
-    trimmed at three spreads (three passes), on every accepted sample :data:`_RIGID_SAMPLE_S` apart
-    on the grid; NaN in a window with fewer than :data:`_RIGID_MIN_SAMPLES` of them."""
+    integrated gyroscope ``g`` plus a constant and a linear drift, on every finite accepted sample
+    :data:`_RIGID_SAMPLE_S` apart on the grid; NaN in a window with fewer than
+    :data:`_RIGID_MIN_SAMPLES` of them.
+
+    The compass-minus-gyroscope residual is unwrapped in time (a gyroscope drifting by more than a
+    turn in the window is a drift, not a spread), the line fitted by least squares, then again on
+    the samples within three spreads of the residuals' median (twice), and the spread taken of all
+    the samples' residuals, wrapped to (-pi, pi]."""
     span = float(t[-1] - t[0]) if t.size else 0.0
     k = max(int(round(span / window_s)), 1) if math.isfinite(window_s) else 1
     edges = np.searchsorted(t, np.linspace(t[0], t[-1], k + 1)[1:-1])
@@ -229,11 +235,11 @@ def _rigid_spreads(t, z, g, valid, window_s: float) -> list:
     out = []
     for a, b in zip([0, *edges.tolist()], [*edges.tolist(), t.size]):
         sel = np.flatnonzero(valid[a:b])[::stride] + a
+        sel = sel[np.isfinite(z[sel]) & np.isfinite(g[sel])]
         if sel.size < _RIGID_MIN_SAMPLES:
             out.append((a, b, math.nan))
             continue
-        r = _wrap(z[sel] - g[sel])
-        r = _wrap(r - _circular_median_offset(r))
+        r = np.unwrap(_wrap(z[sel] - g[sel]))
         x = t[sel] - float(np.mean(t[sel]))
         keep = None
         for _ in range(3):
@@ -243,9 +249,10 @@ def _rigid_spreads(t, z, g, valid, window_s: float) -> list:
             xm, rm = float(np.mean(xk)), float(np.mean(rk))
             xk = xk - xm
             c1 = float(np.dot(xk, rk - rm)) / max(float(np.dot(xk, xk)), 1e-300)  # least squares line
-            e = r - (rm + c1 * (x - xm))
-            sd = _MAD_TO_SIGMA * float(np.median(np.abs(e - np.median(e))))
-            keep = np.abs(e) <= 3.0 * max(sd, math.radians(0.5))
+            e = _wrap(r - (rm + c1 * (x - xm)))
+            med = float(np.median(e))
+            sd = _MAD_TO_SIGMA * float(np.median(np.abs(e - med)))
+            keep = np.abs(e - med) <= 3.0 * max(sd, math.radians(0.5))
         out.append((a, b, sd))
     return out
 
@@ -259,12 +266,13 @@ def _floor_at_rigid_spread(t, z, g, valid, var, window_s: float, notes) -> None:
         seg = var[a:b]
         low = seg < sd * sd
         if low.any():
-            raised += int(low.sum())
+            raised += int(np.count_nonzero(low & valid[a:b]))
             seg[low] = sd * sd
             largest = max(largest, sd)
     if raised:
         notes.append(f"compass variance raised to its spread about the gyroscope's rigid shape (per "
-                     f"{window_s:g} s, up to {math.degrees(largest):.1f} deg) on {100 * raised / t.size:.0f} % of the walk")
+                     f"{window_s:g} s, up to {math.degrees(largest):.1f} deg) on {100 * raised / max(int(valid.sum()), 1):.0f} % "
+                     f"of the compass samples used")
 
 
 def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_var_rad2, *, settings: HeadingSmootherSettings,
@@ -284,7 +292,8 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     compass_valid : bool array (n,)
         Samples the estimator's checks accepted.
     compass_var_rad2 : float
-        Variance of one independent compass heading, rad^2 (the estimator's measured spread).
+        Variance of one independent compass heading, rad^2 (the estimator's measured spread); > 0,
+        inf: the compass is not used.
     mag_uT, gyro_radps : arrays (n, 3), optional (``gyro_radps`` may be an :class:`pdrkit.arrays.InterpolatedColumns`)
         Calibrated field and bias-free rates on the grid, device axes: for the quasi-static field test
         (skipped without them).
@@ -315,15 +324,19 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     g = np.asarray(gyro_heading_rad, dtype=float)
     if s.gyro_scale_correction and math.isfinite(gyro_scale_error) and gyro_scale_error > -0.5:
         g = g[0] + (g - g[0]) / (1.0 + gyro_scale_error)
+    g_gyro = g  # the gyroscope's own shape, for the rigid-shape spread (not the offset spline's)
     if s.use_offset_fit and offset_rad is not None:
         g = g + np.asarray(offset_rad, dtype=float)
     z = np.asarray(compass_rad, dtype=float)
+    v0 = compass_var_rad2
+    if not (isinstance(v0, (int, float, np.floating)) and not math.isnan(v0) and v0 > 0):
+        raise PdrkitError(f"'compass_var_rad2' must be a positive number of rad^2 (inf: no compass); got {v0!r}")
     valid = np.asarray(compass_valid, dtype=bool).copy()
     notes: list[str] = []
     dev = _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s, notes)
     var = np.full(t.size, float(compass_var_rad2))  # (made after the field test: one array fewer during it)
     if math.isfinite(s.rigid_spread_window_s) and valid.any():
-        _floor_at_rigid_spread(t, z, g, valid, var, s.rigid_spread_window_s, notes)
+        _floor_at_rigid_spread(t, z, g_gyro, valid, var, s.rigid_spread_window_s, notes)
     if dev is not None:
         var += dev
         del dev

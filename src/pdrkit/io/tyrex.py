@@ -135,6 +135,6 @@ def _mocap_positions(path: Path, rec: Recording):
     if t.size < 2:
         return None
     step = max(1, int(round(1.0 / (MOCAP_REFERENCE_HZ * float(np.median(np.diff(t)))))))
-    import pandas as pd  # on first use: reading other formats does not pay pandas' import
+    import pandas as pd  # on first use: sniffing a recording of another format does not import pandas
 
     return pd.DataFrame({"t_s": t[::step], "x_m": en[::step, 0], "y_m": en[::step, 1]})
