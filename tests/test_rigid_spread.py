@@ -13,6 +13,7 @@ from pdrkit.heading.rts import HeadingSmootherSettings, _rigid_spreads, smoothed
 
 DEG = math.radians(1.0)
 OFF = math.inf
+DT = 0.02  # the spacing of _loop's grid, s
 
 
 def _loop(duration_s=240.0, rate_hz=50.0):
@@ -37,7 +38,7 @@ class TestSpread:
         t, h = _loop()
         rng = np.random.default_rng(3)
         z = h + 2 * DEG * rng.standard_normal(t.size)
-        (a, b, sd), = _rigid_spreads(t, z, h + 0.3 * DEG * t, np.ones(t.size, bool), 300.0)  # 240 s: one window
+        (a, b, sd), = _rigid_spreads(t, z, h + 0.3 * DEG * t, np.ones(t.size, bool), 300.0, DT)  # 240 s: one window
         assert (a, b) == (0, t.size)
         assert math.degrees(sd) == pytest.approx(2.0, rel=0.1)
 
@@ -50,7 +51,7 @@ class TestSpread:
         rng = np.random.default_rng(4)
         z = h + 3 * DEG * rng.standard_normal(t.size)
         z[rng.random(t.size) < 0.1] += math.pi / 2
-        (_, _, sd), = _rigid_spreads(t, z, h, np.ones(t.size, bool), 300.0)
+        (_, _, sd), = _rigid_spreads(t, z, h, np.ones(t.size, bool), 300.0, DT)
         assert 3.05 <= math.degrees(sd) <= 3.75
 
     def test_an_offset_near_180_deg_and_a_drift_of_turns_are_not_spread(self):
@@ -61,8 +62,8 @@ class TestSpread:
         rng = np.random.default_rng(6)
         z = h + 2 * DEG * rng.standard_normal(t.size)
         ones = np.ones(t.size, bool)
-        (_, _, sd_offset), = _rigid_spreads(t, z + math.radians(179.0), h, ones, 300.0)
-        (_, _, sd_drift), = _rigid_spreads(t, z, h + 2.0 * DEG * t, ones, 300.0)
+        (_, _, sd_offset), = _rigid_spreads(t, z + math.radians(179.0), h, ones, 300.0, DT)
+        (_, _, sd_drift), = _rigid_spreads(t, z, h + 2.0 * DEG * t, ones, 300.0, DT)
         assert math.degrees(sd_offset) == pytest.approx(2.0, rel=0.1)
         assert math.degrees(sd_drift) == pytest.approx(2.0, rel=0.1)
 
@@ -73,14 +74,14 @@ class TestSpread:
         for n, measured in ((245, False), (250, True)):
             valid = np.zeros(t.size, bool)
             valid[1000:1000 + n] = True
-            (_, _, sd), = _rigid_spreads(t, z, h, valid, 300.0)
+            (_, _, sd), = _rigid_spreads(t, z, h, valid, 300.0, DT)
             assert math.isfinite(sd) == measured
 
     def test_non_finite_samples_are_left_out(self):
         t, h = _loop()
         z = h + 2 * DEG * np.random.default_rng(8).standard_normal(t.size)
         z[::70] = np.nan
-        (_, _, sd), = _rigid_spreads(t, z, h, np.ones(t.size, bool), 300.0)
+        (_, _, sd), = _rigid_spreads(t, z, h, np.ones(t.size, bool), 300.0, DT)
         assert math.degrees(sd) == pytest.approx(2.0, rel=0.1)
 
     def test_windows_measure_their_own_spread_and_sparse_windows_none(self):
@@ -88,13 +89,13 @@ class TestSpread:
         rng = np.random.default_rng(5)
         z = h + np.where(t < 300.0, 1.0, 6.0) * DEG * rng.standard_normal(t.size)
         valid = np.ones(t.size, bool)
-        (a0, b0, sd0), (a1, b1, sd1) = _rigid_spreads(t, z, h, valid, 300.0)
+        (a0, b0, sd0), (a1, b1, sd1) = _rigid_spreads(t, z, h, valid, 300.0, DT)
         assert (a0, b0, b1) == (0, a1, t.size) and t[a1] == pytest.approx(300.0, abs=0.05)
         assert math.degrees(sd0) == pytest.approx(1.0, rel=0.1)
         assert math.degrees(sd1) == pytest.approx(6.0, rel=0.1)
         valid[t >= 300.0] = False
         valid[np.flatnonzero(t >= 300.0)[:10]] = True  # 10 accepted samples: too few to measure a spread
-        (_, _, sd0), (_, _, sd1) = _rigid_spreads(t, z, h, valid, 300.0)
+        (_, _, sd0), (_, _, sd1) = _rigid_spreads(t, z, h, valid, 300.0, DT)
         assert math.degrees(sd0) == pytest.approx(1.0, rel=0.1) and math.isnan(sd1)
 
 

@@ -169,8 +169,13 @@ def _circular_median_offset(d: np.ndarray) -> float:
     return c + float(np.median(_wrap(d - c)))
 
 
-def _nodes(t: np.ndarray, node_s: float) -> np.ndarray:
-    dt = float(np.median(np.diff(t), overwrite_input=True)) if t.size > 1 else node_s  # (the same median, no copy)
+def _grid_step(t: np.ndarray, default_s: float) -> float:
+    """The estimator's grid spacing, s: the median interval (``default_s`` for a single sample)."""
+    return float(np.median(np.diff(t), overwrite_input=True)) if t.size > 1 else default_s  # (the same median, no copy)
+
+
+def _nodes(t: np.ndarray, node_s: float, dt: float) -> np.ndarray:
+    """Grid rows of the smoother's nodes, about ``node_s`` apart on a grid of spacing ``dt`` (and the last row)."""
     stride = max(int(round(node_s / dt)), 1)
     idx = np.arange(0, t.size, stride)
     if idx[-1] != t.size - 1:
@@ -216,9 +221,9 @@ _RIGID_MIN_SAMPLES = 50
 _RIGID_SAMPLE_S = 0.1
 
 
-def _rigid_spreads(t, z, g, valid, window_s: float) -> list:
+def _rigid_spreads(t, z, g, valid, window_s: float, dt: float) -> list:
     """``(first, stop, spread_rad)`` of each window of about ``window_s`` (sample rows
-    ``first:stop``): the robust spread (1.4826 x MAD) of the accepted compass samples ``z`` about the
+    ``first:stop``, on a grid of spacing ``dt``): the robust spread (1.4826 x MAD) of the accepted compass samples ``z`` about the
     integrated gyroscope ``g`` plus a constant and a linear drift, on every finite accepted sample
     :data:`_RIGID_SAMPLE_S` apart on the grid; NaN in a window with fewer than
     :data:`_RIGID_MIN_SAMPLES` of them.
@@ -230,7 +235,6 @@ def _rigid_spreads(t, z, g, valid, window_s: float) -> list:
     span = float(t[-1] - t[0]) if t.size else 0.0
     k = max(int(round(span / window_s)), 1) if math.isfinite(window_s) else 1
     edges = np.searchsorted(t, np.linspace(t[0], t[-1], k + 1)[1:-1])
-    dt = float(np.median(np.diff(t[:1001]))) if t.size > 1 else 1.0  # (the grid is uniform)
     stride = max(int(round(_RIGID_SAMPLE_S / dt)), 1)
     out = []
     for a, b in zip([0, *edges.tolist()], [*edges.tolist(), t.size]):
@@ -257,10 +261,10 @@ def _rigid_spreads(t, z, g, valid, window_s: float) -> list:
     return out
 
 
-def _floor_at_rigid_spread(t, z, g, valid, var, window_s: float, notes) -> None:
+def _floor_at_rigid_spread(t, z, g, valid, var, window_s: float, dt: float, notes) -> None:
     """Raise ``var`` (in place) to the squared rigid-shape spread of each window, and note it."""
     raised, largest = 0, 0.0
-    for a, b, sd in _rigid_spreads(t, z, g, valid, window_s):
+    for a, b, sd in _rigid_spreads(t, z, g, valid, window_s, dt):
         if not math.isfinite(sd):
             continue
         seg = var[a:b]
@@ -335,12 +339,13 @@ def smoothed_heading(t_s, gyro_heading_rad, compass_rad, compass_valid, compass_
     notes: list[str] = []
     dev = _field_test(t, valid, mag_uT, gyro_radps, field_deviation_rad, s, notes)
     var = np.full(t.size, float(compass_var_rad2))  # (made after the field test: one array fewer during it)
+    dt = _grid_step(t, s.node_s)
     if math.isfinite(s.rigid_spread_window_s) and valid.any():
-        _floor_at_rigid_spread(t, z, g_gyro, valid, var, s.rigid_spread_window_s, notes)
+        _floor_at_rigid_spread(t, z, g_gyro, valid, var, s.rigid_spread_window_s, dt, notes)
     if dev is not None:
         var += dev
         del dev
-    idx = _nodes(t, s.node_s)
+    idx = _nodes(t, s.node_s, dt)
     tn, gn = t[idx], g[idx]
     still_n = None if still is None else np.asarray(still, dtype=bool)[idx]
     # rejected samples get an infinite variance rather than a NaN heading: bin_measurements skips
