@@ -95,7 +95,11 @@ def test_the_grid_has_the_filter_and_names_every_candidate_once():
     c = candidate_settings()
     assert c["filter"].smoother is None
     assert len(c) == len(set(c)) and all(s.smoother is not None for k, s in c.items() if k != "filter")
-    assert len(c) == 1 + 36 + 4 + 12 + 12
+    assert len(c) == 1 + 36 + 4 + 12 + 12 + 2
+    bias_walks = {k: s.smoother.noise.bias_walk_rad2ps3 for k, s in c.items() if "bw" in k}
+    assert sorted(bias_walks.values()) == [math.radians(d) ** 2 / 60.0 for d in (0.2, 1.0)]
+    assert all(s.smoother.noise.bias_walk_rad2ps3 == math.radians(0.5) ** 2 / 60.0 for k, s in c.items()
+               if k != "filter" and "bw" not in k)  # the default's, as before
 
 
 def test_run_causal_flag_gives_the_filter(tmp_path):

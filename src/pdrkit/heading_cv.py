@@ -48,18 +48,27 @@ def route_of(path) -> str:
     return route
 
 
-def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=False, offset=False, rigid_s=math.inf):
+#: The smoother's default yaw-bias random walk, deg/s per minute (``SmootherSettings.bias_walk_rad2ps3``).
+_BIAS_WALK_DEG = 0.5
+
+
+def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=False, offset=False, rigid_s=math.inf,
+               bias_walk_deg=_BIAS_WALK_DEG):
     """(name, HeadingSettings) of one smoother candidate; ``ori``: None (not fused) or the north weight;
-    ``rigid_s``: the window of the compass spread about the gyroscope's rigid shape (inf: off)."""
+    ``rigid_s``: the window of the compass spread about the gyroscope's rigid shape (inf: off);
+    ``bias_walk_deg``: the yaw-bias random walk, deg/s per minute."""
+    noise = SmootherSettings(turn_noise_rad2prad=math.radians(turn_deg) ** 2,
+                             bias_walk_rad2ps3=math.radians(bias_walk_deg) ** 2 / 60.0)
     sm = HeadingSmootherSettings(
-        noise=SmootherSettings(turn_noise_rad2prad=math.radians(turn_deg) ** 2), compass_correlation_s=corr,
+        noise=noise, compass_correlation_s=corr,
         use_orientation=ori is not None, orientation_north_weight=0.0 if ori is None else ori,
         field_gate_rad=math.radians(gate_deg), building_directions=bd, gyro_scale_correction=scale,
         use_offset_fit=offset, rigid_spread_window_s=rigid_s)
     name = " ".join(x for x in (
         f"rts t{turn_deg:g} c{corr:g}", "" if ori is None else f"ori{ori:g}",
         f"gate{gate_deg:g}" if math.isfinite(gate_deg) else "nogate", "bd" if bd else "", "scale" if scale else "", "offset" if offset else "",
-        f"rigid{rigid_s:g}" if math.isfinite(rigid_s) else "") if x)
+        f"rigid{rigid_s:g}" if math.isfinite(rigid_s) else "",
+        "" if bias_walk_deg == _BIAS_WALK_DEG else f"bw{bias_walk_deg:g}") if x)
     return name, replace(HeadingSettings(), smoother=sm)
 
 
@@ -72,7 +81,8 @@ def candidate_settings() -> dict:
     noise, the gate off and the gyroscope scale correction; and the smoother around the estimator's
     compass-gyroscope offset spline (``offset``) over the same noise and correlation grid; and, over the
     same noise and correlation grid, the compass variance floored per 120 or 300 s at its spread about
-    the gyroscope's rigid shape (``rigid``).
+    the gyroscope's rigid shape (``rigid``); and, at turn noise 1, correlation 5 s and the 300 s floor,
+    the yaw-bias random walk at 0.2 and 1 deg/s per minute on either side of the default 0.5 (``bw``).
     """
     out = {"filter": replace(HeadingSettings(), smoother=None)}
     for turn_deg in (1.0, 2.0, 4.0):
@@ -94,6 +104,9 @@ def candidate_settings() -> dict:
             for rigid_s in (120.0, 300.0):
                 name, st = _candidate(turn_deg, corr, None, 5.0, rigid_s=rigid_s)
                 out[name] = st
+    for bias_walk_deg in (0.2, 1.0):
+        name, st = _candidate(1.0, 5.0, None, 5.0, rigid_s=300.0, bias_walk_deg=bias_walk_deg)
+        out[name] = st
     return out
 
 
