@@ -14,7 +14,10 @@ Translation:
   CoreMotion's g by -9.81), so nothing is negated.  Linear acceleration (without g) becomes
   ``linear_acceleration``; phyphox exports no gravity, so when it is the only acceleration there is
   no ``accelerometer`` stream and ``metadata["notes"]`` says so.
-* Gyroscope rad/s, magnetic field uT, pressure hPa -> Pa, Location -> GPS.
+* Gyroscope rad/s, magnetic field uT, pressure hPa -> Pa, Location -> GPS.  Other units in a
+  column's parentheses are converted where they are unambiguous (:data:`_UNITS`: g, deg/s, mT, nT,
+  mG/G for the field, Pa/kPa, a time column in ms, us or ns); a table in a unit pdrkit does not know
+  is left out and ``metadata["notes"]`` names it (none left: a one-line error naming the unit).
 * A folder holding several exports (sub-folders, or CSVs beside an Excel file) is read as the one
   with the most useful motion data; the others are listed in ``metadata["notes"]`` (separate
   experiments have separate clocks and are not merged).
@@ -35,6 +38,17 @@ from ..recording import Recording, build_recording
 from ._common import G0, first_lines, median_norm, read_csv, unit_from_header
 
 NAME = "phyphox"
+
+#: unit in a column's parentheses (lower case) -> factor to pdrkit's units, by what the table holds;
+#: ``""`` (no unit given) is phyphox's own unit.  ``acceleration`` covers both acceleration kinds
+#: ("mg" is milli-g there, milligauss for the field).
+_UNITS = {
+    "time": {"": 1.0, "s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "μs": 1e-6, "ns": 1e-9},
+    "acceleration": {"": 1.0, "m/s^2": 1.0, "m/s²": 1.0, "m/s2": 1.0, "g": G0, "mg": G0 * 1e-3},
+    "gyroscope": {"": 1.0, "rad/s": 1.0, "deg/s": np.pi / 180, "°/s": np.pi / 180},
+    "magnetometer": {"": 1.0, "µt": 1.0, "μt": 1.0, "ut": 1.0, "mt": 1000.0, "nt": 1e-3, "mg": 0.1, "g": 100.0},
+    "pressure": {"": 100.0, "hpa": 100.0, "mbar": 100.0, "pa": 1.0, "kpa": 1000.0},
+}
 
 _EXCEL = (".xls", ".xlsx")
 _OLE_MAGIC = b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1"
@@ -274,7 +288,24 @@ def _classify(name: str, df) -> tuple[str, dict]:
         kind = "acceleration?"
     else:
         return "", {}
-    return kind, {"t": tcol, "v": v, "unit": unit}
+    return kind, {"t": tcol, "v": v}
+
+
+def _factors(kind: str, c: dict):
+    """``(time factor, value factor)`` of a table's columns to seconds and pdrkit's units, or a
+    message naming the column and unit pdrkit does not convert."""
+    group = "acceleration" if kind in ("acceleration?", "linear_acceleration") else kind
+    units = {unit_from_header(col).lower() for col in c["v"]}
+    tunit = unit_from_header(c["t"]).lower()
+    if tunit not in _UNITS["time"]:
+        return f"time column {c['t']!r} in {tunit!r} (expected one of s, ms, us, ns)"
+    if len(units) != 1:
+        return f"columns {', '.join(map(repr, c['v']))} in different units ({', '.join(sorted(units))})"
+    unit = units.pop()
+    if unit not in _UNITS[group]:
+        known = ", ".join(u for u in _UNITS[group] if u)
+        return f"column {c['v'][0]!r} in {unit!r}, which pdrkit does not convert (expected one of {known})"
+    return _UNITS["time"][tunit], _UNITS[group][unit]
 
 
 def _assemble(src: Path, tables, meta_time, device) -> Recording:
@@ -283,27 +314,31 @@ def _assemble(src: Path, tables, meta_time, device) -> Recording:
     raw: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     gps = None
     notes: list[str] = []
+    unconverted: list[str] = []
     for name, df in tables:
         kind, c = _classify(name, df)
         if not kind:
             continue
-        t = pd.to_numeric(df[c["t"]], errors="coerce").to_numpy(float)
         if kind == "location":
-            gps = _gps(df, t)
+            t = pd.to_numeric(df[c["t"]], errors="coerce").to_numpy(float)
+            gps = _gps(df, t * _UNITS["time"].get(unit_from_header(c["t"]).lower(), 1.0))
             continue
+        factors = _factors(kind, c)
+        if isinstance(factors, str):
+            unconverted.append(f"table {name!r}: {factors}")
+            continue
+        t = pd.to_numeric(df[c["t"]], errors="coerce").to_numpy(float)
         v = np.column_stack([pd.to_numeric(df[k], errors="coerce").to_numpy(float) for k in c["v"]])
         # A first row of exact zeros is a sensor that has not delivered yet.
         if len(v) and np.all(v[0] == 0):
             t, v = t[1:], v[1:]
-        unit = c.get("unit", "")
-        if kind == "pressure":
-            v = v * (100.0 if unit_from_header(c["v"][0]).lower() in ("hpa", "mbar", "") else 1.0)
-        elif kind == "gyroscope" and unit in ("deg/s", "°/s"):
-            v = np.deg2rad(v)
-        elif kind == "magnetometer" and unit == "mt":
-            v = v * 1000.0
-        elif kind in ("acceleration?", "linear_acceleration") and unit == "g":
-            v = v * G0
+        t_factor, v_factor = factors
+        if t_factor != 1.0:
+            t = t * t_factor
+        if kind == "gyroscope" and v_factor == np.pi / 180:
+            v = np.deg2rad(v)  # the same bits as before the unit table
+        elif v_factor != 1.0:
+            v = v * v_factor
         if kind == "acceleration?":
             # "Acceleration x" is the with-g experiment; an unlabelled X (m/s^2) decides by magnitude.
             labelled = any("acceleration" in k.lower() and "linear" not in k.lower() for k in c["v"])
@@ -312,8 +347,11 @@ def _assemble(src: Path, tables, meta_time, device) -> Recording:
             notes.append(f"second {kind} table {name!r} ignored")
             continue
         raw[kind] = (t, v)
+    notes.extend(f"left out {u}" for u in unconverted)
     origin = _clock_origin(meta_time)
     if not raw:
+        if unconverted:
+            raise RecordingError(src, f"no phyphox sensor table in units pdrkit converts: {'; '.join(unconverted)}")
         if gps is not None:
             when = f", recorded {origin.isoformat()}" if origin else ""
             raise RecordingError(src, f"phyphox export holds only Location (GPS){when}, no motion sensor tables")
