@@ -487,11 +487,19 @@ def write_heading_csv(heading, path) -> Path:
         out = np.empty((r1 - r0, len(series)))
         out[:, 0] = t[r0:r1]
         for i, (_, arr) in enumerate(series[1:], 1):
-            out[:, i] = degrees_0_360(arr[r0:r1])
+            out[:, i] = _printed_below_360(degrees_0_360(arr[r0:r1]), 4)
         return out
 
     write_csv(path, [name for name, _ in series], t.shape[0], block, decimals=4)
     return path
+
+
+def _printed_below_360(deg: np.ndarray, decimals: int) -> np.ndarray:
+    """Headings in degrees (in place): those within half a last printed digit of 360 (which
+    ``'%.<decimals>f'`` would print as ``360.0...``) become 0, so every printed heading is in
+    [0, 360)."""
+    deg[deg >= 360.0 - 0.5 * 10.0 ** -decimals - 1e-9] = 0.0
+    return deg
 
 
 def write_steps_csv(res, path) -> Path:
@@ -529,7 +537,7 @@ def write_steps_csv(res, path) -> Path:
             cols["length_integrated_m"] = np.diff(np.concatenate([[0.0], cum]))
         if res.heading is not None:
             h = res.heading.at(s.t_s)
-            cols["heading_deg"] = np.mod(np.rad2deg(h), 360.0)
+            cols["heading_deg"] = _printed_below_360(np.mod(np.rad2deg(h), 360.0), 4)
         if getattr(res, "floors", None) is not None:
             cols["up_m"], cols["floor"] = res.floors.at(s.t_s)
     frame_to_csv(pd.DataFrame(cols), path, float_format="%.4f")  # byte-identical to DataFrame.to_csv

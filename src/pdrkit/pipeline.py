@@ -20,6 +20,7 @@ from .metrics import compare_tracks_with_gps, has_as_is_errors
 from .path import anchor_tracks, source_tracks
 from .recording import Recording
 from .sanity import notes as sanity_notes
+from .sanity import reader_notes
 from .step_length import METHODS, StepLengthProfile, integrated_distance, step_features, step_lengths
 from .steps import StepDetection, StepSettings, detect_steps, detect_steps_linear
 
@@ -167,7 +168,7 @@ def run(
         integrated_t_s=st.integrated_t_s, integrated_m=st.integrated_m, heading=heading,
         tracks=tr.tracks, origin=tr.origin, gps_comparison=tr.gps_comparison,
         floors=floors, skipped=[*st.skipped, *heading_skipped, *tr.skipped, *floor_skipped],
-        notes=[*notes, *floor_notes, *sanity_notes(rec)], timings_s=timings,
+        notes=[*notes, *floor_notes, *reader_notes(rec), *sanity_notes(rec)], timings_s=timings,
         used_lengths_m=None if choice is None else choice.lengths_m,
         distance_source=None if choice is None else choice.source,
         gps_calibration=None if choice is None else choice.calibration,

@@ -479,6 +479,12 @@ def notes(rec) -> list[str]:
     return [a.render() for a in rec.metadata.get("sanity", ())]
 
 
+def reader_notes(rec) -> list[str]:
+    """What the reader noted while translating the file (``metadata["notes"]``: rows it dropped,
+    tables it left out, clocks it shifted, conventions it assumed), one note each."""
+    return [str(n) for n in rec.metadata.get("notes") or ()]
+
+
 #: Text files checked for a cut last line (by suffix); notes such as README are not data.
 _TEXT_SUFFIXES = (".csv", ".txt", ".tsv", ".log")
 _NOT_DATA = ("readme", "description", "metadata")

@@ -154,14 +154,17 @@ def read(path: Path) -> Recording:
         cols = _read_whole(path, sep)
     t, origin, raw, gps = cols
     t_ok = np.isfinite(t)
+    notes = []
     for stream in list(raw):  # one stream at a time: each full array is freed once compacted
-        raw[stream] = _finite_rows(t, t_ok, raw.pop(stream))
+        raw[stream] = _finite_rows(t, t_ok, raw.pop(stream), stream, notes)
     if "accelerometer" not in raw and "linear_acceleration" in raw and "gravity" in raw:
         _rebuild_total(raw)
     if not raw:
         raise RecordingError(path, "no sensor columns recognised (see pdrkit.io.generic_csv for the header rules)")
-    return build_recording(raw, gps=gps, source=str(path), format=NAME, clock_origin=origin,
-                           metadata={"orientation_reference": "magnetic"})
+    metadata = {"orientation_reference": "magnetic"}
+    if notes:
+        metadata["notes"] = notes
+    return build_recording(raw, gps=gps, source=str(path), format=NAME, clock_origin=origin, metadata=metadata)
 
 
 def _time_column(path: Path, roles: dict) -> str:
@@ -357,12 +360,22 @@ def _numeric(col) -> np.ndarray:
     return pd.to_numeric(col, errors="coerce").to_numpy(float)
 
 
-def _finite_rows(t, t_ok, values):
+def _finite_rows(t, t_ok, values, stream: str = "", notes=None):
     """``(t[ok], values[ok])`` for the rows where the time and every column of ``values`` (n, k) are
-    finite; ``(t, values)`` themselves when every row is."""
+    finite; ``(t, values)`` themselves when every row is.
+
+    A row whose cells of this stream are all empty is another sensor's row (rows may leave a
+    sensor's cells empty); any other row left out (an infinite, unparsable or missing cell beside
+    values, or no time) is counted in a note appended to ``notes``.
+    """
     ok = t_ok & finite_rows(values)
     if ok.all():
         return t, values
+    if notes is not None:
+        damaged = int(np.count_nonzero(~ok & ~np.isnan(values).all(axis=1)))
+        if damaged:
+            notes.append(f"{stream}: {damaged} row(s) dropped: a cell infinite, unparsable or missing beside "
+                         f"values, or no time")
     return t[ok], values[ok]
 
 

@@ -1,0 +1,95 @@
+"""What the contract promises at the edges of the outputs (found by a conformance review).
+
+* every heading printed in ``heading.csv`` and ``steps.csv`` is in [0, 360): one that rounds to 360 at
+  the printed 4 decimals is written 0;
+* ``summary.json`` notes every data problem the reader found: rows a generic CSV drops, tables left out
+  for their units, clocks shifted.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import types
+
+import numpy as np
+import pytest
+
+import pdrkit
+from pdrkit import simulate as sim
+from pdrkit.cli import main as cli_main
+from pdrkit.outputs import _printed_below_360, write_heading_csv
+
+
+def test_a_heading_that_rounds_to_360_is_printed_as_0(tmp_path):
+    deg = np.array([359.99996, 359.9999999, 359.99995, 359.99994, 0.00004, 180.0, -1e-9])
+    h = types.SimpleNamespace(t_s=np.arange(deg.size, dtype=float), fused_rad=np.radians(deg),
+                              magnetometer_rad=np.radians(deg[::-1]), gyroscope_rad=None, orientation_rad=None)
+    path = write_heading_csv(h, tmp_path / "heading.csv")
+    rows = path.read_text().splitlines()
+    assert rows[0] == "t_s,fused_deg,magnetometer_deg"
+    cells = [c for r in rows[1:] for c in r.split(",")[1:]]
+    assert all(0.0 <= float(c) < 360.0 and not c.startswith("-") for c in cells), cells
+    fused = [r.split(",")[1] for r in rows[1:]]
+    assert fused == ["0.0000", "0.0000", "0.0000", "359.9999", "0.0000", "180.0000", "0.0000"]
+
+
+@pytest.mark.parametrize("decimals", [1, 4, 6])
+def test_printed_headings_stay_below_360_at_any_precision(decimals):
+    x = np.nextafter(360.0, 0.0) - np.linspace(0.0, 2 * 10.0 ** -decimals, 2001)
+    printed = [float(f"{v:.{decimals}f}") for v in _printed_below_360(x.copy(), decimals)]
+    assert max(printed) < 360.0
+    kept = x < 360.0 - 10.0 ** -decimals  # a full last digit below 360: printed as it was
+    assert np.array_equal(_printed_below_360(x.copy(), decimals)[kept], x[kept])
+
+
+def _generic_walk(tmp_path):
+    walk = sim.simulate_walk(sim.WalkSettings(duration_s=30.0, rate_hz=50.0), seed=4)
+    return sim.write_simulation(walk, tmp_path / "walk")
+
+
+def test_a_generic_csv_notes_the_rows_it_drops(tmp_path):
+    path = _generic_walk(tmp_path)
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    ax, gx = header.index("acc_x_mps2"), header.index("gyro_z_radps")
+    damaged = 0
+    for i in range(5, len(lines), 97):
+        cells = lines[i].split(",")
+        if cells[ax] == "":  # a GPS row: its sensor cells are empty by design
+            continue
+        cells[ax] = ["inf", "abc", ""][damaged % 3]  # infinite, unparsable, missing beside values
+        lines[i] = ",".join(cells)
+        damaged += 1
+    path.write_text("\n".join(lines) + "\n")
+    rec = pdrkit.read(path)
+    notes = rec.metadata["notes"]
+    assert f"accelerometer: {damaged} row(s) dropped" in " ".join(notes), notes
+    assert not any(n.startswith(("gyroscope", "magnetometer", "orientation")) for n in notes), notes
+    assert gx  # the GPS rows' empty sensor cells are not counted: no note for the other streams
+    rc = cli_main(["run", str(path), "--out", str(tmp_path / "out"), "--no-figures"])
+    assert rc == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert any(n.startswith(f"accelerometer: {damaged} row(s) dropped") for n in s["notes"]), s["notes"]
+
+
+def test_a_clean_generic_csv_has_no_reader_note(tmp_path):
+    rec = pdrkit.read(_generic_walk(tmp_path))
+    assert "notes" not in rec.metadata
+
+
+def test_reader_notes_reach_summary_json(tmp_path):
+    """A phyphox export with only linear acceleration: the reader's note is in the run's notes."""
+    folder = tmp_path / "export"
+    folder.mkdir()
+    (folder / "meta").mkdir()
+    t = [i * 0.01 for i in range(400)]
+    rows = [f"{x!r},{0.3 * math.sin(2 * math.pi * 1.8 * x)!r},0.1,{math.sin(2 * math.pi * 1.8 * x)!r}" for x in t]
+    head = '"Time (s)","Linear Acceleration x (m/s^2)","Linear Acceleration y (m/s^2)","Linear Acceleration z (m/s^2)"'
+    (folder / "Linear Accelerometer.csv").write_text(head + "\n" + "\n".join(rows) + "\n")
+    rec = pdrkit.read(folder)
+    assert any("only linear acceleration" in n for n in rec.metadata["notes"])
+    rc = cli_main(["run", str(folder), "--out", str(tmp_path / "out"), "--no-figures"])
+    assert rc == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert any("only linear acceleration" in n for n in s["notes"]), s["notes"]
