@@ -93,3 +93,42 @@ def test_reader_notes_reach_summary_json(tmp_path):
     assert rc == 0
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert any("only linear acceleration" in n for n in s["notes"]), s["notes"]
+
+
+def test_the_integrated_distance_is_noted_when_it_drifts_off():
+    from pdrkit.pipeline import INTEGRATED_DRIFT_FACTOR, _integrated_drift_note
+
+    assert INTEGRATED_DRIFT_FACTOR == 2.0
+    assert _integrated_drift_note(200.0, 100.0) is None and _integrated_drift_note(50.0, 100.0) is None
+    assert "214 times" in _integrated_drift_note(24658.0, 115.06)
+    assert "0.45 times" in _integrated_drift_note(45.0, 100.0)
+    assert _integrated_drift_note(10.0, 0.0) is None and _integrated_drift_note(float("nan"), 10.0) is None
+
+
+def test_a_run_notes_its_integrated_distance_exactly_when_it_is_off(tmp_path):
+    path = _generic_walk(tmp_path)
+    rc = cli_main(["run", str(path), "--out", str(tmp_path / "out"), "--no-figures"])
+    assert rc == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    by = s["distance_by_method_m"]
+    ratio = by["integrated"] / by[s["distance_method"]]
+    noted = any(n.startswith("integrated distance:") for n in s["notes"])
+    assert noted == (not 0.5 <= ratio <= 2.0), (ratio, s["notes"])
+
+
+def test_evaluate_and_batch_on_a_file_say_it_is_not_a_folder(tmp_path, capsys):
+    f = tmp_path / "walk.csv"
+    f.write_text("t_s,acc_x,acc_y,acc_z\n0,0,0,9.8\n")
+    for cmd in ("evaluate", "batch"):
+        rc = cli_main([cmd, str(f), "--out", str(tmp_path / cmd)])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and str(f) in err and "not a corpus folder" in err, err
+
+
+def test_random_bytes_are_named_binary_with_their_bytes_escaped(tmp_path, capsys):
+    f = tmp_path / "bad.zip"
+    f.write_bytes(bytes([0x7B, 0x27, 0xC1, 0xE0, 0x2B, 0x7F, 0xAD, 0x4A, 0x01]) + bytes(range(200, 256)))
+    rc = cli_main(["info", str(f)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "binary file starting b" in err and "\\x" in err, err
+    assert all(ch.isprintable() for ch in err.rstrip("\n")), err

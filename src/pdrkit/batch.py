@@ -166,7 +166,8 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
     """
     root = Path(corpus_dir)
     if not root.is_dir():
-        raise PdrkitError(f"{root}: corpus folder not found")
+        raise PdrkitError(f"{root}: " + ("a file, not a corpus folder (one recording: 'pdrkit run')" if root.exists()
+                                         else "corpus folder not found"))
     entries, unclaimed = [], []
     skip = Path(exclude).resolve() if exclude is not None else None
     sequences: dict[Path, list[Path]] = {}  # OxIOD data<k> and syn/ folders -> their syn/ sequences

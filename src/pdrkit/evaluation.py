@@ -176,7 +176,8 @@ def find_recordings(corpus_dir) -> list[CorpusEntry]:
     """
     root = Path(corpus_dir)
     if not root.is_dir():
-        raise PdrkitError(f"{root}: corpus folder not found")
+        raise PdrkitError(f"{root}: " + ("a file, not a corpus folder (one recording: 'pdrkit run')" if root.exists()
+                                         else "corpus folder not found"))
 
     def entry(rec: Path, truth_path: Path | None) -> CorpusEntry:
         rel = rec.relative_to(root).as_posix()

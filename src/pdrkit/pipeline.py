@@ -266,10 +266,31 @@ def steps_stage(rec: Recording, profile: StepLengthProfile, step_settings: StepS
     integrated_t_s = integrated_m = None
     if acc is not None:
         integrated_t_s, integrated_m = integrated_distance(acc.t_s, acc.values)
+        note = _integrated_drift_note(float(integrated_m[-1]) if integrated_m.size else 0.0,
+                                      float(np.sum(lengths[profile.default_method])))
+        if note:
+            notes.append(note)
     else:
         skipped.append("integrated distance: needs gravity-inclusive acceleration")
     timings["distance"] = time.perf_counter() - tick
     return StepsStage(steps, lengths, integrated_t_s, integrated_m, tuple(skipped), tuple(notes), timings)
+
+
+#: ``distance_by_method_m["integrated"]`` more than this many times the default estimator's distance
+#: (or less than its inverse) is noted as drift.
+INTEGRATED_DRIFT_FACTOR = 2.0
+
+
+def _integrated_drift_note(integrated_m: float, default_m: float) -> str | None:
+    """A note when the double integration's distance is far from the steps' (it drifts: the seed's
+    algorithm 3, kept to show it), else None."""
+    if not (default_m > 0 and np.isfinite(integrated_m)):
+        return None
+    ratio = integrated_m / default_m
+    if 1 / INTEGRATED_DRIFT_FACTOR <= ratio <= INTEGRATED_DRIFT_FACTOR:
+        return None
+    return (f"integrated distance: {integrated_m:.0f} m, {ratio:.3g} times the steps' {default_m:.0f} m: the double "
+            f"integration of acceleration drifts (tilt and sensor bias leak into it); shown for comparison, never used")
 
 
 def heading_stage(rec: Recording, options: dict) -> tuple[HeadingEstimate | None, list[str]]:

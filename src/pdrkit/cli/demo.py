@@ -37,5 +37,8 @@ def main(args) -> int:
             print(f"  track vs GPS RMSE {rmse:.2f} m")
     for item in s["skipped"]:
         print(f"  skipped {item}")
-    print(f"Results ({len(written)} files) in {out / 'report'}: summary.json, steps.csv, heading.csv, track.csv, figures, report.html")
+    names = sorted({Path(w).name for w in written if Path(w).suffix != ".png"})
+    figures = sum(Path(w).suffix == ".png" for w in written)
+    print(f"Results ({len(written)} files) in {out / 'report'}: {', '.join(names)}"
+          + (f" and {figures} figure(s)" if figures else ""))
     return 0

@@ -166,10 +166,22 @@ def _why_unknown(p: Path) -> str:
         return "folder holding " + (listing(p) or "nothing")
     with open(p, "rb") as fh:
         head = fh.read(64)
-    if b"\0" in head:
+    if _binary(head):
         return f"binary file starting {head[:16]!r}"
     first = head.decode("utf-8", "replace").splitlines()[0] if head else ""
     return f"first line {first[:40]!r}"
+
+
+def _binary(head: bytes) -> bool:
+    """True when a file's first bytes are not text: a NUL or another control byte (tab and line ends
+    aside), or bytes that are not UTF-8 (a character cut at the end of ``head`` aside)."""
+    if any(b < 32 and b not in (9, 10, 13) for b in head) or b"\x7f" in head:
+        return True
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as e:
+        return e.start < len(head) - 3
+    return False
 
 
 def _extract(p: Path, tmp: str) -> list[str]:
