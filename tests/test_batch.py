@@ -195,6 +195,17 @@ class TestBadInput:
             assert "Traceback" not in err
         assert not (tmp_path / "out" / "w").exists()
 
+    def test_a_broken_truth_sidecar_leaves_the_recording_run_without_truth(self, tmp_path):
+        write_simulation(simulate_walk(duration_s=10.0, rate_hz=50.0, seed=0), tmp_path / "a")
+        (tmp_path / "a" / "walk.csv.truth.json").write_text("{not json")
+        rep = batch.run_batch(tmp_path, tmp_path / "out", settings=batch.BatchSettings(figures=False), jobs=1,
+                              progress=False)
+        (row,) = rep.rows
+        assert row["status"] == "ok" and row["has_truth"] is False and row["steps"] > 0
+        assert row["error"].startswith("truth sidecar not used: ") and "walk.csv.truth.json" in row["error"]
+        assert "\n" not in row["error"]
+        assert (tmp_path / "out" / "a" / "walk.csv" / "summary.json").is_file()
+
     def test_what_counts_as_a_recording(self, tmp_path):
         write_simulation(simulate_walk(duration_s=10.0, rate_hz=50.0, seed=0), tmp_path / "a")
         (tmp_path / "a" / "README.md").write_text("notes")

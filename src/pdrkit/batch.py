@@ -315,12 +315,13 @@ def process_task(task: BatchTask) -> tuple[dict, dict | None]:
             written = write_outputs(res, out, figures=task.settings.figures)
             core.update(_core_row(res), outputs=len(written), files=sorted(p.name for p in written))
 
-        if task.truth_error:
-            ev_row = {"status": "error", "error": task.truth_error}
-        else:
-            ev = evaluation.evaluate_recording(path, task.truth or {}, source=e.source, rel=e.rel,
-                                               profile=task.settings.profile, on_run=on_run)
-            ev_row = ev.row
+        # A sidecar that cannot be used leaves the recording run without truth (its outputs are
+        # still written); the row's error column says which sidecar was not used and why.
+        ev = evaluation.evaluate_recording(path, task.truth or {}, source=e.source, rel=e.rel,
+                                           profile=task.settings.profile, on_run=on_run)
+        ev_row = ev.row
+        if task.truth_error and ev_row["status"] == "ok":
+            ev_row = {**ev_row, "error": f"truth sidecar not used: {task.truth_error}"}
         if shipped and core:
             files = {name: (out / name).read_bytes() for name in core["files"]}
     names = core.pop("files", [])
@@ -334,7 +335,7 @@ def _merge_row(e: BatchEntry, task: BatchTask, ev_row: dict, core: dict, names: 
     if task.truth is not None:
         row.update({k: v for k, v in ev_row.items() if k not in ("elapsed_s", "skipped")})
     row.update(path=e.rel, source=e.source, status=ev_row["status"],
-               has_truth=e.truth_path is not None or task.truth is not None,
+               has_truth=task.truth is not None,
                error=str(ev_row.get("error", "")).replace(str(e.recording), e.rel))
     if task.data is not None:
         row["error"] = _strip_temp(row["error"], e)
@@ -366,7 +367,7 @@ def _task(entry: BatchEntry, out_dir: Path, settings: BatchSettings, ship: bool)
     if entry.truth_path is not None:
         try:
             truth = evaluation.load_truth(entry.truth_path)
-        except Exception as ex:  # noqa: BLE001 - a bad sidecar is an error row
+        except Exception as ex:  # noqa: BLE001 - a bad sidecar: run without truth and say so
             truth_error = str(ex).replace(str(entry.recording), entry.rel)
     else:  # a recording that carries its own reference (RoNIN, OxIOD syn/) is scored against it
         truth = evaluation.implied_truth(entry.recording)
