@@ -132,3 +132,19 @@ def test_random_bytes_are_named_binary_with_their_bytes_escaped(tmp_path, capsys
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "binary file starting b" in err and "\\x" in err, err
     assert all(ch.isprintable() for ch in err.rstrip("\n")), err
+
+
+def test_gps_without_a_heading_says_why_there_are_no_exports(tmp_path):
+    import pandas as pd
+
+    path = _generic_walk(tmp_path)
+    df = pd.read_csv(path)
+    keep = [c for c in df.columns if not c.startswith(("gyro_", "mag_", "azimuth", "pitch", "roll"))]
+    df[keep].to_csv(path, index=False)
+    rc = cli_main(["run", str(path), "--out", str(tmp_path / "out"), "--no-figures"])
+    assert rc == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["gps_fixes"] > 0 and "track: no heading" in s["skipped"]
+    assert any(x.startswith("gps comparison and geo-referenced exports: no track (no heading)") and
+               f"{s['gps_fixes']} GPS fixes" in x for x in s["skipped"]), s["skipped"]
+    assert not (tmp_path / "out" / "track.geojson").exists()

@@ -252,7 +252,7 @@ def steps_stage(rec: Recording, profile: StepLengthProfile, step_settings: StepS
     if stream is None:
         return StepsStage(skipped=("steps: the recording has no accelerometer stream", "distance: needs steps"))
     if len(stream) < 16:
-        return StepsStage(skipped=(f"steps: only {len(stream)} accelerometer samples",))
+        return StepsStage(skipped=(f"steps: only {len(stream)} accelerometer sample(s)",))
     skipped, notes = [], []
     if acc is not None:
         steps = detect_steps(acc.t_s, acc.values, settings=step_settings)
@@ -357,10 +357,14 @@ def track_stage(rec: Recording, steps: StepDetection | None, step_length_m, head
     -------
     TrackStage
     """
-    if steps is None:
-        return TrackStage(skipped=("track: no steps",))
-    if heading is None:
-        return TrackStage(skipped=("track: no heading",))
+    has_gps = rec.gps is not None and len(rec.gps) > 0
+    if steps is None or heading is None:
+        why = "no steps" if steps is None else "no heading"
+        skipped = [f"track: {why}"]
+        if has_gps:  # the fixes are there, but the exports are of the track
+            skipped.append(f"gps comparison and geo-referenced exports: no track ({why}), though the recording "
+                           f"has {len(rec.gps)} GPS fixes")
+        return TrackStage(skipped=tuple(skipped))
     tracks, skipped = source_tracks(steps.t_s, step_length_m, heading, HEADING_SOURCES, sampling=sampling)
     gps = rec.gps
     if gps is None or len(gps) == 0:
