@@ -148,3 +148,19 @@ def test_gps_without_a_heading_says_why_there_are_no_exports(tmp_path):
     assert any(x.startswith("gps comparison and geo-referenced exports: no track (no heading)") and
                f"{s['gps_fixes']} GPS fixes" in x for x in s["skipped"]), s["skipped"]
     assert not (tmp_path / "out" / "track.geojson").exists()
+
+
+def test_a_run_says_it_left_out_the_part_beyond_a_long_gap(tmp_path):
+    import pandas as pd
+
+    path = _generic_walk(tmp_path)
+    df = pd.read_csv(path)
+    late = df["t_s"] > 20.0  # the last 10 s of 30, 600 s later: the first 20 s are the main part
+    df.loc[late, "t_s"] += 600.0
+    df.to_csv(path, index=False)
+    n_late = int((late & df["acc_x_mps2"].notna()).sum())
+    rc = cli_main(["run", str(path), "--out", str(tmp_path / "out"), "--no-figures"])
+    assert rc == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert f"accelerometer: {n_late} samples beyond a long gap not used" in " ".join(s["skipped"]), s["skipped"]
+    assert s["duration_s"] < 21.0

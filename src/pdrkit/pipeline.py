@@ -167,7 +167,7 @@ def run(
         recording=rec, profile=profile, steps=st.steps, lengths_m=st.lengths_m,
         integrated_t_s=st.integrated_t_s, integrated_m=st.integrated_m, heading=heading,
         tracks=tr.tracks, origin=tr.origin, gps_comparison=tr.gps_comparison,
-        floors=floors, skipped=[*st.skipped, *heading_skipped, *tr.skipped, *floor_skipped],
+        floors=floors, skipped=[*st.skipped, *heading_skipped, *tr.skipped, *floor_skipped, *_parts_left_out(rec)],
         notes=[*notes, *floor_notes, *reader_notes(rec), *sanity_notes(rec)], timings_s=timings,
         used_lengths_m=None if choice is None else choice.lengths_m,
         distance_source=None if choice is None else choice.source,
@@ -274,6 +274,14 @@ def steps_stage(rec: Recording, profile: StepLengthProfile, step_settings: StepS
         skipped.append("integrated distance: needs gravity-inclusive acceleration")
     timings["distance"] = time.perf_counter() - tick
     return StepsStage(steps, lengths, integrated_t_s, integrated_m, tuple(skipped), tuple(notes), timings)
+
+
+def _parts_left_out(rec: Recording) -> list[str]:
+    """``skipped`` entries for the samples the sanity layer left out beyond a long gap (rule 4: the
+    part of a stream holding the most samples is kept), so that a run says it used part of the
+    recording (the notes give the same with the rest of the sanity actions)."""
+    return [f"{a.stream}: {a.count} samples beyond a long gap not used ({a.detail})"
+            for a in rec.metadata.get("sanity", ()) if a.kind == "outside the main part"]
 
 
 #: ``distance_by_method_m["integrated"]`` more than this many times the default estimator's distance
