@@ -164,3 +164,11 @@ def test_a_run_says_it_left_out_the_part_beyond_a_long_gap(tmp_path):
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert f"accelerometer: {n_late} samples beyond a long gap not used" in " ".join(s["skipped"]), s["skipped"]
     assert s["duration_s"] < 21.0
+
+
+def test_report_on_a_file_says_it_is_not_a_run_folder(tmp_path, capsys):
+    f = tmp_path / "walk.csv"
+    f.write_text("t_s\n")
+    rc = cli_main(["report", str(f)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "a file, not a run's output folder" in err, err

@@ -56,7 +56,7 @@ def load_run(out_dir) -> RunFiles:
     out = Path(out_dir)
     p = out / "summary.json"
     if not out.is_dir():
-        raise PdrkitError(f"{out}: no such folder")
+        raise PdrkitError(f"{out}: " + ("a file, not a run's output folder" if out.exists() else "no such folder"))
     if not p.is_file():
         raise PdrkitError(f"{out}: no summary.json: not the output folder of 'pdrkit run'")
     try:
