@@ -164,10 +164,7 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
     unclaimed : list of str
         Relative paths of the other data files (no reader recognises them).
     """
-    root = Path(corpus_dir)
-    if not root.is_dir():
-        raise PdrkitError(f"{root}: " + ("a file, not a corpus folder (one recording: 'pdrkit run')" if root.exists()
-                                         else "corpus folder not found"))
+    root = evaluation.corpus_root(corpus_dir)
     entries, unclaimed = [], []
     skip = Path(exclude).resolve() if exclude is not None else None
     sequences: dict[Path, list[Path]] = {}  # OxIOD data<k> and syn/ folders -> their syn/ sequences

@@ -166,6 +166,16 @@ class CorpusEntry:
     source: str
 
 
+def corpus_root(corpus_dir) -> Path:
+    """``corpus_dir`` as a Path, or a :class:`PdrkitError` naming it when it is not a folder (a file
+    given for a corpus is said to be one)."""
+    root = Path(corpus_dir)
+    if not root.is_dir():
+        raise PdrkitError(f"{root}: " + ("a file, not a corpus folder (one recording: 'pdrkit run')" if root.exists()
+                                         else "corpus folder not found"))
+    return root
+
+
 def find_recordings(corpus_dir) -> list[CorpusEntry]:
     """Every ``<name>.truth.json`` below ``corpus_dir`` and the recording ``<name>`` beside it, and
     every recording below it that carries its own reference without a sidecar (``truth_path`` None):
@@ -174,10 +184,7 @@ def find_recordings(corpus_dir) -> list[CorpusEntry]:
     Entries are sorted by relative path.  A sidecar whose recording is missing is still listed (its
     evaluation reports the missing file).
     """
-    root = Path(corpus_dir)
-    if not root.is_dir():
-        raise PdrkitError(f"{root}: " + ("a file, not a corpus folder (one recording: 'pdrkit run')" if root.exists()
-                                         else "corpus folder not found"))
+    root = corpus_root(corpus_dir)
 
     def entry(rec: Path, truth_path: Path | None) -> CorpusEntry:
         rel = rec.relative_to(root).as_posix()

@@ -48,17 +48,13 @@ def route_of(path) -> str:
     return route
 
 
-#: The smoother's default yaw-bias random walk, deg/s per minute (``SmootherSettings.bias_walk_rad2ps3``).
-_BIAS_WALK_DEG = 0.5
-
-
 def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=False, offset=False, rigid_s=math.inf,
-               bias_walk_deg=_BIAS_WALK_DEG):
+               bias_walk_deg=None):
     """(name, HeadingSettings) of one smoother candidate; ``ori``: None (not fused) or the north weight;
     ``rigid_s``: the window of the compass spread about the gyroscope's rigid shape (inf: off);
-    ``bias_walk_deg``: the yaw-bias random walk, deg/s per minute."""
-    noise = SmootherSettings(turn_noise_rad2prad=math.radians(turn_deg) ** 2,
-                             bias_walk_rad2ps3=math.radians(bias_walk_deg) ** 2 / 60.0)
+    ``bias_walk_deg``: the yaw-bias random walk, deg/s per minute (None: ``SmootherSettings``' default)."""
+    walk = {} if bias_walk_deg is None else {"bias_walk_rad2ps3": math.radians(bias_walk_deg) ** 2 / 60.0}
+    noise = SmootherSettings(turn_noise_rad2prad=math.radians(turn_deg) ** 2, **walk)
     sm = HeadingSmootherSettings(
         noise=noise, compass_correlation_s=corr,
         use_orientation=ori is not None, orientation_north_weight=0.0 if ori is None else ori,
@@ -68,7 +64,7 @@ def _candidate(turn_deg=2.0, corr=1.0, ori=None, gate_deg=5.0, bd=False, scale=F
         f"rts t{turn_deg:g} c{corr:g}", "" if ori is None else f"ori{ori:g}",
         f"gate{gate_deg:g}" if math.isfinite(gate_deg) else "nogate", "bd" if bd else "", "scale" if scale else "", "offset" if offset else "",
         f"rigid{rigid_s:g}" if math.isfinite(rigid_s) else "",
-        "" if bias_walk_deg == _BIAS_WALK_DEG else f"bw{bias_walk_deg:g}") if x)
+        "" if bias_walk_deg is None else f"bw{bias_walk_deg:g}") if x)
     return name, replace(HeadingSettings(), smoother=sm)
 
 

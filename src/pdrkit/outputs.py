@@ -537,7 +537,7 @@ def write_steps_csv(res, path) -> Path:
             cols["length_integrated_m"] = np.diff(np.concatenate([[0.0], cum]))
         if res.heading is not None:
             h = res.heading.at(s.t_s)
-            cols["heading_deg"] = _printed_below_360(np.mod(np.rad2deg(h), 360.0), 4)
+            cols["heading_deg"] = _printed_below_360(degrees_0_360(h), 4)
         if getattr(res, "floors", None) is not None:
             cols["up_m"], cols["floor"] = res.floors.at(s.t_s)
     frame_to_csv(pd.DataFrame(cols), path, float_format="%.4f")  # byte-identical to DataFrame.to_csv

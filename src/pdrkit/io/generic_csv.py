@@ -360,7 +360,7 @@ def _numeric(col) -> np.ndarray:
     return pd.to_numeric(col, errors="coerce").to_numpy(float)
 
 
-def _finite_rows(t, t_ok, values, stream: str = "", notes=None):
+def _finite_rows(t, t_ok, values, stream: str, notes: list):
     """``(t[ok], values[ok])`` for the rows where the time and every column of ``values`` (n, k) are
     finite; ``(t, values)`` themselves when every row is.
 
@@ -371,11 +371,10 @@ def _finite_rows(t, t_ok, values, stream: str = "", notes=None):
     ok = t_ok & finite_rows(values)
     if ok.all():
         return t, values
-    if notes is not None:
-        damaged = int(np.count_nonzero(~ok & ~np.isnan(values).all(axis=1)))
-        if damaged:
-            notes.append(f"{stream}: {damaged} row(s) dropped: a cell infinite, unparsable or missing beside "
-                         f"values, or no time")
+    damaged = int(np.count_nonzero(~ok & ~np.isnan(values).all(axis=1)))
+    if damaged:
+        notes.append(f"{stream}: {damaged} row(s) dropped: a cell infinite, unparsable or missing beside "
+                     f"values, or no time")
     return t[ok], values[ok]
 
 

@@ -335,10 +335,8 @@ def _assemble(src: Path, tables, meta_time, device) -> Recording:
         t_factor, v_factor = factors
         if t_factor != 1.0:
             t = t * t_factor
-        if kind == "gyroscope" and v_factor == np.pi / 180:
-            v = np.deg2rad(v)  # the same bits as before the unit table
-        elif v_factor != 1.0:
-            v = v * v_factor
+        if v_factor != 1.0:
+            v = v * v_factor  # (deg/s: the bits of np.deg2rad, which multiplies by the same pi / 180)
         if kind == "acceleration?":
             # "Acceleration x" is the with-g experiment; an unlabelled X (m/s^2) decides by magnitude.
             labelled = any("acceleration" in k.lower() and "linear" not in k.lower() for k in c["v"])
