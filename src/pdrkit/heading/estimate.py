@@ -47,7 +47,7 @@ from ..magnetometer import MagneticCalibration
 from .compass import compass_heading, gravity_directions, self_calibration, undisturbed, upright
 from .field_consistency import field_consistency
 from .diagnostics import CompassDropped, HeadingLog, NoTrueNorth, Outcome
-from .gyro import gyro_bias, gyro_heading, heading_rate, still_mask, turning
+from .gyro import gyro_bias, gyro_heading, gyro_heading_upright, heading_rate, still_mask, turning
 from .kalman import HeadingKalmanSettings, fuse_heading
 from .noise import load_noise
 from .north import declination, orientation_azimuth, orientation_heading
@@ -138,6 +138,15 @@ class HeadingSettings:
         the rate of the heading of the device y axis (the compass's heading; exact under coning, but
         it amplifies in-hand rotations about the screen normal by 1/cos(elevation)).  Both 3-D modes
         fall back to ``"vertical"`` without an accelerometer.
+    upright_swing_heading : bool
+        With ``gyro_attitude="vertical"``: wherever the phone is upright for at least 5 s (the device
+        y axis more than ``max_upright_rad`` from the horizontal, the samples the compass leaves out:
+        a trouser pocket, a hand hanging by the side), the gyroscope heading follows the azimuth of
+        the device axis the phone swings about, from the 3-D attitude
+        (:func:`pdrkit.heading.gyro.gyro_heading_upright`), instead of the rate about the
+        low-passed vertical, which misses much of a swinging phone's turns (ipin2019 rectangle:
+        64-67 deg for each 90 deg corner).  ``notes`` say where.  False: the rate about the vertical
+        everywhere.  A recording without such a stretch is the same either way, bit for bit.
     smoother : HeadingSmootherSettings or None
         Fuse with the whole-recording RTS smoother over [heading, yaw bias]
         (:mod:`pdrkit.heading.rts`: quasi-static field test, the phone's orientation as a second
@@ -167,6 +176,7 @@ class HeadingSettings:
     grid_rate_hz: float | None = None
     self_calibrate: bool = True
     gyro_attitude: str = "vertical"
+    upright_swing_heading: bool = True
     smoother: HeadingSmootherSettings | None = field(default_factory=HeadingSmootherSettings)
 
     def __post_init__(self) -> None:
@@ -527,6 +537,18 @@ def _gyroscope(grid: _Grid, ups: _Verticals, acc, settings, noise_obj, log):
         return None, None
     bias = gyro_bias(gyro, settings, noise_obj, log)
     if settings.gyro_attitude == "vertical":
+        if settings.upright_swing_heading and acc is not None and len(acc) >= 2:
+            heading, stretches = gyro_heading_upright(gyro, bias, ups.gyro, grid.t, acc, settings.max_upright_rad)
+            if stretches:
+                total = sum(s.t_end_s - s.t_start_s for s in stretches)
+                span = max(float(gyro.t_s[-1] - gyro.t_s[0]), 1e-9)
+                parts = "; ".join(f"{s.t_start_s:.1f}-{s.t_end_s:.1f} s about ({s.axis[0]:.2f}, 0, {s.axis[2]:.2f}), "
+                                  f"swing {math.degrees(s.swing_radps):.0f} deg/s rms" for s in stretches[:5])
+                more = f"; and {len(stretches) - 5} more" if len(stretches) > 5 else ""
+                log.note(f"phone upright for {total:.1f} s ({100 * total / span:.0f} % of the gyroscope's span): "
+                         f"gyroscope heading there from the azimuth of the device axis it swings about (3-D attitude), "
+                         f"not the rate about the low-passed vertical: {parts}{more}")
+            return heading, bias
         return gyro_heading(gyro, bias, ups.gyro, grid.t), bias
     if acc is None or len(acc) < 2:
         log.note(f"gyro_attitude {settings.gyro_attitude!r} needs an accelerometer: yaw rate about the assumed vertical instead")

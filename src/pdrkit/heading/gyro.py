@@ -1,19 +1,27 @@
-"""The gyroscope: its bias while still, the yaw rate about the vertical integrated into a heading,
-and where the phone is still, turning, or holding a steady heading.
+"""The gyroscope: its bias while still, the yaw rate about the vertical integrated into a heading
+(and, while the phone is upright, the azimuth of the axis it swings about), and where the phone is
+still, turning, or holding a steady heading.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .._dsp import cumulative_trapezoid
 from ..angles import circular_mean
 from ..arrays import long_true_runs, moving_mean_shrinking, row_blocks
+from ..attitude import axis_azimuth, tilt_from_gyro_and_gravity
 from ..errors import PdrkitError
 
-__all__ = ["steady_segments", "still_mask", "gyro_bias", "gyro_heading", "heading_rate", "turning"]
+__all__ = ["steady_segments", "still_mask", "gyro_bias", "gyro_heading", "heading_rate", "turning",
+           "gyro_heading_upright", "upright_stretches", "swing_axis", "UprightStretch", "UPRIGHT_MIN_DURATION_S"]
+
+#: Upright stretches shorter than this are left to the rate about the vertical, s (a phone turned
+#: upright for a moment in the hand, not carried so).
+UPRIGHT_MIN_DURATION_S = 5.0
 
 
 def steady_segments(t_s, heading_rad, *, max_rate_radps: float = math.radians(20.0), min_duration_s: float = 1.0, smoothing_s: float = 0.5):
@@ -85,6 +93,77 @@ def gyro_bias(gyro, settings, noise_obj, log) -> np.ndarray:
     return np.zeros(3)
 
 
+def upright_stretches(t_s, up, max_upright_rad: float, *, min_duration_s: float = UPRIGHT_MIN_DURATION_S) -> list[tuple[int, int]]:
+    """Stretches where the phone is upright: ``(start, end)`` index pairs, end exclusive.
+
+    Runs of at least ``min_duration_s`` where the device y axis is more than ``max_upright_rad``
+    above or below the horizontal (``|u_y| > sin(max_upright_rad)``): the samples the compass
+    leaves out as upright (:func:`pdrkit.heading.compass.upright`).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Times, s, increasing.
+    up : array_like, shape (n, 3)
+        Unit up vectors, device axes (the low-passed accelerometer direction).
+    max_upright_rad : float
+        The upright test's angle, rad.
+    min_duration_s : float
+        Shortest stretch kept, s.
+    """
+    t = np.asarray(t_s, float)
+    uy = np.abs(np.asarray(up, float).reshape(-1, 3)[:, 1])
+    return long_true_runs(t, uy > math.sin(max_upright_rad), min_duration_s)
+
+
+def swing_axis(gyro_radps) -> np.ndarray:
+    """The device axis in the x-z plane about which an upright phone turns most, unit (3,).
+
+    The principal axis of the angular rate's (x, z) components (bias removed) over the stretch: a
+    phone in a trouser pocket or a hand hanging by the side swings with the leg or the arm about the
+    walker's lateral axis, and that axis' azimuth is the one device direction the swing does not
+    move (so its heading is the walker's, plus a constant).  Without any rotation, the x axis.
+    """
+    w = np.asarray(gyro_radps, float)
+    m = w[:, [0, 2]]
+    M = m.T @ m
+    if not np.all(np.isfinite(M)) or np.trace(M) <= 0:
+        return np.array([1.0, 0.0, 0.0])
+    v = np.linalg.eigh(M)[1][:, 1]
+    if v[0] < 0 or (v[0] == 0 and v[1] < 0):  # a fixed sign: the azimuth is relative anyway
+        v = -v
+    return np.array([v[0], 0.0, v[1]])
+
+
+@dataclass(frozen=True)
+class UprightStretch:
+    """One stretch where the gyroscope heading follows a swing axis' azimuth.
+
+    Attributes
+    ----------
+    t_start_s, t_end_s : float
+        First and last sample's time, s.
+    axis : tuple of float
+        The device axis (x, y, z), unit (:func:`swing_axis`).
+    swing_radps : float
+        Root mean square angular rate about that axis, rad/s (how much the phone swings).
+    """
+
+    t_start_s: float
+    t_end_s: float
+    axis: tuple
+    swing_radps: float
+
+
+def _rate_about_vertical_integrated(gyro, bias_radps, up) -> np.ndarray:
+    """``-(omega - bias) . up`` integrated at the gyroscope's own samples (trapezoid), rad."""
+    vals = gyro.values
+    rate_h = np.empty(vals.shape[0])
+    for rows in row_blocks(vals.shape[0]):  # a block of rows at a time: no (n, 3) temporary (the same numbers)
+        rate_h[rows] = -np.einsum("ij,ij->i", vals[rows] - bias_radps, up[rows])
+    return cumulative_trapezoid(rate_h, gyro.t_s)
+
+
 def gyro_heading(gyro, bias_radps, up, t_s) -> np.ndarray:
     """The integrated gyroscope heading on the grid ``t_s``, rad clockwise, starting at 0.
 
@@ -104,12 +183,53 @@ def gyro_heading(gyro, bias_radps, up, t_s) -> np.ndarray:
     -------
     ndarray (m,)
     """
-    vals = gyro.values
-    rate_h = np.empty(vals.shape[0])
-    for rows in row_blocks(vals.shape[0]):  # a block of rows at a time: no (n, 3) temporary (the same numbers)
-        rate_h[rows] = -np.einsum("ij,ij->i", vals[rows] - bias_radps, up[rows])
-    g_t = cumulative_trapezoid(rate_h, gyro.t_s)
-    return np.interp(t_s, gyro.t_s, g_t)
+    return np.interp(t_s, gyro.t_s, _rate_about_vertical_integrated(gyro, bias_radps, up))
+
+
+def gyro_heading_upright(gyro, bias_radps, up, t_s, acc, max_upright_rad: float) -> tuple[np.ndarray, list[UprightStretch]]:
+    """:func:`gyro_heading`, with the swing axis' azimuth wherever the phone is upright.
+
+    Inside each stretch where the phone is upright (:func:`upright_stretches`), the heading changes
+    are those of the azimuth of the axis it swings about (:func:`swing_axis`), from the 3-D attitude
+    (:func:`pdrkit.attitude.axis_azimuth` over the tilt of
+    :func:`pdrkit.attitude.tilt_from_gyro_and_gravity` at its default 2 s); elsewhere, and without
+    an upright stretch (then bit for bit), the rate about the vertical as :func:`gyro_heading`.  A
+    phone swinging in a pocket or a hanging hand turns about the vertical by more than the rate
+    about the low-passed ``up`` says: on the ipin2019 rectangle that rate reads 64-67 deg for each
+    90 deg corner and drifts 0.3-0.6 deg/s against the turns; the swing axis' azimuth reads 97-99 deg
+    a corner, with 0.15 deg/s of drift the other way (the leg means are 45 s apart).
+
+    Parameters
+    ----------
+    gyro, bias_radps, up, t_s
+        As :func:`gyro_heading`.
+    acc : Stream
+        Accelerometer, specific force, m/s^2, device frame (k, 3).
+    max_upright_rad : float
+        The upright test's angle, rad (``HeadingSettings.max_upright_rad``).
+
+    Returns
+    -------
+    heading : ndarray (m,)
+    stretches : list of UprightStretch
+        Where the swing axis' azimuth was used.
+    """
+    g_t = _rate_about_vertical_integrated(gyro, bias_radps, up)
+    found: list[UprightStretch] = []
+    spans = upright_stretches(gyro.t_s, up, max_upright_rad)
+    if spans:
+        inc = np.diff(g_t)
+        for s, e in spans:
+            t = gyro.t_s[s:e]
+            w = np.asarray(gyro.values[s:e], float) - bias_radps
+            a = np.column_stack([np.interp(t, acc.t_s, acc.values[:, j]) for j in range(3)])
+            axis = swing_axis(w)
+            az = axis_azimuth(t, w, tilt_from_gyro_and_gravity(t, w, a), axis)
+            inc[s:e - 1] = np.diff(az)
+            found.append(UprightStretch(float(t[0]), float(t[-1]), tuple(float(x) for x in axis),
+                                        float(np.sqrt(np.mean((w @ axis) ** 2)))))
+        g_t = np.concatenate([[0.0], np.cumsum(inc)])
+    return np.interp(t_s, gyro.t_s, g_t), found
 
 
 def heading_rate(t_s, heading_rad) -> np.ndarray:
