@@ -258,3 +258,76 @@ def test_the_pocket_rectangle():
     row = evaluate_recording(path).row
     assert row["aligned_p75_m"] < 4.0
     assert row["aligned_p75_gyroscope_m"] < 6.0
+
+
+@pytest.mark.parametrize("gap_s", [0.2, 1.0])
+def test_a_gyroscope_gap_inside_a_stretch_costs_no_more_than_before(walk, gap_s):
+    """The step across a gap is the rate about the vertical's, as without the swing axis: one rate
+    sample times the gap is a swing the phone did not make in one piece (before the split, a 1 s gap
+    put 118 deg median error across it, against 35 deg for the rate about the vertical)."""
+    rec, t, psi, turn_t, _ = walk
+    g, a = rec.gyroscope, rec.accelerometer
+    for c in (40.3, 44.7):  # inside the second leg (32-57 s)
+        keep = (g.t_s < c) | (g.t_s > c + gap_s)
+        r = build_recording({"accelerometer": (a.t_s, a.values), "gyroscope": (g.t_s[keep], g.values[keep])})
+        errs = {}
+        for on in (True, False):
+            h = estimate_heading(r, settings=replace(HeadingSettings(), smoother=None, upright_swing_heading=on))
+            gg = np.degrees(np.unwrap(h.gyroscope_rad))
+            errs[on] = np.mean(gg[(h.t_s > c + 4) & (h.t_s < c + 8)]) - np.mean(gg[(h.t_s > c - 7) & (h.t_s < c - 3)])
+            if on:
+                assert any("1 gyroscope gap(s) stepped over" in n for n in h.notes)
+        assert abs(errs[True]) <= abs(errs[False]) + 1.0, errs
+
+
+def test_long_inputs_are_scanned_in_blocks_with_the_same_result(monkeypatch):
+    """Tilt and reference are scanned a block at a time (memory independent of length): the same
+    numbers as one scan, to rounding."""
+    import pdrkit.attitude as att
+
+    rec, t, psi, turn_t, _ = pocket_walk(50.0, leg_s=10.0, turns_deg=(-90.0,))
+    g, a = rec.gyroscope, rec.accelerometer
+    w = g.values - np.array([0.004, -0.003, 0.002])
+    u1 = tilt_from_gyro_and_gravity(g.t_s, w, a.values)
+    az1 = axis_azimuth(g.t_s, w, u1, np.array([0.0, 0.0, 1.0]))
+    monkeypatch.setattr(att, "SCAN_BLOCK", 97)
+    u2 = tilt_from_gyro_and_gravity(g.t_s, w, a.values)
+    az2 = axis_azimuth(g.t_s, w, u2, np.array([0.0, 0.0, 1.0]))
+    assert g.t_s.size > 10 * 97
+    assert np.max(np.abs(u1 - u2)) < 1e-9
+    assert np.max(np.abs(az1 - az2)) < 1e-9
+
+
+def _refit_jumps(rec):
+    """Replayed in 1 s batches: how far each refit moves the newest sample's live heading, deg."""
+    import pdrkit.live.stream as st
+    from pdrkit.live.replay import push_messages
+
+    p = st.StreamingPipeline()
+    prev = fit = None
+    jumps = []
+    for m in push_messages(rec, batch_s=1.0, end=False):
+        p.add_payload(m["payload"])
+        if prev is not None and fit is not None and p._fit is not fit:
+            d = float(p.heading_at(np.array([prev[0]]))[0]) - prev[1]
+            jumps.append((prev[0], math.degrees((d + math.pi) % (2 * math.pi) - math.pi)))
+        fit = p._fit
+        prev = (p.newest_s, float(p.heading_at(np.array([p.newest_s]))[0]))
+    return jumps
+
+
+def test_live_prediction_while_upright_agrees_with_the_refits(monkeypatch):
+    """``pdrkit live`` between refits: the streaming prediction follows the swing axis too, so a refit
+    does not have to turn the newest heading by the part of each corner the rate about the vertical
+    misses.  Measured on the rectangle after the phone is pocketed (refits at 61-197 s): 11.7, 5.5,
+    5.1, 0.7, 16.4 deg; with the refits' swing axis but the old prediction 4.4, 3.7, 20.3, 23.2, 50.2.
+    Bounds: each under 25 deg and their sum under 60 (the old prediction: 50 and 102)."""
+    import pdrkit.live.stream as st
+
+    rec = read(corpus_path(RECTANGLE))
+    jumps = [abs(j) for t, j in _refit_jumps(rec) if t > 50]
+    assert len(jumps) >= 4
+    assert max(jumps) < 25.0 and sum(jumps) < 60.0, jumps
+    monkeypatch.setattr(st.StreamingPipeline, "_upright_rates", lambda self, t, w, rates: rates)
+    old = [abs(j) for t, j in _refit_jumps(rec) if t > 50]
+    assert max(old) > 40.0, old

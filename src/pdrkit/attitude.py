@@ -36,7 +36,7 @@ from ._dsp import cumulative_trapezoid
 from .errors import PdrkitError
 
 __all__ = ["AttitudeSettings", "AttitudeEstimate", "estimate_attitude", "heading_rate", "tilt_from_gyro_and_gravity",
-           "gyro_bias_from_gravity", "axis_azimuth"]
+           "gyro_bias_from_gravity", "axis_azimuth", "carry_tilt_and_reference"]
 
 
 @dataclass(frozen=True)
@@ -168,17 +168,54 @@ def tilt_from_gyro_and_gravity(t_s, gyro_radps, acc_mps2, *, tilt_time_constant_
     n = t.size
     if n == 0:
         return np.zeros((0, 3))
-    norm = np.linalg.norm(a, axis=1, keepdims=True)
-    a_dir = np.divide(a, norm, out=np.tile([0.0, 0.0, 1.0], (n, 1)), where=norm > 0)
-    dt = np.diff(t, prepend=t[0])
-    alpha = np.clip(dt / tilt_time_constant_s, 0.0, 1.0)
-    # u_k = A_k u_(k-1) + b_k ; u_0 = a_dir_0
-    A = _rotations(w * dt[:, None], 1.0 - alpha)
-    b = alpha[:, None] * a_dir
-    b[0] = a_dir[0]
-    A[0] = 0.0
-    u = _affine_scan(A, b)
+    dt_all = np.diff(t, prepend=t[0])
+
+    def block(i0, i1):
+        # u_k = A_k u_(k-1) + b_k ; u_0 = a_dir_0
+        norm = np.linalg.norm(a[i0:i1], axis=1, keepdims=True)
+        a_dir = np.divide(a[i0:i1], norm, out=np.tile([0.0, 0.0, 1.0], (i1 - i0, 1)), where=norm > 0)
+        dt = dt_all[i0:i1]
+        alpha = np.clip(dt / tilt_time_constant_s, 0.0, 1.0)
+        A = _rotations(w[i0:i1] * dt[:, None], 1.0 - alpha)
+        b = alpha[:, None] * a_dir
+        if i0 == 0:
+            b[0] = a_dir[0]
+            A[0] = 0.0
+        return A, b
+
+    u = _blocked_scan(block, n)
     return u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+#: Samples per block of the scans below: their (block, 3, 3) maps are what they hold in memory at
+#: once (a block's maps and their scan copies, about 25 MB), whatever the recording's length.
+SCAN_BLOCK = 1 << 16
+
+
+def _blocked_scan(block, n: int, *, renormalise: bool = False) -> np.ndarray:
+    """All states of an affine recursion ``x_k = A_k x_(k-1) + b_k``, ``block(i0, i1)`` giving the
+    maps ``(A, b)`` of samples ``i0:i1`` (the first block's ``A[0] = 0``, ``b[0]`` the start).
+
+    One block (``n <= SCAN_BLOCK``) is :func:`_affine_scan` itself; longer inputs are scanned a
+    block at a time, each block started from the last state of the one before (exact: its first
+    map applied to that state), so memory does not grow with ``n``.  ``renormalise`` scales the
+    carried state to unit length (for a recursion whose direction is what counts).
+    """
+    if n <= SCAN_BLOCK:
+        return _affine_scan(*block(0, n))
+    out = np.empty((n, 3))
+    last = None
+    for i0 in range(0, n, SCAN_BLOCK):
+        i1 = min(i0 + SCAN_BLOCK, n)
+        A, b = block(i0, i1)
+        if last is not None:
+            b[0] = A[0] @ last + b[0]
+            A[0] = 0.0
+        out[i0:i1] = _affine_scan(A, b)
+        last = out[i1 - 1]
+        if renormalise:
+            last = last / max(float(np.linalg.norm(last)), 1e-300)
+    return out
 
 
 def axis_azimuth(t_s, gyro_radps, up, axis) -> np.ndarray:
@@ -219,17 +256,70 @@ def axis_azimuth(t_s, gyro_radps, up, axis) -> np.ndarray:
         raise PdrkitError(f"'gyro_radps' and 'up' must have shape ({t.size}, 3) and 'axis' shape (3,); got {w.shape}, {u.shape}, {e.shape}")
     if t.size == 0:
         return np.zeros(0)
-    dt = np.diff(t, prepend=t[0])
-    A = _rotations(w * dt[:, None])
-    A -= u[:, :, None] * np.einsum("ij,ijk->ik", u, A)[:, None, :]  # P_k A_k
-    n0 = e - (e @ u[0]) * u[0]  # the reference starts along the axis' own horizontal projection
-    n0 /= max(float(np.linalg.norm(n0)), 1e-12)
-    b = np.zeros((t.size, 3))
-    b[0] = n0
-    A[0] = 0.0
-    n = _affine_scan(A, b)
+    dt_all = np.diff(t, prepend=t[0])
+
+    def block(i0, i1):
+        uu = u[i0:i1]
+        A = _rotations(w[i0:i1] * dt_all[i0:i1, None])
+        A -= uu[:, :, None] * np.einsum("ij,ijk->ik", uu, A)[:, None, :]  # P_k A_k
+        b = np.zeros((i1 - i0, 3))
+        if i0 == 0:
+            n0 = e - (e @ u[0]) * u[0]  # the reference starts along the axis' own horizontal projection
+            b[0] = n0 / max(float(np.linalg.norm(n0)), 1e-12)
+            A[0] = 0.0
+        return A, b
+
+    n = _blocked_scan(block, t.size, renormalise=True)
     east = np.cross(n, u)
     return np.unwrap(np.arctan2(east @ e, n @ e))
+
+
+def carry_tilt_and_reference(dt_s, gyro_radps, acc_dir, up_prev, ref_prev, *,
+                             tilt_time_constant_s: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """The next states of :func:`tilt_from_gyro_and_gravity`'s up and :func:`axis_azimuth`'s reference,
+    from the last ones: the same recursions, causal, a batch of samples at a time (``pdrkit live``).
+
+    Parameters
+    ----------
+    dt_s : array_like, shape (k,)
+        Time from each sample to the one before (the first: to the sample ``up_prev`` belongs to), s.
+    gyro_radps : array_like, shape (k, 3)
+        Angular rate, device axes, rad/s.
+    acc_dir : array_like, shape (k, 3) or (3,)
+        Unit accelerometer direction (specific force, up at rest) the tilt is pulled towards.
+    up_prev, ref_prev : array_like, shape (3,)
+        The last up (unit) and reference (horizontal, any length), device axes.
+    tilt_time_constant_s : float
+        As :func:`tilt_from_gyro_and_gravity`, s.
+
+    Returns
+    -------
+    up : ndarray, shape (k, 3)
+        Unit up vectors.
+    reference : ndarray, shape (k, 3)
+        The reference, unit; the azimuth of a device axis ``e`` is ``atan2(e . (n x u), e . n)``.
+    """
+    dt = np.asarray(dt_s, float).reshape(-1)
+    w = np.asarray(gyro_radps, float)
+    k = dt.size
+    if k == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    a = np.broadcast_to(np.asarray(acc_dir, float), (k, 3))
+    alpha = np.clip(dt / tilt_time_constant_s, 0.0, 1.0)
+    rot = _rotations(w * dt[:, None])
+    A = rot * (1.0 - alpha)[:, None, None]
+    b = alpha[:, None] * a
+    b[0] = A[0] @ np.asarray(up_prev, float) + b[0]
+    A[0] = 0.0
+    u = _affine_scan(A, b)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    A = rot - u[:, :, None] * np.einsum("ij,ijk->ik", u, rot)[:, None, :]
+    b = np.zeros((k, 3))
+    b[0] = A[0] @ np.asarray(ref_prev, float)
+    A[0] = 0.0
+    n = _affine_scan(A, b)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return u, n
 
 
 def _affine_scan(A: np.ndarray, b: np.ndarray) -> np.ndarray:

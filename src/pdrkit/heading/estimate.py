@@ -543,7 +543,9 @@ def _gyroscope(grid: _Grid, ups: _Verticals, acc, settings, noise_obj, log):
                 total = sum(s.t_end_s - s.t_start_s for s in stretches)
                 span = max(float(gyro.t_s[-1] - gyro.t_s[0]), 1e-9)
                 parts = "; ".join(f"{s.t_start_s:.1f}-{s.t_end_s:.1f} s about ({s.axis[0]:.2f}, 0, {s.axis[2]:.2f}), "
-                                  f"swing {math.degrees(s.swing_radps):.0f} deg/s rms" for s in stretches[:5])
+                                  f"swing {math.degrees(s.swing_radps):.0f} deg/s rms"
+                                  + (f", {s.gaps} gyroscope gap(s) stepped over by the rate about the vertical" if s.gaps else "")
+                                  for s in stretches[:5])
                 more = f"; and {len(stretches) - 5} more" if len(stretches) > 5 else ""
                 log.note(f"phone upright for {total:.1f} s ({100 * total / span:.0f} % of the gyroscope's span): "
                          f"gyroscope heading there from the azimuth of the device axis it swings about (3-D attitude), "

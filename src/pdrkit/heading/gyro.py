@@ -17,11 +17,14 @@ from ..attitude import axis_azimuth, tilt_from_gyro_and_gravity
 from ..errors import PdrkitError
 
 __all__ = ["steady_segments", "still_mask", "gyro_bias", "gyro_heading", "heading_rate", "turning",
-           "gyro_heading_upright", "upright_stretches", "swing_axis", "UprightStretch", "UPRIGHT_MIN_DURATION_S"]
+           "gyro_heading_upright", "upright_stretches", "swing_axis", "swing_axis_of_moment", "UprightStretch", "UPRIGHT_MIN_DURATION_S", "UPRIGHT_GAP_INTERVALS"]
 
 #: Upright stretches shorter than this are left to the rate about the vertical, s (a phone turned
 #: upright for a moment in the hand, not carried so).
 UPRIGHT_MIN_DURATION_S = 5.0
+#: A gyroscope interval longer than this many median intervals is a gap: the swing axis' azimuth is
+#: not carried across it (one rate sample times the gap would be a swing the phone did not make).
+UPRIGHT_GAP_INTERVALS = 5.0
 
 
 def steady_segments(t_s, heading_rad, *, max_rate_radps: float = math.radians(20.0), min_duration_s: float = 1.0, smoothing_s: float = 0.5):
@@ -124,9 +127,14 @@ def swing_axis(gyro_radps) -> np.ndarray:
     walker's lateral axis, and that axis' azimuth is the one device direction the swing does not
     move (so its heading is the walker's, plus a constant).  Without any rotation, the x axis.
     """
-    w = np.asarray(gyro_radps, float)
-    m = w[:, [0, 2]]
-    M = m.T @ m
+    m = np.asarray(gyro_radps, float)[:, [0, 2]]
+    return swing_axis_of_moment(m.T @ m)
+
+
+def swing_axis_of_moment(moment) -> np.ndarray:
+    """:func:`swing_axis` from the second moment (2, 2) of the rate's (x, z) components (summed
+    over samples; ``pdrkit live`` keeps it as the samples come)."""
+    M = np.asarray(moment, float)
     if not np.all(np.isfinite(M)) or np.trace(M) <= 0:
         return np.array([1.0, 0.0, 0.0])
     v = np.linalg.eigh(M)[1][:, 1]
@@ -147,12 +155,16 @@ class UprightStretch:
         The device axis (x, y, z), unit (:func:`swing_axis`).
     swing_radps : float
         Root mean square angular rate about that axis, rad/s (how much the phone swings).
+    gaps : int
+        Gaps in the gyroscope (over ``UPRIGHT_GAP_INTERVALS`` sample intervals) inside the stretch,
+        each stepped over by the rate about the vertical.
     """
 
     t_start_s: float
     t_end_s: float
     axis: tuple
     swing_radps: float
+    gaps: int = 0
 
 
 def _rate_about_vertical_integrated(gyro, bias_radps, up) -> np.ndarray:
@@ -193,7 +205,8 @@ def gyro_heading_upright(gyro, bias_radps, up, t_s, acc, max_upright_rad: float)
     are those of the azimuth of the axis it swings about (:func:`swing_axis`), from the 3-D attitude
     (:func:`pdrkit.attitude.axis_azimuth` over the tilt of
     :func:`pdrkit.attitude.tilt_from_gyro_and_gravity` at its default 2 s); elsewhere, and without
-    an upright stretch (then bit for bit), the rate about the vertical as :func:`gyro_heading`.  A
+    an upright stretch (then bit for bit), the rate about the vertical as :func:`gyro_heading`; so
+    is the step across a gap in the gyroscope inside a stretch (``UPRIGHT_GAP_INTERVALS``).  A
     phone swinging in a pocket or a hanging hand turns about the vertical by more than the rate
     about the low-passed ``up`` says: on the ipin2019 rectangle that rate reads 64-67 deg for each
     90 deg corner and drifts 0.3-0.6 deg/s against the turns; the swing axis' azimuth reads 97-99 deg
@@ -219,15 +232,23 @@ def gyro_heading_upright(gyro, bias_radps, up, t_s, acc, max_upright_rad: float)
     spans = upright_stretches(gyro.t_s, up, max_upright_rad)
     if spans:
         inc = np.diff(g_t)
+        gap = UPRIGHT_GAP_INTERVALS * float(np.median(np.diff(gyro.t_s)))
         for s, e in spans:
-            t = gyro.t_s[s:e]
             w = np.asarray(gyro.values[s:e], float) - bias_radps
-            a = np.column_stack([np.interp(t, acc.t_s, acc.values[:, j]) for j in range(3)])
             axis = swing_axis(w)
-            az = axis_azimuth(t, w, tilt_from_gyro_and_gravity(t, w, a), axis)
-            inc[s:e - 1] = np.diff(az)
-            found.append(UprightStretch(float(t[0]), float(t[-1]), tuple(float(x) for x in axis),
-                                        float(np.sqrt(np.mean((w @ axis) ** 2)))))
+            # a gap in the gyroscope splits the stretch: across it the rate about the vertical (the
+            # sample after a gap, times the gap, is a swing the phone did not make in one piece)
+            cuts = s + 1 + np.flatnonzero(np.diff(gyro.t_s[s:e]) > gap)
+            for p, q in zip(np.r_[s, cuts], np.r_[cuts, e]):
+                if q - p < 2:
+                    continue
+                t = gyro.t_s[p:q]
+                wp = w[p - s:q - s]
+                a = np.column_stack([np.interp(t, acc.t_s, acc.values[:, j]) for j in range(3)])
+                az = axis_azimuth(t, wp, tilt_from_gyro_and_gravity(t, wp, a), axis)
+                inc[p:q - 1] = np.diff(az)
+            found.append(UprightStretch(float(gyro.t_s[s]), float(gyro.t_s[e - 1]), tuple(float(x) for x in axis),
+                                        float(np.sqrt(np.mean((w @ axis) ** 2))), int(cuts.size)))
         g_t = np.concatenate([[0.0], np.cumsum(inc)])
     return np.interp(t_s, gyro.t_s, g_t), found
 

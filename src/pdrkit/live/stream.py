@@ -65,10 +65,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..attitude import carry_tilt_and_reference
 from ..errors import PdrkitError
 from ..geo import valid_coordinates
 from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
+from ..heading.gyro import UPRIGHT_GAP_INTERVALS, swing_axis_of_moment
 from ..heading.kalman import HeadingKalman
 from ..recording import STREAM_UNITS, GpsFixes, Recording, Stream
 from ..step_length import StepLengthProfile, step_lengths
@@ -371,6 +373,7 @@ class StreamingPipeline:
         self._lengths_window = (np.empty(0), np.empty(0))  # ... and of the last windowed run
         self._up = None
         self._up_t = -math.inf
+        self._upright = None  # while the phone is upright: (t, up, reference, x-z rate moment) of the last sample
         self._kf = None
         self._gyro_t = None
         self._heading_t: list = []
@@ -574,7 +577,7 @@ class StreamingPipeline:
         if self._kf is None:
             self._start_heading(0.0, "relative")
         keep = self.settings.heading_keep_s
-        yaw_rates = -(w @ self._up)  # counter-clockwise about up -> heading decreases
+        yaw_rates = self._upright_rates(t, w, -(w @ self._up))  # counter-clockwise about up -> heading decreases
         for ti, yaw_rate in zip(t.tolist(), yaw_rates.tolist()):
             if self._gyro_t is not None and ti <= self._gyro_t:
                 continue
@@ -590,6 +593,42 @@ class StreamingPipeline:
         if len(self._heading_t) > 2 and self._heading_t[1] < horizon:
             k = int(np.searchsorted(self._heading_t, horizon))
             del self._heading_t[:k - 1], self._heading[:k - 1]
+
+    def _upright_rates(self, t, w, rates):
+        """While the phone is upright (the causal up's y axis more than ``max_upright_rad`` from the
+        horizontal, the refits' test), the clockwise rate of the azimuth of the axis it swings about,
+        as the refits take it (:func:`pdrkit.heading.gyro.gyro_heading_upright`), causal: the swing
+        axis from the x-z rate's moment since the phone became upright, the tilt and the reference
+        carried from batch to batch (:func:`pdrkit.attitude.carry_tilt_and_reference`); elsewhere,
+        across a gap (over ``UPRIGHT_GAP_INTERVALS`` of the batch's median interval) and at an
+        upright stretch's first sample, ``rates`` (the rate about the vertical)."""
+        h = CAUSAL_HEADING
+        if not h.upright_swing_heading or abs(float(self._up[1])) <= math.sin(h.max_upright_rad):
+            self._upright = None
+            return rates
+        new = np.flatnonzero(t > (-math.inf if self._gyro_t is None else self._gyro_t))
+        if new.size == 0:
+            return rates
+        tn, wn = t[new], w[new]
+        if self._upright is None:
+            e = np.array([1.0, 0.0, 0.0])
+            n0 = e - (e @ self._up) * self._up
+            self._upright = (float(tn[0]), self._up.copy(), n0 / np.linalg.norm(n0), np.zeros((2, 2)))
+        t_prev, u_prev, n_prev, moment = self._upright
+        dt = np.diff(np.r_[t_prev, tn])
+        ok = dt > 0
+        if dt.size >= 3:
+            ok &= dt <= UPRIGHT_GAP_INTERVALS * float(np.median(dt))
+        step = np.where(ok, dt, 0.0)  # across a gap, the state is not turned by a rate held over it
+        u, n = carry_tilt_and_reference(step, wn, self._up, u_prev, n_prev)
+        moment = moment + wn[:, [0, 2]].T @ wn[:, [0, 2]]
+        axis = swing_axis_of_moment(moment)
+        az = np.unwrap(np.arctan2(np.cross(np.vstack([n_prev, n]), np.vstack([u_prev, u])) @ axis,
+                                  np.vstack([n_prev, n]) @ axis))
+        out = np.array(rates, dtype=float, copy=True)
+        out[new[ok]] = np.diff(az)[ok] / dt[ok]
+        self._upright = (float(tn[-1]), u[-1], n[-1], moment)
+        return out
 
     def _reconcile(self, final: bool = False) -> None:
         """Rerun the detector on the whole history; its steps replace the final ones up to half a
