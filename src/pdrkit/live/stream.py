@@ -340,6 +340,11 @@ class SampleHistory:
             self._t, self._v = ([t], [v]) if len(t) else ([], [])
 
 
+#: The longest gyroscope interval the live upright prediction turns its attitude over, s (a batch of
+#: one or two samples after a pause has no median interval to judge a gap by).
+_UPRIGHT_MAX_STEP_S = 0.5
+
+
 class StreamingPipeline:
     """Feeds a session's samples, in any order, through the live steps, heading and track.
 
@@ -600,8 +605,9 @@ class StreamingPipeline:
         as the refits take it (:func:`pdrkit.heading.gyro.gyro_heading_upright`), causal: the swing
         axis from the x-z rate's moment since the phone became upright, the tilt and the reference
         carried from batch to batch (:func:`pdrkit.attitude.carry_tilt_and_reference`); elsewhere,
-        across a gap (over ``UPRIGHT_GAP_INTERVALS`` of the batch's median interval) and at an
-        upright stretch's first sample, ``rates`` (the rate about the vertical)."""
+        across a gap (over ``UPRIGHT_GAP_INTERVALS`` of the batch's median interval, or over
+        ``_UPRIGHT_MAX_STEP_S`` whatever the batch) and at an upright stretch's first sample,
+        ``rates`` (the rate about the vertical)."""
         h = CAUSAL_HEADING
         if not h.upright_swing_heading or abs(float(self._up[1])) <= math.sin(h.max_upright_rad):
             self._upright = None
@@ -616,7 +622,7 @@ class StreamingPipeline:
             self._upright = (float(tn[0]), self._up.copy(), n0 / np.linalg.norm(n0), np.zeros((2, 2)))
         t_prev, u_prev, n_prev, moment = self._upright
         dt = np.diff(np.r_[t_prev, tn])
-        ok = dt > 0
+        ok = (dt > 0) & (dt <= _UPRIGHT_MAX_STEP_S)
         if dt.size >= 3:
             ok &= dt <= UPRIGHT_GAP_INTERVALS * float(np.median(dt))
         step = np.where(ok, dt, 0.0)  # across a gap, the state is not turned by a rate held over it
