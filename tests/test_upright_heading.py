@@ -141,8 +141,10 @@ def test_swing_axis_heading_reads_the_turns_of_a_pocket_walk(walk):
 
 
 def test_swing_axis_heading_holds_along_the_legs(walk):
-    """Along each straight leg the heading, averaged over a stride, stays within 1.5 deg (no drift
-    from the swing); sample by sample it follows the thigh's 8 deg twist, which is the phone's."""
+    """Along each straight leg the heading, averaged over a stride, stays within 1.5 deg: the swing
+    axis' azimuth adds no drift of its own (the rate about the vertical holds these legs too, 0.1 deg:
+    this guards the new heading, not against the old one's error, which is at the turns); sample by
+    sample it follows the thigh's 8 deg twist, which is the phone's."""
     rec, t, psi, turn_t, _ = walk
     tg, g, _ = _gyro_heading(rec)
     stride = int(round(2 / 1.8 / np.median(np.diff(tg))))
@@ -277,6 +279,8 @@ def test_a_gyroscope_gap_inside_a_stretch_costs_no_more_than_before(walk, gap_s)
             errs[on] = np.mean(gg[(h.t_s > c + 4) & (h.t_s < c + 8)]) - np.mean(gg[(h.t_s > c - 7) & (h.t_s < c - 3)])
             if on:
                 assert any("1 gyroscope gap(s) stepped over" in n for n in h.notes)
+        # 1 deg: the tilt restarts after the gap from the accelerometer mid-swing (on and off agree
+        # within 0.1 deg in the median over 12 gap positions)
         assert abs(errs[True]) <= abs(errs[False]) + 1.0, errs
 
 
@@ -331,3 +335,65 @@ def test_live_prediction_while_upright_agrees_with_the_refits(monkeypatch):
     monkeypatch.setattr(st.StreamingPipeline, "_upright_rates", lambda self, t, w, rates: rates)
     old = [abs(j) for t, j in _refit_jumps(rec) if t > 50]
     assert max(old) > 40.0, old
+
+
+def test_a_gyroscope_that_slows_down_is_not_all_gaps():
+    """200 Hz for the first 60 s, then 20 Hz (a screen turned off in a pocket): gaps are judged
+    against the intervals around them, so the 20 Hz part still follows the swing axis (turn errors
+    1.2, -0.9, 1.0 deg measured; judged against the recording's median interval, every 20 Hz
+    interval was a gap and the third turn was 10.3 deg off, as with the rate about the vertical)."""
+    rec, t, psi, turn_t, _ = pocket_walk(200.0)
+    g, a = rec.gyroscope, rec.accelerometer
+    keep = (g.t_s < 60.0) | (np.arange(g.t_s.size) % 10 == 0)
+    r = build_recording({"accelerometer": (a.t_s, a.values), "gyroscope": (g.t_s[keep], g.values[keep])})
+    h = estimate_heading(r, settings=replace(HeadingSettings(), smoother=None))
+    err = _turns(h.t_s, np.unwrap(h.gyroscope_rad), turn_t) - _turns(t, psi, turn_t)
+    assert np.all(np.abs(err) < 2.0), err
+    assert not any("gap(s) stepped over" in n for n in h.notes)
+
+
+def test_gyro_gaps_are_judged_locally():
+    from pdrkit.heading.gyro import gyro_gaps
+
+    t = np.r_[np.arange(0, 1, 0.01), 1.29 + np.arange(0, 1, 0.05), 3.0, 3.05, 3.1]
+    gaps = gyro_gaps(t)
+    dt = np.diff(t)
+    # the 0.3 s jump from 100 Hz (10 times the 0.03 s mean around it) and the 0.76 s one (over
+    # UPRIGHT_MAX_STEP_S) are gaps; the change of rate itself is not
+    assert np.flatnonzero(gaps).tolist() == [int(np.argmax(np.isclose(dt, 0.30))), int(np.argmax(dt))]
+    # samples delivered in bursts (1 ms and 39 ms apart, as batched Android sensors do) are not gaps
+    burst = np.cumsum(np.tile([0.001, 0.039], 200))
+    assert not gyro_gaps(burst).any()
+    assert gyro_gaps(np.array([0.0])).size == 0
+
+
+def test_the_live_carry_is_the_offline_recursion_fed_in_batches(walk):
+    """``carry_tilt_and_reference`` in batches of 37 samples gives the offline tilt and reference
+    (and so the azimuth), to rounding."""
+    from pdrkit.attitude import carry_tilt_and_reference
+
+    rec, t, psi, turn_t, _ = walk
+    g, a = rec.gyroscope, rec.accelerometer
+    w = g.values
+    acc_dir = a.values / np.linalg.norm(a.values, axis=1, keepdims=True)
+    e = np.array([0.6, 0.0, 0.8])
+    u_off = tilt_from_gyro_and_gravity(t, w, a.values)
+    az_off = axis_azimuth(t, w, u_off, e)
+    tilt = [acc_dir[0]]
+    n0 = e - (e @ acc_dir[0]) * acc_dir[0]
+    ref = [n0 / np.linalg.norm(n0)]
+    dt = np.diff(t)
+    for i in range(1, t.size, 37):
+        j = min(i + 37, t.size)
+        tt, nn = carry_tilt_and_reference(dt[i - 1:j - 1], w[i:j], acc_dir[i:j], tilt[-1], ref[-1])
+        tilt.extend(tt)
+        ref.extend(nn)
+    u = np.array(tilt) / np.linalg.norm(np.array(tilt), axis=1, keepdims=True)
+    n = np.array(ref)
+    az = np.unwrap(np.arctan2(np.cross(n, u) @ e, n @ e))
+    assert np.max(np.abs(u - u_off)) < 1e-9
+    assert np.max(np.abs(az - az_off)) < 1e-9
+    with pytest.raises(PdrkitError, match="dt_s"):
+        carry_tilt_and_reference([-0.01], w[:1], acc_dir[:1], tilt[0], ref[0])
+    with pytest.raises(PdrkitError, match="gyro_radps"):
+        carry_tilt_and_reference([0.01], w[:2], acc_dir[:1], tilt[0], ref[0])

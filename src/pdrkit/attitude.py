@@ -20,7 +20,11 @@ gyroscope bias is removed before).  The tilt part of the attitude is the device-
 and obeys the linear recurrence ``u_k = (1 - alpha) exp(-[omega_k dt]x) u_(k-1) + alpha a_k / |a_k|``
 with ``alpha = dt / tau``; it is solved exactly as a scan of affine maps in chunks of about
 ``sqrt(n)`` samples (batched 3x3 products within all chunks at once, then the chunks' start states
-in turn), so an hour at 100 Hz runs about 2 x 600 small numpy steps instead of 360,000.  The heading follows from ``u`` and ``omega`` by the exact rate above
+in turn), in blocks of ``SCAN_BLOCK`` samples each started from the last state of the one before
+(so memory does not grow with the length), so an hour at 100 Hz runs 6 blocks of about 2 x 256
+small numpy steps instead of 360,000.  :func:`axis_azimuth` carries a horizontal reference the same
+way, for the azimuth of a device axis (an upright phone's heading);
+:func:`carry_tilt_and_reference` runs both recursions a batch at a time (``pdrkit live``).  The heading follows from ``u`` and ``omega`` by the exact rate above
 (the rate about the vertical where the y axis is within ``max_upright_rad`` of vertical and the
 heading of its projection is ill-conditioned), and the attitude quaternion from ``u`` and the heading.
 """
@@ -36,7 +40,7 @@ from ._dsp import cumulative_trapezoid
 from .errors import PdrkitError
 
 __all__ = ["AttitudeSettings", "AttitudeEstimate", "estimate_attitude", "heading_rate", "tilt_from_gyro_and_gravity",
-           "gyro_bias_from_gravity", "axis_azimuth", "carry_tilt_and_reference"]
+           "gyro_bias_from_gravity", "axis_azimuth", "carry_tilt_and_reference", "SCAN_BLOCK"]
 
 
 @dataclass(frozen=True)
@@ -274,52 +278,75 @@ def axis_azimuth(t_s, gyro_radps, up, axis) -> np.ndarray:
     return np.unwrap(np.arctan2(east @ e, n @ e))
 
 
-def carry_tilt_and_reference(dt_s, gyro_radps, acc_dir, up_prev, ref_prev, *,
+def carry_tilt_and_reference(dt_s, gyro_radps, acc_dir, tilt_prev, ref_prev, *,
                              tilt_time_constant_s: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
-    """The next states of :func:`tilt_from_gyro_and_gravity`'s up and :func:`axis_azimuth`'s reference,
-    from the last ones: the same recursions, causal, a batch of samples at a time (``pdrkit live``).
+    """The next states of :func:`tilt_from_gyro_and_gravity`'s and :func:`axis_azimuth`'s recursions
+    from the last ones, a batch of samples at a time (causal: ``pdrkit live``).
+
+    The same recursions: fed the same samples in batches, the states are those of one offline scan
+    (to rounding).  The tilt's state is not normalised (the offline scan normalises only its
+    output), so divide it by its norm for the unit up vector.
 
     Parameters
     ----------
     dt_s : array_like, shape (k,)
-        Time from each sample to the one before (the first: to the sample ``up_prev`` belongs to), s.
+        Time from each sample to the one before (the first: to the sample of the previous
+        states), s, >= 0.
     gyro_radps : array_like, shape (k, 3)
         Angular rate, device axes, rad/s.
     acc_dir : array_like, shape (k, 3) or (3,)
         Unit accelerometer direction (specific force, up at rest) the tilt is pulled towards.
-    up_prev, ref_prev : array_like, shape (3,)
-        The last up (unit) and reference (horizontal, any length), device axes.
+    tilt_prev : array_like, shape (3,)
+        The tilt recursion's last state (an up direction, any length), device axes.
+    ref_prev : array_like, shape (3,)
+        The reference's last state (horizontal, any length), device axes.
     tilt_time_constant_s : float
-        As :func:`tilt_from_gyro_and_gravity`, s.
+        As :func:`tilt_from_gyro_and_gravity`, s, > 0.
 
     Returns
     -------
-    up : ndarray, shape (k, 3)
-        Unit up vectors.
+    tilt : ndarray, shape (k, 3)
+        The tilt recursion's states (not normalised).
     reference : ndarray, shape (k, 3)
-        The reference, unit; the azimuth of a device axis ``e`` is ``atan2(e . (n x u), e . n)``.
+        The reference, unit; the azimuth of a device axis ``e`` is ``atan2(e . (n x u), e . n)``
+        with ``u`` the unit tilt.
+
+    Raises
+    ------
+    PdrkitError
+        Shapes that do not match, a negative or non-finite ``dt_s``, or a time constant that is not
+        a positive number.
     """
     dt = np.asarray(dt_s, float).reshape(-1)
     w = np.asarray(gyro_radps, float)
     k = dt.size
+    a = np.asarray(acc_dir, float)
+    if w.shape != (k, 3) or a.shape not in ((k, 3), (3,)) or np.shape(tilt_prev) != (3,) or np.shape(ref_prev) != (3,):
+        raise PdrkitError(f"'gyro_radps' must have shape ({k}, 3), 'acc_dir' ({k}, 3) or (3,), 'tilt_prev' and "
+                          f"'ref_prev' (3,); got {w.shape}, {a.shape}, {np.shape(tilt_prev)}, {np.shape(ref_prev)}")
+    if not np.all(np.isfinite(dt)) or np.any(dt < 0):
+        raise PdrkitError("'dt_s' must be finite and >= 0 s")
+    tau = tilt_time_constant_s
+    if not (isinstance(tau, (int, float)) and math.isfinite(tau) and tau > 0):
+        raise PdrkitError(f"'tilt_time_constant_s' must be a positive number of seconds; got {tau!r}")
     if k == 0:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    a = np.broadcast_to(np.asarray(acc_dir, float), (k, 3))
-    alpha = np.clip(dt / tilt_time_constant_s, 0.0, 1.0)
+    a = np.broadcast_to(a, (k, 3))
+    alpha = np.clip(dt / tau, 0.0, 1.0)
     rot = _rotations(w * dt[:, None])
     A = rot * (1.0 - alpha)[:, None, None]
     b = alpha[:, None] * a
-    b[0] = A[0] @ np.asarray(up_prev, float) + b[0]
+    b[0] = A[0] @ np.asarray(tilt_prev, float) + b[0]
     A[0] = 0.0
-    u = _affine_scan(A, b)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    tilt = _affine_scan(A, b)
+    u = tilt / np.linalg.norm(tilt, axis=1, keepdims=True)
     A = rot - u[:, :, None] * np.einsum("ij,ijk->ik", u, rot)[:, None, :]
     b = np.zeros((k, 3))
     b[0] = A[0] @ np.asarray(ref_prev, float)
     A[0] = 0.0
     n = _affine_scan(A, b)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    return u, n
+    return tilt, n
 
 
 def _affine_scan(A: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -6,7 +6,8 @@ radians clockwise from north (Android's azimuth convention).  One module per job
 
 * :mod:`~pdrkit.heading.compass`: tilt-compensated compass heading, gravity direction, the
   magnetometer's calibration for it, the field-magnitude/dip and upright checks;
-* :mod:`~pdrkit.heading.gyro`: gyroscope bias while still, yaw rate about the vertical, integration,
+* :mod:`~pdrkit.heading.gyro`: gyroscope bias while still, yaw rate about the vertical, integration
+  (and the swing axis' azimuth while the phone is upright),
   turning and steady periods;
 * :mod:`~pdrkit.heading.kalman`: the Kalman filter alone (streaming and batch);
 * :mod:`~pdrkit.heading.noise`: the filter's q and R from a still recording (the one place that

@@ -145,7 +145,7 @@ class HeadingSettings:
         the device axis the phone swings about, from the 3-D attitude
         (:func:`pdrkit.heading.gyro.gyro_heading_upright`), instead of the rate about the
         low-passed vertical, which misses much of a swinging phone's turns (ipin2019 rectangle:
-        64-67 deg for each 90 deg corner).  ``notes`` say where.  False: the rate about the vertical
+        63-67 deg for each 90 deg corner).  ``notes`` say where.  False: the rate about the vertical
         everywhere.  A recording without such a stretch is the same either way, bit for bit.
     smoother : HeadingSmootherSettings or None
         Fuse with the whole-recording RTS smoother over [heading, yaw bias]

@@ -17,14 +17,20 @@ from ..attitude import axis_azimuth, tilt_from_gyro_and_gravity
 from ..errors import PdrkitError
 
 __all__ = ["steady_segments", "still_mask", "gyro_bias", "gyro_heading", "heading_rate", "turning",
-           "gyro_heading_upright", "upright_stretches", "swing_axis", "swing_axis_of_moment", "UprightStretch", "UPRIGHT_MIN_DURATION_S", "UPRIGHT_GAP_INTERVALS"]
+           "gyro_heading_upright", "upright_stretches", "swing_axis", "swing_axis_of_moment", "UprightStretch", "UPRIGHT_MIN_DURATION_S", "UPRIGHT_GAP_INTERVALS", "UPRIGHT_MAX_STEP_S",
+           "GAP_WINDOW", "gyro_gaps"]
 
 #: Upright stretches shorter than this are left to the rate about the vertical, s (a phone turned
 #: upright for a moment in the hand, not carried so).
 UPRIGHT_MIN_DURATION_S = 5.0
-#: A gyroscope interval longer than this many median intervals is a gap: the swing axis' azimuth is
-#: not carried across it (one rate sample times the gap would be a swing the phone did not make).
+#: A gyroscope interval longer than this many times the mean of the intervals around it (or than
+#: ``UPRIGHT_MAX_STEP_S``) is a gap: the swing axis' azimuth is not carried across it (one rate sample
+#: times the gap would be a swing the phone did not make).  Judged locally (:func:`gyro_gaps`).
 UPRIGHT_GAP_INTERVALS = 5.0
+#: Intervals on each side of one that :func:`gyro_gaps` takes the mean of.
+GAP_WINDOW = 5
+#: The longest gyroscope interval the swing axis' azimuth is carried over, s.
+UPRIGHT_MAX_STEP_S = 0.5
 
 
 def steady_segments(t_s, heading_rad, *, max_rate_radps: float = math.radians(20.0), min_duration_s: float = 1.0, smoothing_s: float = 0.5):
@@ -113,10 +119,17 @@ def upright_stretches(t_s, up, max_upright_rad: float, *, min_duration_s: float 
         The upright test's angle, rad.
     min_duration_s : float
         Shortest stretch kept, s.
+
+    Returns
+    -------
+    list of (int, int)
+        Index pairs into ``t_s``, in time order.
     """
-    t = np.asarray(t_s, float)
-    uy = np.abs(np.asarray(up, float).reshape(-1, 3)[:, 1])
-    return long_true_runs(t, uy > math.sin(max_upright_rad), min_duration_s)
+    t = np.asarray(t_s, float).reshape(-1)
+    u = np.asarray(up, float)
+    if u.shape != (t.size, 3):
+        raise PdrkitError(f"'up' must have shape ({t.size}, 3) for 't_s' of {t.size} samples; got {u.shape}")
+    return long_true_runs(t, np.abs(u[:, 1]) > math.sin(max_upright_rad), min_duration_s)
 
 
 def swing_axis(gyro_radps) -> np.ndarray:
@@ -126,15 +139,41 @@ def swing_axis(gyro_radps) -> np.ndarray:
     phone in a trouser pocket or a hand hanging by the side swings with the leg or the arm about the
     walker's lateral axis, and that axis' azimuth is the one device direction the swing does not
     move (so its heading is the walker's, plus a constant).  Without any rotation, the x axis.
+
+    Parameters
+    ----------
+    gyro_radps : array_like, shape (n, 3)
+        Angular rate, device axes, rad/s, bias removed.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        ``(a, 0, c)`` with ``a^2 + c^2 = 1``, ``a >= 0`` (the sign is arbitrary: the azimuth is relative).
     """
-    m = np.asarray(gyro_radps, float)[:, [0, 2]]
+    w = np.asarray(gyro_radps, float)
+    if w.ndim != 2 or w.shape[1] != 3:
+        raise PdrkitError(f"'gyro_radps' must have shape (n, 3); got {w.shape}")
+    m = w[:, [0, 2]]
     return swing_axis_of_moment(m.T @ m)
 
 
 def swing_axis_of_moment(moment) -> np.ndarray:
-    """:func:`swing_axis` from the second moment (2, 2) of the rate's (x, z) components (summed
-    over samples; ``pdrkit live`` keeps it as the samples come)."""
+    """:func:`swing_axis` from the second moment of the rate's (x, z) components.
+
+    Parameters
+    ----------
+    moment : array_like, shape (2, 2)
+        ``sum over samples of [w_x, w_z]^T [w_x, w_z]``, (rad/s)^2 (``pdrkit live`` keeps it as the
+        samples come).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        As :func:`swing_axis`.
+    """
     M = np.asarray(moment, float)
+    if M.shape != (2, 2):
+        raise PdrkitError(f"'moment' must have shape (2, 2); got {M.shape}")
     if not np.all(np.isfinite(M)) or np.trace(M) <= 0:
         return np.array([1.0, 0.0, 0.0])
     v = np.linalg.eigh(M)[1][:, 1]
@@ -156,8 +195,8 @@ class UprightStretch:
     swing_radps : float
         Root mean square angular rate about that axis, rad/s (how much the phone swings).
     gaps : int
-        Gaps in the gyroscope (over ``UPRIGHT_GAP_INTERVALS`` sample intervals) inside the stretch,
-        each stepped over by the rate about the vertical.
+        Gaps in the gyroscope inside the stretch (:func:`gyro_gaps`), each stepped over by the rate
+        about the vertical.
     """
 
     t_start_s: float
@@ -165,6 +204,20 @@ class UprightStretch:
     axis: tuple
     swing_radps: float
     gaps: int = 0
+
+
+def gyro_gaps(t_s) -> np.ndarray:
+    """Intervals of ``t_s`` (n,) that are gaps, a boolean mask of shape (n - 1,): longer than
+    ``UPRIGHT_GAP_INTERVALS`` times the mean of the ``GAP_WINDOW`` intervals on each side (so a
+    gyroscope that slows down is not all gaps, nor one that delivers its samples in bursts), or than
+    ``UPRIGHT_MAX_STEP_S``."""
+    dt = np.diff(np.asarray(t_s, float))
+    if dt.size == 0:
+        return np.zeros(0, dtype=bool)
+    c = np.concatenate([[0.0], np.cumsum(np.pad(dt, GAP_WINDOW, mode="edge"))])
+    w = 2 * GAP_WINDOW + 1
+    around = (c[w:] - c[:-w] - dt) / (w - 1)  # the window's mean without the interval itself
+    return (dt > UPRIGHT_GAP_INTERVALS * around) | (dt > UPRIGHT_MAX_STEP_S)
 
 
 def _rate_about_vertical_integrated(gyro, bias_radps, up) -> np.ndarray:
@@ -206,9 +259,9 @@ def gyro_heading_upright(gyro, bias_radps, up, t_s, acc, max_upright_rad: float)
     (:func:`pdrkit.attitude.axis_azimuth` over the tilt of
     :func:`pdrkit.attitude.tilt_from_gyro_and_gravity` at its default 2 s); elsewhere, and without
     an upright stretch (then bit for bit), the rate about the vertical as :func:`gyro_heading`; so
-    is the step across a gap in the gyroscope inside a stretch (``UPRIGHT_GAP_INTERVALS``).  A
+    is the step across a gap in the gyroscope inside a stretch (:func:`gyro_gaps`).  A
     phone swinging in a pocket or a hanging hand turns about the vertical by more than the rate
-    about the low-passed ``up`` says: on the ipin2019 rectangle that rate reads 64-67 deg for each
+    about the low-passed ``up`` says: on the ipin2019 rectangle that rate reads 63-67 deg for each
     90 deg corner and drifts 0.3-0.6 deg/s against the turns; the swing axis' azimuth reads 97-99 deg
     a corner, with 0.15 deg/s of drift the other way (the leg means are 45 s apart).
 
@@ -224,6 +277,7 @@ def gyro_heading_upright(gyro, bias_radps, up, t_s, acc, max_upright_rad: float)
     Returns
     -------
     heading : ndarray (m,)
+        Integrated gyroscope heading on ``t_s``, rad clockwise, 0 at the first gyroscope sample.
     stretches : list of UprightStretch
         Where the swing axis' azimuth was used.
     """
@@ -232,21 +286,25 @@ def gyro_heading_upright(gyro, bias_radps, up, t_s, acc, max_upright_rad: float)
     spans = upright_stretches(gyro.t_s, up, max_upright_rad)
     if spans:
         inc = np.diff(g_t)
-        gap = UPRIGHT_GAP_INTERVALS * float(np.median(np.diff(gyro.t_s)))
+        gaps = gyro_gaps(gyro.t_s)
         for s, e in spans:
             w = np.asarray(gyro.values[s:e], float) - bias_radps
             axis = swing_axis(w)
             # a gap in the gyroscope splits the stretch: across it the rate about the vertical (the
             # sample after a gap, times the gap, is a swing the phone did not make in one piece)
-            cuts = s + 1 + np.flatnonzero(np.diff(gyro.t_s[s:e]) > gap)
+            cuts = s + 1 + np.flatnonzero(gaps[s:e - 1])
+            used = 0
             for p, q in zip(np.r_[s, cuts], np.r_[cuts, e]):
                 if q - p < 2:
                     continue
+                used += q - p
                 t = gyro.t_s[p:q]
                 wp = w[p - s:q - s]
                 a = np.column_stack([np.interp(t, acc.t_s, acc.values[:, j]) for j in range(3)])
                 az = axis_azimuth(t, wp, tilt_from_gyro_and_gravity(t, wp, a), axis)
                 inc[p:q - 1] = np.diff(az)
+            if not used:  # nothing but gaps: the rate about the vertical throughout, so not said
+                continue
             found.append(UprightStretch(float(gyro.t_s[s]), float(gyro.t_s[e - 1]), tuple(float(x) for x in axis),
                                         float(np.sqrt(np.mean((w @ axis) ** 2))), int(cuts.size)))
         g_t = np.concatenate([[0.0], np.cumsum(inc)])

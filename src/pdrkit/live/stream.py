@@ -601,10 +601,12 @@ class StreamingPipeline:
 
     def _upright_rates(self, t, w, rates):
         """While the phone is upright (the causal up's y axis more than ``max_upright_rad`` from the
-        horizontal, the refits' test), the clockwise rate of the azimuth of the axis it swings about,
-        as the refits take it (:func:`pdrkit.heading.gyro.gyro_heading_upright`), causal: the swing
-        axis from the x-z rate's moment since the phone became upright, the tilt and the reference
-        carried from batch to batch (:func:`pdrkit.attitude.carry_tilt_and_reference`); elsewhere,
+        horizontal: the refits' angle, but from the first upright batch on, without their 5 s
+        minimum), the clockwise rate of the azimuth of the axis it swings about, as the refits take
+        it (:func:`pdrkit.heading.gyro.gyro_heading_upright`), causal: the swing axis from the x-z
+        rate's moment since the phone became upright, the tilt (pulled towards the causal up, held
+        over each batch) and the reference carried from batch to batch
+        (:func:`pdrkit.attitude.carry_tilt_and_reference`); elsewhere,
         across a gap (over ``UPRIGHT_GAP_INTERVALS`` of the batch's median interval, or over
         ``_UPRIGHT_MAX_STEP_S`` whatever the batch) and at an upright stretch's first sample,
         ``rates`` (the rate about the vertical)."""
@@ -620,20 +622,22 @@ class StreamingPipeline:
             e = np.array([1.0, 0.0, 0.0])
             n0 = e - (e @ self._up) * self._up
             self._upright = (float(tn[0]), self._up.copy(), n0 / np.linalg.norm(n0), np.zeros((2, 2)))
-        t_prev, u_prev, n_prev, moment = self._upright
+        t_prev, tilt_prev, n_prev, moment = self._upright
         dt = np.diff(np.r_[t_prev, tn])
         ok = (dt > 0) & (dt <= _UPRIGHT_MAX_STEP_S)
         if dt.size >= 3:
             ok &= dt <= UPRIGHT_GAP_INTERVALS * float(np.median(dt))
         step = np.where(ok, dt, 0.0)  # across a gap, the state is not turned by a rate held over it
-        u, n = carry_tilt_and_reference(step, wn, self._up, u_prev, n_prev)
+        tilt, n = carry_tilt_and_reference(step, wn, self._up, tilt_prev, n_prev)
         moment = moment + wn[:, [0, 2]].T @ wn[:, [0, 2]]
         axis = swing_axis_of_moment(moment)
-        az = np.unwrap(np.arctan2(np.cross(np.vstack([n_prev, n]), np.vstack([u_prev, u])) @ axis,
-                                  np.vstack([n_prev, n]) @ axis))
+        u = np.vstack([tilt_prev, tilt])
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        nn = np.vstack([n_prev, n])
+        az = np.unwrap(np.arctan2(np.cross(nn, u) @ axis, nn @ axis))
         out = np.array(rates, dtype=float, copy=True)
         out[new[ok]] = np.diff(az)[ok] / dt[ok]
-        self._upright = (float(tn[-1]), u[-1], n[-1], moment)
+        self._upright = (float(tn[-1]), tilt[-1], n[-1], moment)
         return out
 
     def _reconcile(self, final: bool = False) -> None:
