@@ -115,8 +115,8 @@ class AttitudeEstimate:
         return _quaternion_from_up_heading(self.up, self.heading_rad)
 
 
-def _rotations(omega_dt: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
-    """``scale * exp(-[w]x)`` for each row ``w`` of ``omega_dt`` (rad), shape (n, 3, 3): how a
+def _rotations(omega_dt: np.ndarray) -> np.ndarray:
+    """``exp(-[w]x)`` for each row ``w`` of ``omega_dt`` (rad), shape (n, 3, 3): how a
     world-fixed vector's device coordinates change over a sample (Rodrigues, element by element)."""
     x, y, z = omega_dt[:, 0], omega_dt[:, 1], omega_dt[:, 2]
     theta2 = x * x + y * y + z * z
@@ -140,8 +140,6 @@ def _rotations(omega_dt: np.ndarray, scale: np.ndarray | None = None) -> np.ndar
     R[:, 2, 0] = c1 * x * z + s1 * y
     R[:, 1, 2] = c1 * y * z + s1 * x
     R[:, 2, 1] = c1 * y * z - s1 * x
-    if scale is not None:
-        R *= scale[:, None, None]
     return R
 
 
@@ -179,9 +177,7 @@ def tilt_from_gyro_and_gravity(t_s, gyro_radps, acc_mps2, *, tilt_time_constant_
         norm = np.linalg.norm(a[i0:i1], axis=1, keepdims=True)
         a_dir = np.divide(a[i0:i1], norm, out=np.tile([0.0, 0.0, 1.0], (i1 - i0, 1)), where=norm > 0)
         dt = dt_all[i0:i1]
-        alpha = np.clip(dt / tilt_time_constant_s, 0.0, 1.0)
-        A = _rotations(w[i0:i1] * dt[:, None], 1.0 - alpha)
-        b = alpha[:, None] * a_dir
+        A, b = _tilt_maps(_rotations(w[i0:i1] * dt[:, None]), dt, a_dir, tilt_time_constant_s)
         if i0 == 0:
             b[0] = a_dir[0]
             A[0] = 0.0
@@ -189,6 +185,20 @@ def tilt_from_gyro_and_gravity(t_s, gyro_radps, acc_mps2, *, tilt_time_constant_
 
     u = _blocked_scan(block, n)
     return u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+def _tilt_maps(rot, dt, a_dir, tau):
+    """The tilt recursion's maps ``u_k = (1 - alpha_k) rot_k u_(k-1) + alpha_k a_dir_k``, alpha = dt / tau
+    (clipped to 1): ``(A, b)``, shapes (k, 3, 3) and (k, 3); ``rot`` from :func:`_rotations`."""
+    alpha = np.clip(dt / tau, 0.0, 1.0)
+    rot *= (1.0 - alpha)[:, None, None]
+    return rot, alpha[:, None] * a_dir
+
+
+def _reference_maps(rot, up):
+    """The reference recursion's maps ``P_k rot_k`` with ``P_k = I - u_k u_k^T`` (in place of ``rot``)."""
+    rot -= up[:, :, None] * np.einsum("ij,ijk->ik", up, rot)[:, None, :]
+    return rot
 
 
 #: Samples per block of the scans below: their (block, 3, 3) maps are what they hold in memory at
@@ -263,9 +273,7 @@ def axis_azimuth(t_s, gyro_radps, up, axis) -> np.ndarray:
     dt_all = np.diff(t, prepend=t[0])
 
     def block(i0, i1):
-        uu = u[i0:i1]
-        A = _rotations(w[i0:i1] * dt_all[i0:i1, None])
-        A -= uu[:, :, None] * np.einsum("ij,ijk->ik", uu, A)[:, None, :]  # P_k A_k
+        A = _reference_maps(_rotations(w[i0:i1] * dt_all[i0:i1, None]), u[i0:i1])
         b = np.zeros((i1 - i0, 3))
         if i0 == 0:
             n0 = e - (e @ u[0]) * u[0]  # the reference starts along the axis' own horizontal projection
@@ -331,16 +339,13 @@ def carry_tilt_and_reference(dt_s, gyro_radps, acc_dir, tilt_prev, ref_prev, *,
         raise PdrkitError(f"'tilt_time_constant_s' must be a positive number of seconds; got {tau!r}")
     if k == 0:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    a = np.broadcast_to(a, (k, 3))
-    alpha = np.clip(dt / tau, 0.0, 1.0)
     rot = _rotations(w * dt[:, None])
-    A = rot * (1.0 - alpha)[:, None, None]
-    b = alpha[:, None] * a
+    A, b = _tilt_maps(rot.copy(), dt, np.broadcast_to(a, (k, 3)), tau)
     b[0] = A[0] @ np.asarray(tilt_prev, float) + b[0]
     A[0] = 0.0
     tilt = _affine_scan(A, b)
     u = tilt / np.linalg.norm(tilt, axis=1, keepdims=True)
-    A = rot - u[:, :, None] * np.einsum("ij,ijk->ik", u, rot)[:, None, :]
+    A = _reference_maps(rot, u)
     b = np.zeros((k, 3))
     b[0] = A[0] @ np.asarray(ref_prev, float)
     A[0] = 0.0

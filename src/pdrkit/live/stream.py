@@ -70,7 +70,7 @@ from ..errors import PdrkitError
 from ..geo import valid_coordinates
 from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
-from ..heading.gyro import UPRIGHT_GAP_INTERVALS, swing_axis_of_moment
+from ..heading.gyro import gyro_gaps, swing_axis_of_moment
 from ..heading.kalman import HeadingKalman
 from ..recording import STREAM_UNITS, GpsFixes, Recording, Stream
 from ..step_length import StepLengthProfile, step_lengths
@@ -340,11 +340,6 @@ class SampleHistory:
             self._t, self._v = ([t], [v]) if len(t) else ([], [])
 
 
-#: The longest gyroscope interval the live upright prediction turns its attitude over, s (a batch of
-#: one or two samples after a pause has no median interval to judge a gap by).
-_UPRIGHT_MAX_STEP_S = 0.5
-
-
 class StreamingPipeline:
     """Feeds a session's samples, in any order, through the live steps, heading and track.
 
@@ -607,9 +602,9 @@ class StreamingPipeline:
         rate's moment since the phone became upright, the tilt (pulled towards the causal up, held
         over each batch) and the reference carried from batch to batch
         (:func:`pdrkit.attitude.carry_tilt_and_reference`); elsewhere,
-        across a gap (over ``UPRIGHT_GAP_INTERVALS`` of the batch's median interval, or over
-        ``_UPRIGHT_MAX_STEP_S`` whatever the batch) and at an upright stretch's first sample,
-        ``rates`` (the rate about the vertical)."""
+        across a gap (:func:`pdrkit.heading.gyro.gyro_gaps`, the run's test, judged within the
+        batch and its last sample before) and at an upright stretch's first sample, ``rates`` (the
+        rate about the vertical)."""
         h = CAUSAL_HEADING
         if not h.upright_swing_heading or abs(float(self._up[1])) <= math.sin(h.max_upright_rad):
             self._upright = None
@@ -624,9 +619,7 @@ class StreamingPipeline:
             self._upright = (float(tn[0]), self._up.copy(), n0 / np.linalg.norm(n0), np.zeros((2, 2)))
         t_prev, tilt_prev, n_prev, moment = self._upright
         dt = np.diff(np.r_[t_prev, tn])
-        ok = (dt > 0) & (dt <= _UPRIGHT_MAX_STEP_S)
-        if dt.size >= 3:
-            ok &= dt <= UPRIGHT_GAP_INTERVALS * float(np.median(dt))
+        ok = (dt > 0) & ~gyro_gaps(np.r_[t_prev, tn])
         step = np.where(ok, dt, 0.0)  # across a gap, the state is not turned by a rate held over it
         tilt, n = carry_tilt_and_reference(step, wn, self._up, tilt_prev, n_prev)
         moment = moment + wn[:, [0, 2]].T @ wn[:, [0, 2]]
