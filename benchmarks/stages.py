@@ -2,9 +2,10 @@
 
 Usage, from the repository root (with ``src`` on ``PYTHONPATH``)::
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/stages.py RECORDING
+    OPENBLAS_NUM_THREADS=1 python benchmarks/stages.py RECORDING [--causal]
 
-(``pdrkit run`` sets one BLAS thread itself; this script does not go through the CLI.)  Each stage
+(``pdrkit run`` sets one BLAS thread itself; this script does not go through the CLI.)  ``--causal``
+runs the causal filter instead of the smoother, as ``pdrkit run --causal`` does.  Each stage
 function is wrapped where the pipeline looks it up and timed with ``time.process_time`` (CPU of
 the process); the peak and current resident memory after each call are printed where the peak
 grew.  Stages nest (``heading.*`` are parts of ``estimate_heading``; ``read: sanity.clean_stream``
@@ -12,6 +13,7 @@ is part of ``build_recording``); the outputs' remainder (``summary.json``, remov
 ``write_outputs`` minus the files listed.
 """
 import sys, time, resource, tempfile, json, importlib
+CAUSAL = "--causal" in sys.argv[2:]
 T = time.process_time
 out = {}
 def cur():
@@ -61,6 +63,7 @@ E = "pdrkit.heading.estimate"
 for fn in ("_common_grid", "_verticals", "declination", "_gyroscope", "self_calibration", "_magnetometer", "_field_test", "heading_rate", "turning",
            "_screen_compass", "orientation_azimuth", "_fuse", "_smooth", "orientation_heading", "_fit_offset", "_apply_offset_fit"):
     wrap(E, fn, f"heading.{fn}")
+wrap(E, "fuse_heading", "heading._fuse: fuse_heading")
 wrap("pdrkit.pipeline", "source_tracks", "track: source_tracks")
 wrap("pdrkit.pipeline", "anchor_tracks", "track: anchor_tracks")
 wrap("pdrkit.pipeline", "compare_tracks_with_gps", "track: compare_tracks_with_gps")
@@ -76,7 +79,15 @@ from pdrkit.io import read
 from pdrkit.pipeline import run
 from pdrkit.outputs import write_outputs
 t = T(); rec = read(sys.argv[1]); out["read (total)"] = T() - t; out["rss after read"] = rss()
-t = T(); res = run(rec); out["run (total)"] = T() - t; out["rss after run"] = rss()
+if CAUSAL:
+    from dataclasses import replace
+    from pdrkit.heading import HeadingSettings
+    options = {"settings": replace(HeadingSettings(), smoother=None)}
+else:
+    options = None
+t = T(); res = run(rec, heading_options=options); out["run (total)"] = T() - t; out["rss after run"] = rss()
+from pdrkit.cli import release_freed_memory
+release_freed_memory()  # as pdrkit run does between the pipeline and the outputs
 with tempfile.TemporaryDirectory() as d:
     t = T(); write_outputs(res, d, figures=False); out["write_outputs (total)"] = T() - t
 out["rss peak"] = rss()

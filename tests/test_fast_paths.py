@@ -316,6 +316,65 @@ def test_fuse_heading_unwrapping_fixes_are_exercised(monkeypatch):
     assert len(n_fix) >= 3
 
 
+def test_fuse_heading_leaves_the_callers_weights_alone():
+    """The weights are masked in a copy: a caller's float weights come back as they went in."""
+    from pdrkit.heading import kalman as fusion
+
+    t, gyro, compass, valid = _fusion_walk(3000, 4, wild=False)
+    w = np.where(valid, 0.7, 0.0)
+    before = w.copy()
+    fusion.fuse_heading(t, gyro, compass, valid=w)
+    np.testing.assert_array_equal(w, before)
+
+
+# ----------------------------------------------------------------------------------------------
+# compass_gyro_offset: banded normal equations for long recordings against the dense ones
+# ----------------------------------------------------------------------------------------------
+
+#: Banded and dense solutions of the same normal equations differ by rounding only; the stiff first
+#: passes (the bending prior times 1e8) amplify it to about 1e-10 rad on the simulated hours below.
+OFFSET_BANDED_SAME_RAD = 1e-8
+
+
+def _offset_walk(hours, seed):
+    rng = np.random.default_rng(seed)
+    n = int(hours * 3600 * 5)  # 5 Hz
+    t = np.arange(n) * 0.2
+    g = np.cumsum(rng.normal(0, 0.01, n)) + 0.3 * np.sin(t / 200)
+    z = g + 0.4 + 0.002 * t / 60 + 0.05 * np.sin(t / 900) + rng.normal(0, 0.1, n)
+    z[(t % 600) < 60] += 0.6  # a minute of disturbance every ten
+    return t, z, g, rng.random(n) > 0.3
+
+
+@pytest.mark.parametrize("scale_prior", [0.01, 0.0])
+def test_offset_banded_equals_dense(monkeypatch, scale_prior):
+    from pdrkit.heading import offset
+
+    t, z, g, valid = _offset_walk(3.0, 5)  # 361 knots
+    monkeypatch.setattr(offset, "_DENSE_MAX_KNOTS", 10**9)
+    dense = offset.compass_gyro_offset(t, z, g, valid, scale_prior=scale_prior)
+    monkeypatch.setattr(offset, "_DENSE_MAX_KNOTS", 0)
+    banded = offset.compass_gyro_offset(t, z, g, valid, scale_prior=scale_prior)
+    np.testing.assert_allclose(banded.offset_rad, dense.offset_rad, rtol=0, atol=OFFSET_BANDED_SAME_RAD)
+    np.testing.assert_allclose(banded.bias_radps, dense.bias_radps, rtol=0, atol=OFFSET_BANDED_SAME_RAD / 30.0)
+    assert banded.scale_error == pytest.approx(dense.scale_error, abs=1e-9)
+    assert banded.spread_rad == pytest.approx(dense.spread_rad, rel=1e-9)
+
+
+def test_offset_banded_penalties_are_the_dense_ones():
+    from pdrkit.heading import offset
+
+    knots = offset._Knots(0.0, 30.0, 40)
+    for k in (40, 41):
+        dense = offset._penalties(knots, k, 0.01, 0.001, 0.01)
+        bands = offset._banded_penalties(knots, k, 0.01, 0.001, 0.01)
+        for d, b in zip(dense, bands):
+            np.testing.assert_allclose(b.dense(k), d, rtol=1e-12, atol=0)
+    c = np.random.default_rng(0).normal(size=41)
+    line, bend = offset._banded_penalties(knots, 41, 0.01, 0.001, 0.01)
+    assert (line + bend).quadratic(c, 40) == pytest.approx(float(c @ ((line + bend).dense(41) @ c)), rel=1e-12)
+
+
 # ----------------------------------------------------------------------------------------------
 # estimate_heading: magnetometer self-calibration on a thinned subsample; one gravity low-pass
 # ----------------------------------------------------------------------------------------------

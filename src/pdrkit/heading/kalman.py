@@ -221,14 +221,20 @@ def fuse_heading(t_s, yaw_rate_radps, compass_rad, *, settings: HeadingKalmanSet
         return np.empty(0)
     if not math.isfinite(initial_heading_rad):
         raise PdrkitError(f"'initial_heading_rad' must be finite; got {initial_heading_rad!r}")
+    # Series-long arrays are made in place where they can be (memory of long recordings; the same
+    # numbers): the steps overwrite the intervals once the gains are made, the weights are masked in
+    # their own copy, and the solver makes 1 - K a chunk at a time.
     dt = np.empty(n)
     dt[0] = 0.0
-    dt[1:] = np.diff(t)
-    w = np.where(np.isfinite(y), w, 0.0)
+    np.subtract(t[1:], t[:-1], out=dt[1:])
+    w[~np.isfinite(y)] = 0.0
     K = _gains(dt, w, settings)
-    step = u * dt
+    accepted = w > 0
+    del w
+    step = np.multiply(u, dt, out=dt)
+    del dt
     step[0] = 0.0
-    return _solve_state(step, y, K, w > 0, float(initial_heading_rad))
+    return _solve_state(step, y, K, accepted, float(initial_heading_rad))
 
 
 def _validate_batch(t_s, yaw_rate_radps, compass_rad, valid):
@@ -250,7 +256,7 @@ def _validate_batch(t_s, yaw_rate_radps, compass_rad, valid):
     if valid is None:
         w = np.ones(n)
     else:
-        w = np.asarray(valid, dtype=float)
+        w = np.array(valid, dtype=float)  # a copy: the caller's weights are masked in it
         if w.shape != (n,):
             raise PdrkitError(f"'valid' must have shape ({n},) like 't_s'; got {w.shape}")
         if not np.all((w >= 0) & (w <= 1)):
@@ -399,7 +405,7 @@ def _solve_state(step, y, K, accepted, x_init) -> np.ndarray:
         x += x_init
         return x
     all_accepted = bool(accepted.all())
-    a = 1.0 - K
+    a_buf = np.empty(min(_CHUNK, n))
     x_prev = x_init
     fixes = 0
     pos = 0
@@ -407,6 +413,7 @@ def _solve_state(step, y, K, accepted, x_init) -> np.ndarray:
     while pos < n:
         end = min(pos + _CHUNK, n)
         m = end - pos
+        a = np.subtract(1.0, K[pos:end], out=a_buf[:m])
         # First guess: wrapped about the gyro dead reckoning from the last solved heading.
         gd = np.cumsum(step[pos:end])
         gd += x_prev
@@ -419,8 +426,8 @@ def _solve_state(step, y, K, accepted, x_init) -> np.ndarray:
         skip = -1
         while True:
             c = z[s:] * K[pos + s : end]
-            c += a[pos + s : end] * step[pos + s : end]
-            _recurrence_chunk(a[pos + s : end], c, x_prev, x[pos + s : end])
+            c += a[s:] * step[pos + s : end]
+            _recurrence_chunk(a[s:], c, x_prev, x[pos + s : end])
             # innovation z_k - (x_{k-1} + step_k)
             innov = buf[: m - s]
             innov[0] = z[s] - x_prev - step[pos + s]

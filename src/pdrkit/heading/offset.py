@@ -18,6 +18,10 @@ __all__ = ["CompassGyroOffset", "compass_gyro_offset"]
 
 #: Tukey's biweight constant (95 % efficiency at the normal).
 _TUKEY_C = 4.685
+#: Up to this many knots (about 2 h at 30 s knots) the normal equations are dense; above it, banded
+#: (a dense k x k system costs k^3 / 3 flops and 8 k^2 bytes per solve: 10 h at 30 s knots is 1201
+#: knots, 24 h 2881).
+_DENSE_MAX_KNOTS = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,8 +117,11 @@ def compass_gyro_offset(t_s, compass_rad, gyro_heading_rad, valid=None, *, knot_
     knots = _Knots(t0, span / (m - 1), m)
     j, f = knots.basis(tb)
     fit_scale = scale_prior > 0
-    pen_line, pen_bend = _penalties(knots, m + 1 if fit_scale else m, bias_prior_radps, bias_walk_radps_per_sqrt_s,
-                                    scale_prior)
+    k = m + 1 if fit_scale else m
+    if m > _DENSE_MAX_KNOTS:  # long recordings: banded normal equations, O(m) time and memory
+        pen_line, pen_bend = _banded_penalties(knots, k, bias_prior_radps, bias_walk_radps_per_sqrt_s, scale_prior)
+    else:
+        pen_line, pen_bend = _penalties(knots, k, bias_prior_radps, bias_walk_radps_per_sqrt_s, scale_prior)
     p = _Problem(yb, gb, j, 1.0 - f, f, m, fit_scale, pen_line, pen_bend, float(sigma_rad), float(min_sigma_rad))
     # Two schedules reach different local minima of the robust fit: rejecting early (from the line:
     # right for long step-like disturbances) or late (from the Huber spline: right when the bias
@@ -200,6 +207,88 @@ def _penalties(knots: _Knots, k: int, bias_prior_radps, bias_walk_radps_per_sqrt
 
 
 @dataclass(frozen=True, eq=False)
+class _Bands:
+    """A symmetric matrix with two bands above its diagonal over the first ``m`` rows and columns, and
+    (for the scale term) a last row and column: ``diag`` (m,), ``off1`` (m - 1,), ``off2`` (m - 2,),
+    ``border`` (m,) and ``corner`` (zero when there is no scale term)."""
+
+    diag: np.ndarray
+    off1: np.ndarray
+    off2: np.ndarray
+    border: np.ndarray
+    corner: float
+
+    def __add__(self, other: "_Bands") -> "_Bands":
+        return _Bands(self.diag + other.diag, self.off1 + other.off1, self.off2 + other.off2,
+                      self.border + other.border, self.corner + other.corner)
+
+    def scaled(self, f: float) -> "_Bands":
+        return _Bands(self.diag * f, self.off1 * f, self.off2 * f, self.border * f, self.corner * f)
+
+    def quadratic(self, c: np.ndarray, m: int) -> float:
+        """``c' M c``."""
+        x = c[:m]
+        q = float(np.dot(self.diag, x * x)) + 2.0 * float(np.dot(self.off1, x[:-1] * x[1:]))
+        q += 2.0 * float(np.dot(self.off2, x[:-2] * x[2:]))
+        if c.shape[0] > m:
+            q += 2.0 * float(c[m] * np.dot(self.border, x)) + self.corner * float(c[m]) ** 2
+        return q
+
+    def dense(self, k: int) -> np.ndarray:
+        m = self.diag.shape[0]
+        a = np.zeros((k, k))
+        i = np.arange(m)
+        a[i, i] = self.diag
+        a[i[:-1], i[1:]] = a[i[1:], i[:-1]] = self.off1
+        a[i[:-2], i[2:]] = a[i[2:], i[:-2]] = self.off2
+        if k > m:
+            a[:m, m] = a[m, :m] = self.border
+            a[m, m] = self.corner
+        return a
+
+
+def _banded_penalties(knots: _Knots, k: int, bias_prior_radps, bias_walk_radps_per_sqrt_s, scale_prior):
+    """:func:`_penalties` as :class:`_Bands` (the same priors, without m x m matrices)."""
+    m, h = knots.m, knots.h
+    z = np.zeros
+    line = _Bands(z(m), z(m - 1), z(max(m - 2, 0)), z(m), 1.0 / scale_prior**2 if k > m else 0.0)
+    bend = _Bands(z(m), z(m - 1), z(max(m - 2, 0)), z(m), 0.0)
+    # D1' D1 from the rows (e_{i+1} - e_i) / s1; D2' D2 from the rows (e_i - 2 e_{i+1} + e_{i+2}) / s2
+    w1 = 1.0 / (h * bias_prior_radps * math.sqrt(m - 1)) ** 2
+    line.diag[:-1] += w1
+    line.diag[1:] += w1
+    line.off1[:] = -w1
+    w2 = 1.0 / (h * math.sqrt(h) * bias_walk_radps_per_sqrt_s) ** 2
+    stencil = (1.0, -2.0, 1.0)
+    for a in range(3):
+        for b in range(a, 3):
+            v = w2 * stencil[a] * stencil[b]
+            band = (bend.diag, bend.off1, bend.off2)[b - a]
+            band[a : a + m - 2] += v
+    return line, bend
+
+
+def _solve_banded(N: _Bands, rhs: np.ndarray, m: int) -> np.ndarray:
+    """``N c = rhs`` for a banded :class:`_Bands` system with its border (the scale term) by the Schur
+    complement: two right-hand sides through one banded LU (``scipy.linalg.solve_banded``)."""
+    from scipy.linalg import solve_banded  # only long recordings come here (scipy.linalg's import)
+
+    ab = np.zeros((5, m))
+    ab[0, 2:] = N.off2
+    ab[1, 1:] = N.off1
+    ab[2] = N.diag
+    ab[3, :-1] = N.off1
+    ab[4, :-2] = N.off2
+    k = rhs.shape[0]
+    if k == m:
+        return solve_banded((2, 2), ab, rhs, check_finite=False)
+    uv = solve_banded((2, 2), ab, np.column_stack([rhs[:m], N.border]), check_finite=False)
+    u, v = uv[:, 0], uv[:, 1]
+    ck = (rhs[m] - float(np.dot(N.border, u))) / (N.corner - float(np.dot(N.border, v)))
+    return np.concatenate([u - v * ck, [ck]])
+
+
+@dataclass(frozen=True, eq=False)
 class _Problem:
     """The binned residuals ``yb`` (and centred gyroscope headings ``gb``, for the scale term) with
     their spline basis (``j``, weights ``a0``, ``a1``), the priors, and the scale limits."""
@@ -211,8 +300,8 @@ class _Problem:
     a1: np.ndarray
     m: int
     fit_scale: bool
-    pen_line: np.ndarray
-    pen_bend: np.ndarray
+    pen_line: "np.ndarray | _Bands"  # dense (k, k) up to _DENSE_MAX_KNOTS knots, banded above
+    pen_bend: "np.ndarray | _Bands"
     sigma_rad: float
     min_sigma_rad: float
 
@@ -229,8 +318,10 @@ def _model(p: _Problem, c):
 def _solve(p: _Problem, w, sigma, stiffness):
     """Weighted least squares with the priors (the bending one times ``stiffness``)."""
     m, k, j, a0, a1, yb, gb = p.m, p.k, p.j, p.a0, p.a1, p.yb, p.gb
-    diag_idx = np.arange(m)
     wd = w / (sigma * sigma)
+    if isinstance(p.pen_line, _Bands):
+        return _solve_bands(p, wd, stiffness)
+    diag_idx = np.arange(m)
     N = p.pen_line + stiffness * p.pen_bend
     N[diag_idx, diag_idx] += np.bincount(j, wd * a0 * a0, m) + np.bincount(j + 1, wd * a1 * a1, m)
     off = np.bincount(j, wd * a0 * a1, m - 1) if m >= 2 else np.zeros(0)
@@ -248,6 +339,27 @@ def _solve(p: _Problem, w, sigma, stiffness):
         return np.linalg.solve(N, rhs)
     except np.linalg.LinAlgError:
         return np.linalg.lstsq(N, rhs, rcond=None)[0]
+
+
+def _solve_bands(p: _Problem, wd, stiffness):
+    """:func:`_solve` on banded normal equations (the same sums)."""
+    m, j, a0, a1, yb, gb = p.m, p.j, p.a0, p.a1, p.yb, p.gb
+    N = p.pen_line + p.pen_bend.scaled(stiffness)
+    N.diag[:] += np.bincount(j, wd * a0 * a0, m) + np.bincount(j + 1, wd * a1 * a1, m)
+    N.off1[:] += np.bincount(j, wd * a0 * a1, m - 1)
+    rhs = np.zeros(p.k)
+    rhs[:m] = np.bincount(j, wd * a0 * yb, m) + np.bincount(j + 1, wd * a1 * yb, m)
+    if p.fit_scale:
+        N.border[:] += np.bincount(j, wd * a0 * gb, m) + np.bincount(j + 1, wd * a1 * gb, m)
+        N = _Bands(N.diag, N.off1, N.off2, N.border, N.corner + float(np.sum(wd * gb * gb)))
+        rhs[m] = float(np.sum(wd * gb * yb))
+    try:
+        c = _solve_banded(N, rhs, m)
+        if np.all(np.isfinite(c)):
+            return c
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(N.dense(p.k), rhs, rcond=None)[0]
 
 
 def _reweight(p: _Problem, c, huber):
@@ -280,4 +392,6 @@ def _objective(p: _Problem, c, scale):
     """Tukey's robust misfit at ``scale`` plus the priors."""
     u = np.abs(p.yb - _model(p, c)) / scale
     rho = np.where(u < _TUKEY_C, (_TUKEY_C**2 / 3.0) * (1.0 - (1.0 - (u / _TUKEY_C) ** 2) ** 3), _TUKEY_C**2 / 3.0)
+    if isinstance(p.pen_line, _Bands):
+        return float(np.sum(rho)) + (p.pen_line + p.pen_bend).quadratic(c, p.m)
     return float(np.sum(rho)) + float(c @ ((p.pen_line + p.pen_bend) @ c))
