@@ -214,6 +214,26 @@ class TestParts:
         rows[1, 9], rows[1, 10] = 0.0, 1.0  # stretch 2 ends heading north: a right angle at vertex 2
         assert stretch_covariance(rows)[1, 2] == pytest.approx(0.0)
 
+    def test_long_recordings_solve_the_tridiagonal_covariance_as_banded(self, monkeypatch):
+        """Above 256 stretches the GLS gain solves the covariance as the tridiagonal matrix it is; it
+        gives the dense solve's gain, standard error and chi^2 to rounding."""
+        import pdrkit.gps_calibration as gc
+
+        rng = np.random.default_rng(2)
+        k = 600
+        rows = np.zeros((k, 13))
+        rows[:, gc._GPS] = rng.uniform(20, 30, k)
+        rows[:, gc._MODEL] = rows[:, gc._GPS] / 1.1 + rng.normal(0, 1, k)
+        rows[:, gc._ACC0], rows[:, gc._ACC1] = rng.uniform(3, 10, k), rng.uniform(3, 10, k)
+        rows[:, gc._FIRST] = np.arange(k) * 10
+        rows[:, gc._LAST] = rows[:, gc._FIRST] + 10 + (rng.random(k) < 0.1)  # some bouts break
+        a, b = rng.uniform(0, 2 * np.pi, k), rng.uniform(0, 2 * np.pi, k)
+        rows[:, gc._U0E], rows[:, gc._U0N], rows[:, gc._U1E], rows[:, gc._U1N] = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
+        banded = gc._gls_gain(rows)
+        monkeypatch.setattr(gc, "_DENSE_MAX_STRETCHES", 10**9)
+        dense = gc._gls_gain(rows)
+        assert banded == pytest.approx(dense, rel=1e-10)
+
     @pytest.mark.parametrize("dof", [1, 2, 3, 4, 7, 12, 40, 1799, 4000])
     def test_chi2_survival_equals_scipy(self, dof):
         from scipy.special import chdtrc

@@ -514,17 +514,43 @@ def stretch_covariance(rows: np.ndarray) -> np.ndarray:
     ndarray, shape (k, k)
         Symmetric, tridiagonal.
     """
-    s0 = SIGMA_PER_ACCURACY * rows[:, _ACC0]
-    s1 = SIGMA_PER_ACCURACY * rows[:, _ACC1]
-    cov = np.diag(s0 ** 2 + s1 ** 2)
-    shared = rows[:-1, _LAST] == rows[1:, _FIRST]
-    cos = rows[:-1, _U1E] * rows[1:, _U0E] + rows[:-1, _U1N] * rows[1:, _U0N]
-    sv2 = (0.5 * (s1[:-1] + s0[1:])) ** 2
-    off = np.where(shared, -cos * sv2, 0.0)
+    diag, off = _stretch_bands(rows)
+    cov = np.diag(diag)
     i = np.arange(off.size)
     cov[i, i + 1] = off
     cov[i + 1, i] = off
     return cov
+
+
+def _stretch_bands(rows: np.ndarray):
+    """The diagonal (k,) and the first off-diagonal (k - 1,) of :func:`stretch_covariance`."""
+    s0 = SIGMA_PER_ACCURACY * rows[:, _ACC0]
+    s1 = SIGMA_PER_ACCURACY * rows[:, _ACC1]
+    shared = rows[:-1, _LAST] == rows[1:, _FIRST]
+    cos = rows[:-1, _U1E] * rows[1:, _U0E] + rows[:-1, _U1N] * rows[1:, _U0N]
+    sv2 = (0.5 * (s1[:-1] + s0[1:])) ** 2
+    return s0 ** 2 + s1 ** 2, np.where(shared, -cos * sv2, 0.0)
+
+
+#: Up to this many stretches the covariance is solved dense; above it (a long recording: 20 s
+#: stretches, about 1.4 h of walking), as the tridiagonal matrix it is (a dense solve costs k^3 / 3).
+_DENSE_MAX_STRETCHES = 256
+
+
+def _cov_solve(rows: np.ndarray):
+    """``x -> cov^-1 x`` for the stretches' covariance (:func:`stretch_covariance`)."""
+    k = rows.shape[0]
+    if k <= _DENSE_MAX_STRETCHES:
+        cov = stretch_covariance(rows)
+        return lambda x: np.linalg.solve(cov, x)
+    from scipy.linalg import solve_banded  # only long recordings come here (scipy.linalg's import)
+
+    diag, off = _stretch_bands(rows)
+    ab = np.zeros((3, k))
+    ab[0, 1:] = off
+    ab[1] = diag
+    ab[2, :-1] = off
+    return lambda x: solve_banded((1, 1), ab, x, check_finite=False)
 
 
 def chi2_survival(x: float, dof: int) -> float:
@@ -573,15 +599,15 @@ def _gls_gain(rows: np.ndarray):
     """Generalised least squares of ``G = gain * M`` with :func:`stretch_covariance`; (gain, its
     standard error inflated by ``sqrt(chi^2 / dof)`` when that exceeds 1, chi^2 / dof)."""
     g, m = rows[:, _GPS], rows[:, _MODEL]
-    cov = stretch_covariance(rows)
-    ci_m = np.linalg.solve(cov, m)
+    solve = _cov_solve(rows)
+    ci_m = solve(m)
     info = float(m @ ci_m)
     gain = float(ci_m @ g) / info
     k = g.size
     if k < 2:
         return gain, float(np.sqrt(1.0 / info)), float("nan")
     r = g - gain * m
-    chi2_dof = float(r @ np.linalg.solve(cov, r)) / (k - 1)
+    chi2_dof = float(r @ solve(r)) / (k - 1)
     return gain, float(np.sqrt(max(1.0, chi2_dof) / info)), chi2_dof
 
 

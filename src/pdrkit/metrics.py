@@ -534,9 +534,13 @@ def leg_heading_errors(heading_t_s, heading_rad, gps: GpsFixes, *, legs=None, **
     # The heading at every fix, interpolated once (interp_heading is pointwise in its query times, so
     # this is the per-leg call's result; one unwrap of the series instead of one per leg).
     h_fix = interp_heading(gps.t_s, heading_t_s, heading_rad) if legs else None
+    t_fix = np.asarray(gps.t_s, dtype=float)
+    ordered = bool(np.all(t_fix[1:] >= t_fix[:-1]))  # (the fixes' times are sorted when read)
     for leg in legs:
-        sel = (gps.t_s >= leg.t0_s) & (gps.t_s <= leg.t1_s)
-        h = h_fix[sel]
+        if ordered:  # the fixes inside the leg as a slice: the mask's samples, without a pass over all fixes per leg
+            h = h_fix[np.searchsorted(t_fix, leg.t0_s, "left"):np.searchsorted(t_fix, leg.t1_s, "right")]
+        else:
+            h = h_fix[(t_fix >= leg.t0_s) & (t_fix <= leg.t1_s)]
         mean_h = circular_mean_numpy(h)
         errs.append(float(wrap_pi_lower(mean_h - leg.course_rad)))
     out: dict = {"n_legs": len(errs), "errors_deg": [float(np.degrees(e)) for e in errs]}
