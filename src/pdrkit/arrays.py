@@ -28,7 +28,8 @@ __all__ = [
 
 def true_runs(mask) -> tuple[np.ndarray, np.ndarray]:
     """Start and end (exclusive) indices of the runs of True in a 1-D boolean mask."""
-    d = np.diff(np.concatenate([[0], np.asarray(mask, dtype=bool).view(np.int8), [0]]))
+    edge = np.zeros(1, dtype=np.int8)  # int8 throughout: a byte a sample, not int64's eight
+    d = np.diff(np.concatenate([edge, np.asarray(mask, dtype=bool).view(np.int8), edge]))
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
 
 
@@ -47,9 +48,13 @@ def moving_mean_shrinking(x: np.ndarray, window_samples: float) -> np.ndarray:
         return x
     c = np.concatenate([[0.0], np.cumsum(x)])
     half = w // 2
-    lo = np.clip(np.arange(x.size) - half, 0, x.size)
-    hi = np.clip(np.arange(x.size) - half + w, 0, x.size)
-    return (c[hi] - c[lo]) / (hi - lo)
+    out = np.empty(x.size)
+    for rows in row_blocks(x.size):  # a block of rows at a time (memory of long recordings; the same numbers)
+        k = np.arange(rows.start, rows.stop)
+        lo = np.clip(k - half, 0, x.size)
+        hi = np.clip(k - half + w, 0, x.size)
+        out[rows] = (c[hi] - c[lo]) / (hi - lo)
+    return out
 
 
 def finite_rows(a) -> np.ndarray:

@@ -322,4 +322,6 @@ def heading_rate(t_s, heading_rad) -> np.ndarray:
 def turning(yaw_rate_radps, window_samples: float, max_rate_radps: float) -> np.ndarray:
     """Samples where the yaw rate, averaged over ``window_samples`` (so the sway of each step does not
     count), exceeds ``max_rate_radps`` in magnitude."""
-    return np.abs(moving_mean_shrinking(yaw_rate_radps, window_samples)) > max_rate_radps
+    m = moving_mean_shrinking(yaw_rate_radps, window_samples)
+    m = np.abs(m, out=m) if m is not yaw_rate_radps else np.abs(m)  # (in place when it is a fresh array)
+    return m > max_rate_radps

@@ -269,7 +269,7 @@ def _gains(dt: np.ndarray, w: np.ndarray, s: HeadingKalmanSettings) -> np.ndarra
     n = dt.shape[0]
     q, R, p0 = s.process_noise_rad2ps, s.compass_variance_rad2, s.initial_variance_rad2
     acc = w[1:] > 0
-    binary = bool(np.all(w[1:][acc] == 1.0)) and w[0] in (0.0, 1.0)
+    binary = not bool(np.any((w[1:] != 1.0) & acc)) and w[0] in (0.0, 1.0)  # (no copy of the accepted weights)
     uniform = True
     if n > 2:
         d = dt[1:]
@@ -319,17 +319,24 @@ def _gains(dt: np.ndarray, w: np.ndarray, s: HeadingKalmanSettings) -> np.ndarra
     short = np.minimum(lengths, j_conv)
     K[1:] = acc
     K[1:] *= k_ss
-    total = int(short.sum())
-    first = np.cumsum(short) - short
-    j0 = np.arange(total) - np.repeat(first, short)  # j - 1
-    idx = j0 + np.repeat(starts, short)
-    den = np.repeat(g_run, short)
-    den -= e_tab[j0]
-    val = (e_tab + 1.0)[j0]
-    val /= den
-    val *= (p1 - p2) / R
-    val += k_ss
-    K[idx] = val
+    e1 = e_tab + 1.0
+    ends_cum = np.cumsum(short)
+    r0, n_runs = 0, short.shape[0]
+    while r0 < n_runs:  # runs a block of about _GAIN_BLOCK samples at a time (memory; the same numbers)
+        done = int(ends_cum[r0 - 1]) if r0 else 0
+        r1 = min(max(int(np.searchsorted(ends_cum, done + _GAIN_BLOCK, "right")), r0 + 1), n_runs)
+        sh = short[r0:r1]
+        first = np.cumsum(sh) - sh
+        j0 = np.arange(int(ends_cum[r1 - 1]) - done) - np.repeat(first, sh)  # j - 1
+        idx = j0 + np.repeat(starts[r0:r1], sh)
+        den = np.repeat(g_run[r0:r1], sh)
+        den -= e_tab[j0]
+        val = e1[j0]
+        val /= den
+        val *= (p1 - p2) / R
+        val += k_ss
+        K[idx] = val
+        r0 = r1
     return K
 
 
@@ -382,6 +389,9 @@ def _gains_loop(dt, w, q, R, p0) -> np.ndarray:
 
 #: Samples per chunk of the state solver: small enough that a chunk's temporaries stay in cache.
 _CHUNK = 8192
+#: Samples per block of the gains' transients (whole runs of accepted updates; a run longer than
+#: this is a block of its own).
+_GAIN_BLOCK = 262144
 #: Cumulative products below this (exp(-_LOG_FLOOR)) start a new block of the recurrence.
 _PHI_FLOOR = math.exp(-_LOG_FLOOR)
 #: At most this many unwrapping corrections before the exact per-sample loop takes over.
