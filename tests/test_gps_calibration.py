@@ -215,8 +215,8 @@ class TestParts:
         assert stretch_covariance(rows)[1, 2] == pytest.approx(0.0)
 
     def test_long_recordings_solve_the_tridiagonal_covariance_as_banded(self, monkeypatch):
-        """Above 256 stretches the GLS gain solves the covariance as the tridiagonal matrix it is; it
-        gives the dense solve's gain, standard error and chi^2 to rounding."""
+        """Above _DENSE_MAX_STRETCHES stretches the GLS gain solves the covariance as the tridiagonal
+        matrix it is; it gives the dense solve's gain, standard error and chi^2 to rounding."""
         import pdrkit.gps_calibration as gc
 
         rng = np.random.default_rng(2)
@@ -229,6 +229,7 @@ class TestParts:
         rows[:, gc._LAST] = rows[:, gc._FIRST] + 10 + (rng.random(k) < 0.1)  # some bouts break
         a, b = rng.uniform(0, 2 * np.pi, k), rng.uniform(0, 2 * np.pi, k)
         rows[:, gc._U0E], rows[:, gc._U0N], rows[:, gc._U1E], rows[:, gc._U1N] = np.sin(a), np.cos(a), np.sin(b), np.cos(b)
+        monkeypatch.setattr(gc, "_DENSE_MAX_STRETCHES", 0)
         banded = gc._gls_gain(rows)
         monkeypatch.setattr(gc, "_DENSE_MAX_STRETCHES", 10**9)
         dense = gc._gls_gain(rows)

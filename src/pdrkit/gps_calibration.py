@@ -533,8 +533,10 @@ def _stretch_bands(rows: np.ndarray):
 
 
 #: Up to this many stretches the covariance is solved dense; above it (a long recording: 20 s
-#: stretches, about 1.4 h of walking), as the tridiagonal matrix it is (a dense solve costs k^3 / 3).
-_DENSE_MAX_STRETCHES = 256
+#: stretches, about 5.5 h of walking), as the tridiagonal matrix it is.  Two dense solves cost
+#: 2 k^3 / 3 flops (1800 stretches: 0.7 s); the banded ones O(k), but they import scipy.linalg
+#: (0.4 s, once), so they pay from about 1000 stretches.
+_DENSE_MAX_STRETCHES = 1000
 
 
 def _cov_solve(rows: np.ndarray):

@@ -18,10 +18,11 @@ __all__ = ["CompassGyroOffset", "compass_gyro_offset"]
 
 #: Tukey's biweight constant (95 % efficiency at the normal).
 _TUKEY_C = 4.685
-#: Up to this many knots (about 2 h at 30 s knots) the normal equations are dense; above it, banded
-#: (a dense k x k system costs k^3 / 3 flops and 8 k^2 bytes per solve: 10 h at 30 s knots is 1201
-#: knots, 24 h 2881).
-_DENSE_MAX_KNOTS = 256
+#: Up to this many knots (3.3 h at 30 s knots) the normal equations are dense; above it, banded.  A
+#: dense k x k system costs k^3 / 3 flops and 8 k^2 bytes per solve, about 20 solves a fit (10 h at
+#: 30 s knots is 1201 knots: 2.2 s; 24 h 2881); the banded one costs O(k) but imports scipy.linalg
+#: (0.4 s, once), so it pays from about 400 knots.
+_DENSE_MAX_KNOTS = 400
 
 
 @dataclass(frozen=True, eq=False)
