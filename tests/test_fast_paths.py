@@ -331,8 +331,11 @@ def test_fuse_heading_leaves_the_callers_weights_alone():
 # compass_gyro_offset: banded normal equations for long recordings against the dense ones
 # ----------------------------------------------------------------------------------------------
 
-#: Banded and dense solutions of the same normal equations differ by rounding only; the stiff first
-#: passes (the bending prior times 1e8) amplify it to about 1e-10 rad on the simulated hours below.
+#: Banded and dense solutions of the same normal equations differ by rounding only, amplified by the
+#: fit's conditioning: about 1e-10 rad on the well-conditioned simulated hours below.  (On long walks
+#: that keep turning one way the normal matrix's condition number reaches 1e13-1e17 and the two
+#: differ by up to 4e-4 rad, as much as a one-bit change of the dense priors moves the dense fit: a
+#: review's measurement, not a property this test can hold.)
 OFFSET_BANDED_SAME_RAD = 1e-8
 
 

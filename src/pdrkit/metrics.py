@@ -537,7 +537,8 @@ def leg_heading_errors(heading_t_s, heading_rad, gps: GpsFixes, *, legs=None, **
     t_fix = np.asarray(gps.t_s, dtype=float)
     ordered = bool(np.all(t_fix[1:] >= t_fix[:-1]))  # (the fixes' times are sorted when read)
     for leg in legs:
-        if ordered:  # the fixes inside the leg as a slice: the mask's samples, without a pass over all fixes per leg
+        if ordered and leg.t0_s == leg.t0_s and leg.t1_s == leg.t1_s:  # (a NaN end selects nothing: the mask)
+            # the fixes inside the leg as a slice: the mask's samples, without a pass over all fixes per leg
             h = h_fix[np.searchsorted(t_fix, leg.t0_s, "left"):np.searchsorted(t_fix, leg.t1_s, "right")]
         else:
             h = h_fix[(t_fix >= leg.t0_s) & (t_fix <= leg.t1_s)]

@@ -254,18 +254,21 @@ def _banded_penalties(knots: _Knots, k: int, bias_prior_radps, bias_walk_radps_p
     z = np.zeros
     line = _Bands(z(m), z(m - 1), z(max(m - 2, 0)), z(m), 1.0 / scale_prior**2 if k > m else 0.0)
     bend = _Bands(z(m), z(m - 1), z(max(m - 2, 0)), z(m), 0.0)
-    # D1' D1 from the rows (e_{i+1} - e_i) / s1; D2' D2 from the rows (e_i - 2 e_{i+1} + e_{i+2}) / s2
-    w1 = 1.0 / (h * bias_prior_radps * math.sqrt(m - 1)) ** 2
-    line.diag[:-1] += w1
-    line.diag[1:] += w1
-    line.off1[:] = -w1
-    w2 = 1.0 / (h * math.sqrt(h) * bias_walk_radps_per_sqrt_s) ** 2
-    stencil = (1.0, -2.0, 1.0)
+    # D1' D1 from the rows (e_{i+1} - e_i) / s1; D2' D2 from the rows (e_i - 2 e_{i+1} + e_{i+2}) / s2,
+    # as products of the rows' own (rounded) elements like _penalties' matrix products: the fit is
+    # ill-conditioned enough (condition numbers of 1e13 and more on long walks that keep turning one
+    # way) that a last-bit difference in the priors moves it by up to 1e-2 rad
+    r1 = 1.0 / (h * bias_prior_radps * math.sqrt(m - 1))
+    q1 = r1 * r1
+    line.diag[:-1] += q1
+    line.diag[1:] += q1
+    line.off1[:] = -q1
+    r2 = 1.0 / (h * math.sqrt(h) * bias_walk_radps_per_sqrt_s)
+    row = (r2, -2.0 * r2, r2)
     for a in range(3):
         for b in range(a, 3):
-            v = w2 * stencil[a] * stencil[b]
             band = (bend.diag, bend.off1, bend.off2)[b - a]
-            band[a : a + m - 2] += v
+            band[a : a + m - 2] += row[a] * row[b]
     return line, bend
 
 
