@@ -562,7 +562,7 @@ def chi2_survival(x: float, dof: int) -> float:
     ``exp(-x/2) sum_(i < dof/2) (x/2)^i / i!`` for even ``dof``; for odd ``dof``,
     ``erfc(sqrt(x/2))`` plus ``exp(-x/2) sum_(i < (dof-1)/2) (x/2)^(i+1/2) / Gamma(i + 3/2)``.
     (``scipy.special.chdtrc`` computes the same, and the tests pin it to that; it is written out
-    here because ``pdrkit run`` does not import scipy, `tests/test_cli.py`.)
+    here because ``pdrkit run`` does not import scipy on recordings under about 3 h, `tests/test_cli.py`.)
 
     Parameters
     ----------
