@@ -41,6 +41,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -243,7 +244,9 @@ def _fusion_inputs(rec):
 
     estimate.fuse_heading = spy
     try:
-        heading.estimate_heading(rec)
+        # The causal filter (pdrkit run --causal, and what pdrkit live streams): the default RTS
+        # smoother does not run fuse_heading.
+        heading.estimate_heading(rec, settings=replace(heading.HeadingSettings(), smoother=None))
     finally:
         estimate.fuse_heading = fuse
     g, a, m = rec.gyroscope, rec.accelerometer, rec.magnetometer
@@ -439,8 +442,9 @@ def report(res: dict) -> str:
     if diffs:
         lines.append(f"Batch `fuse_heading` vs the streaming `HeadingKalman.update` loop on the same inputs: max |difference| "
                      f"{max(diffs):.1e} rad.")
-    lines.append("`fuse_heading` runs on the exact arguments the pipeline passes it (captured from `estimate_heading`: "
-                 "yaw rate, compass heading, compass weights"
+    lines.append("`fuse_heading` runs on the exact arguments the pipeline passes it (captured from `estimate_heading` "
+                 "with the causal filter, `pdrkit run --causal` and what `pdrkit live` streams; the default RTS smoother "
+                 "does not call it: yaw rate, compass heading, compass weights"
                  + (f", {100 * min(acc):.0f}-{100 * max(acc):.0f} % of compass samples accepted" if acc else "")
                  + "); time = median of warm calls (the first call is in the JSON); \"all compass accepted\" drops "
                  "the weights. imufusion: `Ahrs.update(gyr_dps, acc_g, mag)` + `get_quaternion()` per sample in a "
