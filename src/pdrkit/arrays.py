@@ -1,5 +1,5 @@
 """Array helpers shared by every module: runs of True, moving means, per-column interpolation, input
-checks.  A leaf module: it imports nothing from pdrkit but :mod:`pdrkit.errors`.
+checks, symmetric banded solves.  A leaf module: it imports nothing from pdrkit but :mod:`pdrkit.errors`.
 
 The three moving means differ only at the ends of the signal, and each caller depends on its own
 edge rule, so each is kept under a name that says it.
@@ -23,6 +23,7 @@ __all__ = [
     "as_vector",
     "as_en",
     "finite_rows",
+    "solve_symmetric_banded",
 ]
 
 
@@ -204,3 +205,32 @@ ROW_BLOCK = 65536
 def row_blocks(n: int, block: int = ROW_BLOCK):
     """Slices ``[0, block), [block, 2 block), ...`` covering ``range(n)`` (none for n = 0)."""
     return [slice(r, min(r + block, n)) for r in range(0, n, block)]
+
+
+def solve_symmetric_banded(diagonals, rhs) -> np.ndarray:
+    """``A x = rhs`` for a symmetric banded ``A`` (``scipy.linalg.solve_banded``, LU with pivoting).
+
+    Parameters
+    ----------
+    diagonals : sequence of ndarray
+        ``A``'s diagonal (n,) and its upper diagonals, the d-th of shape (n - d,).
+    rhs : ndarray, shape (n,) or (n, r)
+
+    Returns
+    -------
+    ndarray, shaped like ``rhs``
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        ``A`` is singular.
+    """
+    from scipy.linalg import solve_banded  # imported here: only long recordings come here (0.4 s)
+
+    u = len(diagonals) - 1
+    n = diagonals[0].shape[0]
+    ab = np.zeros((2 * u + 1, n))  # LAPACK's band layout: ab[u + i - j, j] = A[i, j]
+    for d, band in enumerate(diagonals):
+        ab[u - d, d:] = band
+        ab[u + d, :n - d] = band
+    return solve_banded((u, u), ab, rhs, check_finite=False)

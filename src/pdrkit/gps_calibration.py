@@ -53,6 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import solve_symmetric_banded
 from .errors import PdrkitError
 from .geo import geodetic2local, valid_coordinates
 from .recording import GpsFixes
@@ -545,14 +546,8 @@ def _cov_solve(rows: np.ndarray):
     if k <= _DENSE_MAX_STRETCHES:
         cov = stretch_covariance(rows)
         return lambda x: np.linalg.solve(cov, x)
-    from scipy.linalg import solve_banded  # only long recordings come here (scipy.linalg's import)
-
-    diag, off = _stretch_bands(rows)
-    ab = np.zeros((3, k))
-    ab[0, 1:] = off
-    ab[1] = diag
-    ab[2, :-1] = off
-    return lambda x: solve_banded((1, 1), ab, x, check_finite=False)
+    bands = _stretch_bands(rows)
+    return lambda x: solve_symmetric_banded(bands, x)
 
 
 def chi2_survival(x: float, dof: int) -> float:

@@ -5,12 +5,12 @@ the integrated gyroscope, whose slope is the gyroscope's yaw bias while walking.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..angles import unwrap, wrap_pi
-from ..arrays import row_blocks
+from ..arrays import row_blocks, solve_symmetric_banded
 from ..bounds import grid_length
 from ..errors import PdrkitError
 
@@ -274,19 +274,11 @@ def _banded_penalties(knots: _Knots, k: int, bias_prior_radps, bias_walk_radps_p
 
 def _solve_banded(N: _Bands, rhs: np.ndarray, m: int) -> np.ndarray:
     """``N c = rhs`` for a banded :class:`_Bands` system with its border (the scale term) by the Schur
-    complement: two right-hand sides through one banded LU (``scipy.linalg.solve_banded``)."""
-    from scipy.linalg import solve_banded  # only long recordings come here (scipy.linalg's import)
-
-    ab = np.zeros((5, m))
-    ab[0, 2:] = N.off2
-    ab[1, 1:] = N.off1
-    ab[2] = N.diag
-    ab[3, :-1] = N.off1
-    ab[4, :-2] = N.off2
-    k = rhs.shape[0]
-    if k == m:
-        return solve_banded((2, 2), ab, rhs, check_finite=False)
-    uv = solve_banded((2, 2), ab, np.column_stack([rhs[:m], N.border]), check_finite=False)
+    complement: two right-hand sides through one banded LU (:func:`pdrkit.arrays.solve_symmetric_banded`)."""
+    bands = (N.diag, N.off1, N.off2)
+    if rhs.shape[0] == m:
+        return solve_symmetric_banded(bands, rhs)
+    uv = solve_symmetric_banded(bands, np.column_stack([rhs[:m], N.border]))
     u, v = uv[:, 0], uv[:, 1]
     ck = (rhs[m] - float(np.dot(N.border, u))) / (N.corner - float(np.dot(N.border, v)))
     return np.concatenate([u - v * ck, [ck]])
@@ -355,7 +347,7 @@ def _solve_bands(p: _Problem, wd, stiffness):
     rhs[:m] = np.bincount(j, wd * a0 * yb, m) + np.bincount(j + 1, wd * a1 * yb, m)
     if p.fit_scale:
         N.border[:] += np.bincount(j, wd * a0 * gb, m) + np.bincount(j + 1, wd * a1 * gb, m)
-        N = _Bands(N.diag, N.off1, N.off2, N.border, N.corner + float(np.sum(wd * gb * gb)))
+        N = replace(N, corner=N.corner + float(np.sum(wd * gb * gb)))
         rhs[m] = float(np.sum(wd * gb * yb))
     try:
         c = _solve_banded(N, rhs, m)
