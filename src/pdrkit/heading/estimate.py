@@ -603,10 +603,14 @@ def _magnetometer(grid: _Grid, up_grid, decl, cal, field_model, settings, log) -
 def _field_test(grid: _Grid, compass: _Compass | None, bias, settings) -> _Compass | None:
     """The smoother's quasi-static field test (:func:`pdrkit.heading.field_consistency.field_consistency`)
     run while the calibrated field is at hand, its deviations kept in place of the field (which
-    nothing else needs: an (n,) array instead of (n, 3) for the rest of the estimate)."""
+    nothing else needs: an (n,) array instead of (n, 3) for the rest of the estimate).  Without the
+    test (the causal filter, no gyroscope, or no gate) the field is dropped all the same: ten hours
+    at 100 Hz, 82 MB held through the causal filter for nothing."""
     sm = settings.smoother
-    if compass is None or grid.gyro is None or sm is None or not math.isfinite(sm.field_gate_rad):
-        return compass
+    if compass is None:
+        return None
+    if grid.gyro is None or sm is None or not math.isfinite(sm.field_gate_rad):
+        return replace(compass, field_uT=None)
     gyro = InterpolatedColumns(grid.t, grid.gyro.t_s, grid.gyro.values, subtract=bias)  # bias-free, by blocks
     dev = field_consistency(grid.t, compass.field_uT, gyro, window_s=sm.field_window_s).deviation_rad
     return replace(compass, field_uT=None, field_deviation_rad=dev)
