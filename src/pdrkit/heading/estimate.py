@@ -567,7 +567,8 @@ def _gyroscope(grid: _Grid, ups: _Verticals, acc, settings, noise_obj, log):
 class _Compass:
     """The compass heading on the grid (rad, referred to true north with a declination), the samples
     that passed the field and upright checks, the calibration applied, the calibrated field on the
-    grid (uT, (n, 3)) until the smoother's field test replaces it by its deviations (rad, (n,))."""
+    grid (uT, (n, 3)) until :func:`_field_test` replaces it by the smoother's field deviations (rad,
+    (n,)) or, without that test, by None."""
 
     heading: np.ndarray
     valid: np.ndarray
@@ -605,7 +606,7 @@ def _field_test(grid: _Grid, compass: _Compass | None, bias, settings) -> _Compa
     run while the calibrated field is at hand, its deviations kept in place of the field (which
     nothing else needs: an (n,) array instead of (n, 3) for the rest of the estimate).  Without the
     test (the causal filter, no gyroscope, or no gate) the field is dropped all the same: ten hours
-    at 100 Hz, 82 MB held through the causal filter for nothing."""
+    at 100 Hz, 82 MiB held through the causal filter for nothing."""
     sm = settings.smoother
     if compass is None:
         return None
