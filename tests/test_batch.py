@@ -18,11 +18,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from conftest import corpus_path
-from pdrkit import batch
+from pdrkit import batch, evaluation
 from pdrkit.cli import main
 from pdrkit.simulate import simulate_walk, write_simulation
 
@@ -224,11 +225,46 @@ class TestBadInput:
                                 progress=False)
         assert len(again.rows) == 2 and again.ran == 0
 
+    def test_a_folder_of_phyphox_exports_is_searched_not_read_as_one(self, tmp_path):
+        # phyphox's sniffer claims a folder for any export below it; a folder of exports (each with
+        # its sidecar, or none) is a folder of recordings, one row each.
+        walks = {"a": simulate_walk(duration_s=20.0, rate_hz=50.0, seed=0),
+                 "b": simulate_walk(duration_s=30.0, rate_hz=50.0, seed=1)}
+        for sidecars in (True, False):
+            root = tmp_path / f"sidecars_{sidecars}"
+            for name, sim in walks.items():
+                export = root / "phyphox" / name
+                _phyphox_export(sim, export)
+                if sidecars:
+                    (export.parent / (name + ".truth.json")).write_text(json.dumps({"steps": int(sim.step_t_s.size)}))
+            entries, _ = batch.find_batch_recordings(root)
+            assert [(e.rel, e.truth_path is not None) for e in entries] == [
+                ("phyphox/a", sidecars), ("phyphox/b", sidecars)]
+        rep = batch.run_batch(tmp_path / "sidecars_True", tmp_path / "out", settings=batch.BatchSettings(figures=False),
+                              jobs=1, progress=False)
+        assert [r["status"] for r in rep.rows] == ["ok", "ok"]
+        assert [r["steps_true"] for r in rep.rows] == [walks["a"].step_t_s.size, walks["b"].step_t_s.size]
+
+    def test_every_sidecar_recording_of_the_corpus_is_a_row(self, corpus):
+        # The corpus's phyphox/ and matlab-mobile/tclack88-pedometer/ folders are claimed by a reader
+        # as a whole (a folder of exports, a folder of MATLAB Mobile files); their recordings are rows.
+        entries, _ = batch.find_batch_recordings(corpus)
+        with_truth = sorted(e.rel for e in entries if e.truth_path is not None)
+        assert with_truth == [e.rel for e in evaluation.find_recordings(corpus) if e.truth_path is not None]
+
     def test_usage_errors(self, tmp_path, capsys):
         rc, _, err = _cli(capsys, "batch", str(tmp_path), "--out", str(tmp_path / "o"), "--ship-data")
         assert rc == 2 and "--ship-data" in err and err.count("\n") == 1
         rc, _, err = _cli(capsys, "batch", str(tmp_path / "nope"), "--out", str(tmp_path / "o"))
         assert rc == 2 and "corpus folder not found" in err
+
+
+def _phyphox_export(sim, folder: Path) -> None:
+    """A phyphox export folder of a simulated walk: its accelerometer as phyphox writes the table."""
+    folder.mkdir(parents=True)
+    lines = ['"Time (s)","Acceleration x (m/s^2)","Acceleration y (m/s^2)","Acceleration z (m/s^2)"']
+    lines += [",".join(f"{v:.9E}" for v in row) for row in np.column_stack([sim.t_s + 0.01, sim.acc_mps2])]
+    (folder / "Accelerometer.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 # --------------------------------------------------------------------------------------------------

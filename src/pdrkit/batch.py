@@ -139,6 +139,26 @@ def _claimed(path: Path) -> bool:
     return False
 
 
+def _collection(folder: Path) -> bool:
+    """True when a folder that a reader recognises holds recordings of its own instead of being
+    one: it holds ``<name>.truth.json`` sidecars (its entries are the recordings they name), or two
+    or more subfolders that a reader recognises (phyphox's sniffer claims a folder for any export
+    below it, so a folder of phyphox exports looked like one export)."""
+    try:
+        children = list(folder.iterdir())
+    except OSError:
+        return False
+    if any(c.name.endswith(evaluation.TRUTH_SUFFIX) for c in children):
+        return True
+    claimed = 0
+    for c in sorted(children):
+        if c.is_dir() and not c.name.startswith((".", "__")) and _claimed(c):
+            claimed += 1
+            if claimed >= 2:
+                return True
+    return False
+
+
 def _is_candidate_file(p: Path) -> bool:
     n = p.name.lower()
     return not (n.startswith(".") or n.startswith("readme") or n.endswith(evaluation.TRUTH_SUFFIX)
@@ -151,7 +171,10 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
     A file or folder is a recording when a ``<name>.truth.json`` lies beside it (also when the
     recording itself is missing: its row says so), when a reader's sniffer recognises it, or when it
     is a zip or ``.mat`` file (read, or failed, as one); a folder
-    that is a recording is not searched further.  An OxIOD ``data<k>`` folder is not one recording
+    that is a recording is not searched further.  A recognised folder that holds truth sidecars, or
+    two or more recognised subfolders, is a folder of recordings and is searched (a folder of
+    MATLAB Mobile files with their sidecars looked like one CSV export, a folder of phyphox exports
+    like one export).  An OxIOD ``data<k>`` folder is not one recording
     but several: each of its synchronised ``syn/imu<j>.csv`` sequences is an entry (scored against
     its Vicon track, :func:`pdrkit.evaluation.implied_truth`), and its ``raw/`` copies of the same
     sequences are not run.  ``exclude`` (a folder, e.g. the batch's output folder when it lies
@@ -188,7 +211,7 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
                 continue
             if p.is_dir() and p.name.lower() == "raw" and (p.parent / "syn") in sequences:
                 continue  # the same sequences as syn/, on two unsynchronised clocks
-            if sidecar.is_file() or (p.is_dir() and _claimed(p)) or (
+            if sidecar.is_file() or (p.is_dir() and _claimed(p) and not _collection(p)) or (
                     p.is_file() and _is_candidate_file(p)
                     and (p.suffix.lower() in (".zip", ".mat") or _claimed(p))):
                 add(p, sidecar if sidecar.is_file() else None)
