@@ -245,6 +245,18 @@ class TestBadInput:
         assert [r["status"] for r in rep.rows] == ["ok", "ok"]
         assert [r["steps_true"] for r in rep.rows] == [walks["a"].step_t_s.size, walks["b"].step_t_s.size]
 
+    def test_a_motion_capture_reference_is_not_a_row(self, tmp_path):
+        # The Tyrex layout: <kind>/<name>/ (the phone's files) and qualisys/<name>.mat (its reference).
+        walk = tmp_path / "tyrex" / "android" / "walk1"
+        write_simulation(simulate_walk(duration_s=10.0, rate_hz=50.0, seed=0), walk)
+        (walk.parent / "walk1.truth.json").write_text("{}")  # the folder is the recording, as Tyrex's are
+        (tmp_path / "tyrex" / "qualisys").mkdir()
+        (tmp_path / "tyrex" / "qualisys" / "walk1.mat").write_bytes(b"\x89HDF\r\n\x1a\n")
+        (tmp_path / "tyrex" / "qualisys" / "other.mat").write_bytes(b"\x89HDF\r\n\x1a\n")  # no recording of its own
+        entries, unclaimed = batch.find_batch_recordings(tmp_path)
+        assert [e.rel for e in entries] == ["tyrex/android/walk1", "tyrex/qualisys/other.mat"]
+        assert unclaimed == ["tyrex/qualisys/walk1.mat"]
+
     def test_every_sidecar_recording_of_the_corpus_is_a_row(self, corpus):
         # The corpus's phyphox/ and matlab-mobile/tclack88-pedometer/ folders are claimed by a reader
         # as a whole (a folder of exports, a folder of MATLAB Mobile files); their recordings are rows.

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import evaluation, io as readers
-from .io import oxiod
+from .io import mocap, oxiod
 from ._version import __version__
 from .errors import PdrkitError
 from .outputs import write_outputs
@@ -112,8 +112,9 @@ class BatchReport:
     """What :func:`run_batch` did.
 
     ``rows`` are in the order of :func:`find_batch_recordings`; ``ran`` and ``reused`` count the
-    recordings run now and those whose earlier outputs were kept; ``unclaimed`` lists the files no
-    reader recognised (not taken for recordings); ``tables`` are the paths written.
+    recordings run now and those whose earlier outputs were kept; ``unclaimed`` lists the files not
+    taken for recordings (no reader recognised them, or they are a recording's motion-capture
+    reference); ``tables`` are the paths written.
     """
 
     rows: list
@@ -171,7 +172,9 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
     A file or folder is a recording when a ``<name>.truth.json`` lies beside it (also when the
     recording itself is missing: its row says so), when a reader's sniffer recognises it, or when it
     is a zip or ``.mat`` file (read, or failed, as one); a folder
-    that is a recording is not searched further.  A recognised folder that holds truth sidecars, or
+    that is a recording is not searched further; a recording folder's motion-capture export (Tyrex's
+    ``qualisys/<name>.mat``, :func:`pdrkit.io.mocap.qualisys_mat_path`) is its reference, not a
+    recording, and is counted with the other files.  A recognised folder that holds truth sidecars, or
     two or more recognised subfolders, is a folder of recordings and is searched (a folder of
     MATLAB Mobile files with their sidecars looked like one CSV export, a folder of phyphox exports
     like one export).  An OxIOD ``data<k>`` folder is not one recording
@@ -185,7 +188,8 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
     entries : list of BatchEntry
         Sorted by relative path.
     unclaimed : list of str
-        Relative paths of the other data files (no reader recognises them).
+        Relative paths of the other data files (no reader recognises them, or they are a
+        recording's motion-capture reference), sorted.
     """
     root = evaluation.corpus_root(corpus_dir)
     entries, unclaimed = [], []
@@ -226,7 +230,12 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
                 unclaimed.append(p.relative_to(root).as_posix())
 
     visit(root)
-    return sorted(entries, key=lambda x: x.rel), unclaimed
+    # A recording's motion-capture export (the Tyrex layout's qualisys/<name>.mat) is its reference,
+    # not a recording: counted with the other files, not a row.
+    refs = {mocap.qualisys_mat_path(e.recording) for e in entries if e.recording.is_dir()} - {None}
+    unclaimed += [e.rel for e in entries if e.recording in refs]
+    entries = [e for e in entries if e.recording not in refs]
+    return sorted(entries, key=lambda x: x.rel), sorted(unclaimed)
 
 
 # --------------------------------------------------------------------------------------------------

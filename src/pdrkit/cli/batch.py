@@ -57,7 +57,7 @@ def main(args) -> int:
         if r["status"] != "ok":
             print(f"  failed {r['path']}: {r['error']}")
     if rep.unclaimed:
-        print(f"  {len(rep.unclaimed)} files no reader recognises were not taken for recordings, "
-              f"e.g. {rep.unclaimed[0]}")
+        print(f"  {len(rep.unclaimed)} other files were not taken for recordings (no reader recognises them, "
+              f"or they are a recording's motion-capture reference), e.g. {rep.unclaimed[0]}")
     print(f"  wrote {', '.join(str(p) for p in rep.tables)}")
     return 0
