@@ -311,6 +311,30 @@ def test_sensorlogger_ios_standardised_frames_are_not_negated_twice(tmp_path):
     assert any("Standardise" in n for n in rec.metadata["notes"])
 
 
+@pytest.mark.parametrize("stated, negated", [("true", False), ("false", True), (None, True)])
+def test_sensorlogger_ios_without_orientation_follows_metadata_standardisation(tmp_path, stated, negated):
+    # No Orientation.csv: gravity cannot be checked against the quaternion, so Metadata.csv's
+    # ``standardisation`` column (Sensor Logger >= 1.29) decides, and without it the app's default
+    # (off: negate) is assumed and said.  The Android walk's values have the sign of a standardised export.
+    src = corpus_path(SL3)
+    android = shutil.copytree(src, tmp_path / "android", ignore=shutil.ignore_patterns("Orientation.csv"))
+    canon = pdrkit.read(android)
+    folder = shutil.copytree(android, tmp_path / "ios")
+    meta = pd.read_csv(folder / "Metadata.csv", dtype=str, keep_default_na=False)
+    meta["platform"] = "ios"
+    if stated is not None:
+        meta["standardisation"] = stated
+    meta.to_csv(folder / "Metadata.csv", index=False)
+    rec = pdrkit.read(folder)
+    assert rec.metadata["platform"] == "ios"
+    sign = -1.0 if negated else 1.0
+    for name in ("accelerometer", "gravity", "linear_acceleration"):
+        np.testing.assert_array_equal(rec[name].values, sign * canon[name].values, err_msg=name)
+    np.testing.assert_array_equal(rec.magnetometer.values, canon.magnetometer.values)
+    note = next(n for n in rec.metadata["notes"] if "Standardise" in n)
+    assert ("not negated" in note) != negated and (stated or "neither") in note
+
+
 def test_sensorlogger_inf_and_nan_cells_drop_their_rows_without_warnings(tmp_path, sl3_canonical):
     canon, steps = sl3_canonical
 
@@ -428,6 +452,19 @@ def test_matlab_mobile_header_only_csv(tmp_path, capsys):
     assert rc == 2 and "\n" not in err and str(p) in err and "no data rows" in err
 
 
+def test_matlab_mobile_folder_with_a_header_only_position_reads_the_sensors(tmp_path, capsys, mm_mat):
+    # writetimetable of an indoor log's empty Position timetable writes its header alone.
+    canon, tables = mm_mat
+    folder = _mm_csvs(tables, tmp_path / "sensorlog", ["Acceleration", "AngularVelocity", "MagneticField", "Orientation"])
+    (folder / "Position.csv").write_text("Position_Timestamp,latitude,longitude,altitude,speed,course,hacc\n")
+    rec = pdrkit.read(folder)
+    assert set(rec.streams) == set(canon.streams) and rec.gps is None
+    assert _steps(rec) == _steps(canon)
+    assert "Position.csv: a header but no data rows, ignored" in rec.metadata["notes"]
+    rc, err = _cli(capsys, "run", folder, "--out", tmp_path / "out", "--no-figures")
+    assert rc == 0, err
+
+
 # --------------------------------------------------------------------------- GetSensorData
 
 GSD_LINES = ["ACCE;{t:.3f};{s:.3f};0.1;0.2;9.8;3", "GYRO;{t:.3f};{s:.3f};0.01;0.02;0.03;3",
@@ -483,6 +520,34 @@ def test_generic_csv_bom_crlf_partial_line_reads_like_the_clean_file(tmp_path):
     n = len(b.accelerometer)
     assert len(a.accelerometer) - n in (0, 1)
     np.testing.assert_array_equal(a.accelerometer.values[: n - 1], b.accelerometer.values[: n - 1])
+
+
+def test_a_stream_without_samples_is_left_out_and_said(tmp_path, capsys):
+    # A logger with a fixed header on a phone without a gyroscope: the gyroscope cells are all empty.
+    t = np.arange(0, 10, 0.02)
+    df = pd.DataFrame({"t_s": t, "acc_x_mps2": 0.3 * np.sin(t), "acc_y_mps2": 0.5 * np.cos(t),
+                       "acc_z_mps2": 9.81 + np.sin(3 * t), "gyro_x_radps": np.nan, "gyro_y_radps": np.nan,
+                       "gyro_z_radps": np.nan})
+    p = tmp_path / "walk.csv"
+    df.to_csv(p, index=False)
+    rec = pdrkit.read(p)
+    assert set(rec.streams) == {"accelerometer"}
+    assert "gyroscope: no samples; the stream is left out" in rec.metadata["notes"]
+    rc = cli_main(["info", str(p)])
+    out, err = capsys.readouterr()
+    assert rc == 0 and err == "" and "gyroscope: no samples" in out
+    rc, err = _cli(capsys, "run", p, "--out", tmp_path / "out", "--no-figures")
+    assert rc == 0, err
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert [x["name"] if isinstance(x, dict) else x[0] for x in s["streams"]] == ["accelerometer"]
+
+
+def test_hyperimu_with_a_utf8_bom_reads_like_the_file(tmp_path):
+    # A re-save in a Windows editor or Excel puts a BOM before the app's '@' banner lines.
+    src = corpus_path("hyperimu/hyperimu-extdata/HIMU-new_with_timestamp.csv")
+    p = tmp_path / "himu.csv"
+    p.write_bytes(b"\xef\xbb\xbf" + src.read_bytes())
+    _same_streams(pdrkit.read(p), pdrkit.read(src))
 
 
 def test_folder_with_notes_beside_one_recording(tmp_path, mm_mat):

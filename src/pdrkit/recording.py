@@ -355,9 +355,17 @@ def build_recording(
     ------
     RecordingError
         No stream (nor ``extra_times``) holds a sample.
+
+    Notes
+    -----
+    A stream with no sample left (none in the file, or none after cleaning) is left out of the
+    Recording, and ``metadata["notes"]`` says so: readers need not check for empty streams.
     """
     cleaned = {name: clean_stream(name, t, v) for name, (t, v) in raw_streams.items()}
-    firsts = [float(c.t[0]) for c in cleaned.values() if len(c.t)]
+    empty = [name for name, c in cleaned.items() if not len(c.t)]
+    for name in empty:  # a header without rows, columns left empty, or every row dropped above
+        del cleaned[name]
+    firsts = [float(c.t[0]) for c in cleaned.values()]
     firsts += [float(np.min(x)) for x in map(clean_times, extra_times or []) if len(x)]
     if not firsts:
         raise RecordingError(source, "no sensor samples found")
@@ -382,6 +390,8 @@ def build_recording(
         except (OverflowError, ValueError):  # a clock beyond year 1..9999: no wall-clock start
             start = None
     meta = dict(metadata or {})
+    if empty:
+        meta["notes"] = [*(meta.get("notes") or []), *(f"{name}: no samples; the stream is left out" for name in empty)]
     meta.setdefault("clock_offset_s", t0)
     meta["sanity"] = tuple(meta.get("sanity", ())) + shift_actions(actions, t0)
     return Recording(

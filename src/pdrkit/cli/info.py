@@ -33,8 +33,8 @@ def main(args) -> int:
         print(f"  starts {info['start_time']}")
     print(f"  {'stream':<22}{'samples':>9}{'rate Hz':>10}{'t0 s':>9}{'t1 s':>9}  unit")
     for s in info["streams"]:
-        rate = "-" if s["rate_hz"] is None else f"{s['rate_hz']:.2f}"
-        print(f"  {s['name']:<22}{s['samples']:>9}{rate:>10}{s['t0_s']:>9.2f}{s['t1_s']:>9.2f}  {s['unit']}")
+        rate, t0, t1 = ("-" if s[k] is None else f"{s[k]:.2f}" for k in ("rate_hz", "t0_s", "t1_s"))
+        print(f"  {s['name']:<22}{s['samples']:>9}{rate:>10}{t0:>9}{t1:>9}  {s['unit']}")
     if "gps" in info:
         g = info["gps"]
         acc = "" if g["median_accuracy_m"] is None else f", median accuracy {g['median_accuracy_m']} m"

@@ -78,7 +78,7 @@ def _kind(base: str) -> str:
 
 
 def _read_file(path: Path) -> Recording:
-    with open(path, "r", encoding="utf-8", errors="replace") as fh:
+    with open(path, "r", encoding="utf-8-sig", errors="replace") as fh:
         lines = fh.read().splitlines()
     at = [ln for ln in lines if ln.startswith("@")]
     body_start = next((i for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("@")), None)

@@ -80,7 +80,11 @@ def read(path: Path) -> Recording:
             if var in tables:
                 notes.append(f"{p.name}: a second {var} table, ignored")
                 continue
-            tables[var] = _load_csv(p)
+            df = _load_csv(p, allow_empty=True)
+            if df is None:  # writetimetable of an empty timetable (Position indoors)
+                notes.append(f"{p.name}: a header but no data rows, ignored")
+                continue
+            tables[var] = df
         others = sorted(
             x.name for x in path.iterdir()
             if not x.name.startswith((".", "__")) and x.suffix.lower() != ".csv"
@@ -219,7 +223,9 @@ def _csv_variable(path: Path, *, default: str | None = "Acceleration") -> str | 
     return max(matches)[1] if matches else default
 
 
-def _load_csv(path: Path):
+def _load_csv(path: Path, *, allow_empty: bool = False):
+    """One timetable CSV as a frame indexed by its date-times; a header without rows is a
+    RecordingError, or None with ``allow_empty`` (a folder's other tables are still read)."""
     import pandas as pd
 
     try:
@@ -228,6 +234,8 @@ def _load_csv(path: Path):
         raise RecordingError(path, f"cannot parse CSV ({e})") from e
     tcol = df.columns[0]
     if not len(df):
+        if allow_empty:
+            return None
         raise RecordingError(path, "the CSV has a header but no data rows")
     raw = df[tcol].astype(str)
     ts = pd.to_datetime(raw, format="%d-%b-%Y %H:%M:%S.%f", errors="coerce")

@@ -25,7 +25,10 @@ Translation (with "Standardise Units & Frames" off, the app's default):
 The platform comes from ``Metadata.csv``; without it, from the sign of gravity against the
 orientation quaternion's vertical; without those, Android is assumed (and noted).  An iOS export
 whose gravity already has Android's sign by that test was recorded with "Standardise Units &
-Frames" on, and its acceleration is not negated (noted).  A sensor CSV holding only its header
+Frames" on, and its acceleration is not negated (noted); without an orientation table, the
+``standardisation`` column of ``Metadata.csv`` (app >= 1.29) says whether it was on, and without
+that the app's default (off) is assumed and noted.  (Whether the setting also changes the iOS
+orientation quaternion's frame is not known here: no such export has been seen.)  A sensor CSV holding only its header
 (the app writes one for every enabled sensor, e.g. Location indoors) is skipped with a note.
 """
 
@@ -123,12 +126,24 @@ def read(path: Path) -> Recording:
             platform = "android"
             notes.append("platform not stated and not inferable; Android sign conventions assumed")
     sign = -1.0 if platform == "ios" else 1.0
-    if platform == "ios" and _infer_platform(tables, path) == "android":
+    if platform == "ios":
         # "Standardise Units & Frames" (app >= 1.29, off by default) already gives iOS gravity and
-        # acceleration Android's sign; gravity against the orientation quaternion's vertical shows it.
-        sign = 1.0
-        notes.append("iOS export whose gravity already has Android's sign (\"Standardise Units & Frames\" on): "
-                     "acceleration not negated")
+        # acceleration Android's sign.  Gravity against the orientation quaternion's vertical shows
+        # it; without an orientation table, the Metadata.csv column the app writes says it.
+        measured = _infer_platform(tables, path)
+        stated = str(meta.get("standardisation", "")).strip().lower()
+        if measured == "android":
+            sign = 1.0
+            notes.append("iOS export whose gravity already has Android's sign (\"Standardise Units & Frames\" on): "
+                         "acceleration not negated")
+        elif not measured and stated == "true":
+            sign = 1.0
+            notes.append("iOS export recorded with \"Standardise Units & Frames\" on (Metadata.csv standardisation=true): "
+                         "acceleration not negated")
+        elif not measured:
+            notes.append("iOS acceleration negated to Android's sign, as the app writes it with \"Standardise Units & "
+                         "Frames\" off" + (" (Metadata.csv standardisation=false)" if stated == "false" else
+                                            "; neither Metadata.csv nor an orientation table says which it was"))
 
     def xyz(name):
         return numeric_columns(tables[name], ["x", "y", "z"], path, f"{name} table")
