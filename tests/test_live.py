@@ -131,6 +131,9 @@ def comparable_outputs(d: Path) -> dict:
     (b'{"messageId": 1, "sessionId": "../../etc", "payload": []}', "bad_id"),
     (b'{"messageId": 1, "sessionId": "..", "payload": []}', "bad_id"),
     (b'{"messageId": 1, "sessionId": "s", "deviceId": "a/b", "payload": []}', "bad_id"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [], "end": "false"}', "wrong_type"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [], "end": 1}', "wrong_type"),
+    (b'{"messageId": 1, "sessionId": "s", "payload": [], "end": [0]}', "wrong_type"),
 ])
 def test_parse_message_rejects_with_reason(body, reason):
     with pytest.raises(PushError) as e:
@@ -233,6 +236,57 @@ def test_streaming_count_is_reconciled_with_the_whole_session():
     p.flush()
     assert p.steps == offline
     assert len(p.positions()[0]) == offline + 1
+
+
+def _app_batches(folder: Path, files: dict, batch_s: float = 1.0) -> list:
+    """A Sensor Logger export's rows as the app pushes them (entry name per file, values keyed by
+    the export's columns), in batches of ``batch_s`` seconds."""
+    entries = []
+    for fname, name in files.items():
+        with open(folder / fname, newline="") as fh:
+            for row in csv.DictReader(fh):
+                t = int(row.pop("time"))
+                row.pop("seconds_elapsed", None)
+                entries.append((t, {"name": name, "time": t, "values": {k: float(v) for k, v in row.items() if v}}))
+    entries.sort(key=lambda e: e[0])
+    first, out = entries[0][0], {}
+    for t, e in entries:
+        out.setdefault(int((t - first) // int(batch_s * 1e9)), []).append(e)
+    return [out[k] for k in sorted(out)]
+
+
+@pytest.mark.corpus
+@pytest.mark.parametrize("rel, sign", [("sensorlogger/inhand-20-steps-Zyf", 1.0), ("sensorlogger/inhand-28-steps-Ido", -1.0)])
+def test_live_sums_the_apps_accelerometer_and_gravity(rel, sign):
+    """What the app sends: `accelerometer` (gravity excluded) and `gravity`, never
+    `totalacceleration` on an iPhone (nor on Android unless that sensor is on).  The live steps,
+    heading and track are those of the same samples sent as their gravity-inclusive sum, in
+    Android's sign: the iPhone's (CoreMotion's, "Standardise Units & Frames" off) is negated, as its
+    gravity against the orientation quaternion shows; after the end the count is `pdrkit run`'s.
+    Before this, the live count stayed 0 and the heading relative."""
+    folder = corpus_path(rel)
+    motion = {"Gyroscope.csv": "gyroscope", "Orientation.csv": "orientation"}
+    if (folder / "Magnetometer.csv").is_file():
+        motion["Magnetometer.csv"] = "magnetometer"
+    app = _app_batches(folder, {"Accelerometer.csv": "accelerometer", "Gravity.csv": "gravity", **motion})
+    total = []
+    for batch in app:  # the two tables share their times in both exports
+        g = {e["time"]: e["values"] for e in batch if e["name"] == "gravity"}
+        total.append([e for e in batch if e["name"] not in ("accelerometer", "gravity")]
+                     + [{"name": "totalacceleration", "time": e["time"],
+                         "values": {k: sign * (e["values"][k] + g[e["time"]][k]) for k in "xyz"}}
+                        for e in batch if e["name"] == "accelerometer"])
+    a, b = StreamingPipeline(), StreamingPipeline()
+    for ma, mb in zip(app, total):
+        a.add_payload(ma)
+        b.add_payload(mb)
+    assert a.steps == b.steps > 0
+    assert a.track.heading_reference == b.track.heading_reference
+    a.flush()
+    b.flush()
+    assert a.step_times() == b.step_times() and a.steps == run(read(folder)).summary()["steps"]
+    np.testing.assert_array_equal(a.heading_at(np.array(a.step_times())), b.heading_at(np.array(b.step_times())))
+    np.testing.assert_array_equal(a.positions()[0], b.positions()[0])
 
 
 @pytest.mark.corpus
@@ -611,6 +665,22 @@ def _start_cli(out: Path, *extra, stderr=subprocess.DEVNULL, **popen):
         except OSError:
             assert time.monotonic() < deadline and proc.poll() is None, "pdrkit live did not start"
             time.sleep(0.05)
+
+
+def test_live_on_an_ipv6_address_prints_urls_that_replay_takes(tmp_path):
+    """`--host ::1`: the printed push URL has the address in brackets, and `pdrkit replay` sends to it."""
+    try:
+        with socket.socket(socket.AF_INET6, socket.SOCK_STREAM) as s6:
+            s6.bind(("::1", 0))
+    except OSError as e:
+        pytest.skip(f"no IPv6 loopback on this machine ({e})")
+    proc, base = _start_cli(tmp_path / "out", "--host", "::1")
+    try:
+        assert base.startswith("http://[::1]:")
+        rel = corpus_path("sensorlogger/inhand-20-steps-Zyf")
+        assert cli_main(["replay", str(rel), "--url", base + "/push", "--speed", "inf"]) == 0
+    finally:
+        _stop_cli(proc)
 
 
 def _stop_cli(proc):

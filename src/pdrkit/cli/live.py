@@ -75,6 +75,8 @@ def main(args) -> int:
         raise PdrkitError(f"cannot listen on {args.host}:{args.port} ({e.strerror})") from None
     port = sock.getsockname()[1]
     shown = args.host if args.host not in ("0.0.0.0", "::") else socket.gethostname()
+    if ":" in shown:  # an IPv6 address goes in brackets in a URL (RFC 3986)
+        shown = f"[{shown}]"
     query = f"?token={token}" if token else ""
     print(f"pdrkit live: push URL http://{shown}:{port}/push{query}", flush=True)
     print(f"pdrkit live: live page http://{shown}:{port}/{query}", flush=True)

@@ -210,4 +210,7 @@ def parse_message(body: bytes) -> PushMessage:
             unknown[name] = unknown.get(name, 0) + 1
         else:
             rows.setdefault(name, []).append(row)
-    return PushMessage(mid, session, device, rows, unknown, bool(doc.get("end", False)))
+    end = doc.get("end", False)
+    if type(end) is not bool:
+        raise PushError("wrong_type", f"'end' must be true or false; got {end!r:.40}")
+    return PushMessage(mid, session, device, rows, unknown, end)

@@ -165,7 +165,7 @@ def _stored_rows(store: SessionStore) -> dict:
     """A restarted session's stored samples of the streaming sensors and its fixes, for a new
     streaming pipeline."""
     out = {}
-    for name in (*STREAM_SENSORS, "location"):  # the fixes place the declination
+    for name in ("orientation", *STREAM_SENSORS, "location"):  # orientation: the acceleration sum's sign; fixes: the declination
         fname, fields, _ = SENSOR_FIELDS[name]
         f = store.recording / fname
         if f.is_file():

@@ -72,6 +72,7 @@ from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
 from ..heading.gyro import gyro_gaps, swing_axis_of_moment
 from ..heading.kalman import HeadingKalman
+from ..io._common import quaternion_to_matrix
 from ..recording import STREAM_UNITS, GpsFixes, Recording, Stream
 from ..step_length import StepLengthProfile, step_lengths
 from ..steps import StepSettings, detect_steps
@@ -340,6 +341,73 @@ class SampleHistory:
             self._t, self._v = ([t], [v]) if len(t) else ([], [])
 
 
+#: The push names whose rows the live pipeline uses, in the order one message's rows are fed: the
+#: gravity-inclusive acceleration first (it decides whether the two below are summed), then Sensor
+#: Logger's ``gravity`` and ``accelerometer`` (which excludes gravity), then the magnetometer, then
+#: the gyroscope (the heading needs the vertical).
+ACCELERATION_SUM = ("gravity", "accelerometer")
+FED_SENSORS = ("totalacceleration", *ACCELERATION_SUM, "magnetometer", "gyroscope")
+
+
+class _GravitySum:
+    """Gravity-inclusive acceleration from Sensor Logger's ``accelerometer`` (gravity excluded) and
+    ``gravity``, for a phone that sends no ``totalacceleration`` (an iPhone always; Android unless
+    that sensor is switched on), as :mod:`pdrkit.io.sensorlogger` rebuilds it offline.
+
+    Gravity is interpolated linearly onto the acceleration's times (they are the same times on
+    iOS); acceleration newer than the newest gravity sample waits for the next one.  The sign is
+    decided once, from gravity against the orientation quaternion's vertical when an orientation
+    row has arrived by then (iOS with "Standardise Units & Frames" off, the app's default, has the
+    opposite sign to Android: it is negated), else Android's sign is taken.
+    """
+
+    #: Gravity kept before the newest sample, s (older acceleration is summed with the oldest kept).
+    KEEP_S = 10.0
+    #: Orientation rows kept for the sign test.
+    QUATERNIONS = 50
+
+    def __init__(self):
+        self._g = SampleHistory()
+        self._t = np.empty(0)
+        self._a = np.empty((0, 3))
+        self._q = (np.empty(0), np.empty((0, 4)))
+        self.sign: float | None = None
+
+    def add_orientation(self, t: np.ndarray, q_wxyz: np.ndarray) -> None:
+        """Quaternion rows ``(w, x, y, z)`` at times ``t`` (s); only the first few are kept."""
+        qt, qv = self._q
+        if self.sign is None and len(qt) < self.QUATERNIONS:
+            self._q = (np.concatenate([qt, t])[: self.QUATERNIONS], np.concatenate([qv, q_wxyz])[: self.QUATERNIONS])
+
+    def add(self, name: str, t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Add ``gravity`` or ``accelerometer`` samples (``t`` sorted, s); returns the summed
+        samples now complete, times (n,) and values (n, 3), m/s^2."""
+        if name == "gravity":
+            self._g.add(t, v)
+        else:
+            self._t, self._a = np.concatenate([self._t, t]), np.concatenate([self._a, v])
+        if not len(self._g) or not len(self._t):
+            return np.empty(0), np.empty((0, 3))
+        ready = self._t <= self._g.newest
+        t, a = self._t[ready], self._a[ready]
+        self._t, self._a = self._t[~ready], self._a[~ready]
+        gt, gv = self._g.since(-math.inf)
+        g = np.column_stack([np.interp(t, gt, gv[:, k]) for k in range(3)])
+        if self.sign is None:
+            self.sign = self._sign(gt, gv)
+        self._g.compact(self._g.newest - self.KEEP_S)
+        order = np.argsort(t, kind="stable")
+        return t[order], self.sign * (a + g)[order]
+
+    def _sign(self, gt: np.ndarray, gv: np.ndarray) -> float:
+        qt, q = self._q
+        if not len(qt):
+            return 1.0
+        g = np.column_stack([np.interp(qt, gt, gv[:, k]) for k in range(3)])
+        vertical = np.einsum("nj,nj->n", quaternion_to_matrix(q[:, 0], q[:, 1], q[:, 2], q[:, 3])[:, 2, :], g)
+        return -1.0 if np.nanmedian(vertical) < 0 else 1.0
+
+
 class StreamingPipeline:
     """Feeds a session's samples, in any order, through the live steps, heading and track.
 
@@ -358,6 +426,8 @@ class StreamingPipeline:
         self.settings = settings or StreamSettings()
         self.t0_ns: int | None = None
         self._acc = SampleHistory()
+        self._sum = _GravitySum()
+        self._total_seen = False  # a ``totalacceleration`` row arrived: ``accelerometer + gravity`` is not used
         self._reconciled_to = -math.inf  # newest acceleration time of the last whole-history run
         self._settled_to = -math.inf  # ... and the end of the steps it settled
         self._early_settings = StepSettings(min_sequence=self.settings.early_min_sequence)
@@ -503,36 +573,54 @@ class StreamingPipeline:
         return (np.asarray(times_ns, dtype=np.int64) - self.t0_ns) / 1e9
 
     def add(self, name: str, rows) -> None:
-        """Add rows ``(time_ns, z, y, x)`` of ``totalacceleration``, ``gyroscope`` or ``magnetometer``
-        (other sensors are ignored)."""
+        """Add rows ``(time_ns, z, y, x)`` of ``totalacceleration``, ``gravity``, ``accelerometer``
+        (Sensor Logger's, gravity excluded), ``gyroscope`` or ``magnetometer`` (other sensors are
+        ignored)."""
         if rows:
             self.add_arrays(name, *rows_to_arrays(rows))
 
     def add_payload(self, payload) -> None:
         """Add the entries of one Sensor Logger push message's ``payload`` (dicts with ``name``,
-        ``time`` in UTC epoch ns and ``values`` ``{x, y, z}``); entries without ``x`` (the
-        orientation's quaternion, other sensors) are ignored but ``location``'s fixes
-        (:meth:`add_fix`).  Per message, the accelerometer, then the magnetometer, then the
-        gyroscope."""
+        ``time`` in UTC epoch ns and ``values`` ``{x, y, z}``, or the orientation's ``{qw, qx, qy,
+        qz, ...}``); other entries are ignored but ``location``'s fixes (:meth:`add_fix`).  Per
+        message, in the order of :data:`FED_SENSORS`."""
         by: dict = {}
+        quaternions = []
         for e in payload:
             v = e["values"]
             if "x" in v:
                 by.setdefault(e["name"], []).append((e["time"], v["z"], v["y"], v["x"]))
+            elif e["name"] == "orientation" and {"qw", "qx", "qy", "qz"} <= set(v):
+                quaternions.append((e["time"], v["qw"], v["qx"], v["qy"], v["qz"]))
             elif e["name"] == "location" and "latitude" in v and "longitude" in v:
                 self.add_fix(e["time"], v["latitude"], v["longitude"], v.get("altitude", math.nan))
-        for name in ("totalacceleration", "magnetometer", "gyroscope"):
+        if quaternions:
+            q = np.array(quaternions, dtype=float)
+            self.add_orientation(q[:, 0].astype(np.int64), q[:, 1:])
+        for name in FED_SENSORS:
             self.add(name, by.get(name))
+
+    def add_orientation(self, times_ns: np.ndarray, q_wxyz: np.ndarray) -> None:
+        """Orientation quaternions ``(w, x, y, z)``, shape (n, 4): only the sign test of Sensor
+        Logger's ``accelerometer + gravity`` uses them (:class:`_GravitySum`)."""
+        if len(times_ns) and self._sum.sign is None:
+            self._sum.add_orientation(self._rel(times_ns), np.asarray(q_wxyz, dtype=float).reshape(-1, 4))
 
     def add_arrays(self, name: str, times_ns: np.ndarray, zyx: np.ndarray) -> None:
         """:meth:`add` with the rows as arrays (:func:`rows_to_arrays`)."""
-        if not len(times_ns) or name not in ("totalacceleration", "gyroscope", "magnetometer"):
+        if not len(times_ns) or name not in FED_SENSORS:
             return
         arr = np.asarray(zyx, dtype=float)[:, ::-1]  # z, y, x -> x, y, z
         t = self._rel(times_ns)
         order = np.argsort(t, kind="stable")
         t, arr = t[order], arr[order]
-        if name == "totalacceleration":
+        if name in ACCELERATION_SUM:
+            if not self._total_seen:
+                t, arr = self._sum.add(name, t, arr)
+                if len(t):
+                    self._add_acc(t, arr)
+        elif name == "totalacceleration":
+            self._total_seen = True
             self._add_acc(t, arr)
         elif name == "gyroscope":
             self._add_gyro(t, arr)

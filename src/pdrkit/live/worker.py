@@ -25,10 +25,15 @@ import time
 import numpy as np
 
 from .messages import SENSOR_FIELDS
-from .stream import StreamingPipeline, StreamSettings, latency_summary, rows_to_arrays, valid_fix
+from .stream import FED_SENSORS, StreamingPipeline, StreamSettings, latency_summary, rows_to_arrays, valid_fix
 
-#: Sensors the streaming pipeline uses, in the order they are fed.
-STREAM_SENSORS = ("totalacceleration", "magnetometer", "gyroscope")
+#: Sensors the streaming pipeline uses, in the order they are fed (the orientation's first rows
+#: are fed before them, for the sign of ``accelerometer + gravity``).
+STREAM_SENSORS = FED_SENSORS
+#: Orientation rows of a message passed on (the sign test needs a few).
+ORIENTATION_ROWS = 20
+#: Positions of time and the quaternion's w, x, y, z in a stored ``orientation`` row.
+_QUATERNION_COLUMNS = tuple(1 + SENSOR_FIELDS["orientation"][1].index(k) for k in ("qw", "qx", "qy", "qz"))
 #: Longest track sent back (the last positions), points.
 MAX_TRACK_POINTS = 2000
 #: Niceness added to the worker process where the idle scheduling class is not available.
@@ -63,7 +68,7 @@ def _merge(feeds: list) -> dict:
     """The rows of several batches of one session as one batch (sensor -> (times, values); ``fix``
     -> the earliest fix)."""
     out = {}
-    for name in STREAM_SENSORS:
+    for name in ("orientation", *STREAM_SENSORS):
         parts = [f[name] for f in feeds if name in f]
         if parts:
             out[name] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
@@ -193,6 +198,8 @@ def _worker_main(settings: StreamSettings, inq, outq, period_s: float) -> None:
 def _feed(p: StreamingPipeline, rows: dict) -> None:
     if "fix" in rows:
         p.add_fix(*rows["fix"])
+    if "orientation" in rows:
+        p.add_orientation(*rows["orientation"])
     for name in STREAM_SENSORS:
         if name in rows:
             p.add_arrays(name, *rows[name])
@@ -222,6 +229,10 @@ class StreamWorker:
         for session ``key``, as arrays (a few objects to pickle, not one per sample), with the
         message's earliest valid fix (:func:`earliest_fix`)."""
         feed = {k: rows_to_arrays(rows[k]) for k in STREAM_SENSORS if rows.get(k)}
+        if rows.get("orientation") and "totalacceleration" not in feed:
+            q = rows["orientation"][:ORIENTATION_ROWS]
+            feed["orientation"] = (np.fromiter((r[0] for r in q), dtype=np.int64, count=len(q)),
+                                   np.array([[r[i] for i in _QUATERNION_COLUMNS] for r in q], dtype=float))
         fix = earliest_fix(rows.get("location"))
         if fix is not None:
             feed["fix"] = fix
