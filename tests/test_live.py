@@ -584,6 +584,32 @@ def test_replay_reordered_duplicated_is_stored_sample_exact_and_runs_like_pdrkit
 
 
 @pytest.mark.corpus
+def test_a_session_ended_without_outputs_is_run_on_restart(tmp_path):
+    """A server killed between a session's end mark and its outputs (`kill -9` during the offline
+    run) left it 'failed' for ever, with no reason and every sample on disk.  Restarted, the server
+    runs it again; a finished session comes back 'done' with its result."""
+    rec = read(corpus_path("sensorlogger/inhand-20-steps-Zyf"))
+    msgs = push_messages(rec, batch_s=1.0, session_id="cut")
+    out = tmp_path / "out"
+    with live_server(out, idle_s=60) as (srv, base):
+        send(msgs, base + "/push", speed=float("inf"))
+        wait_finished(srv)
+        first = srv.status_dict()["sessions"][0]
+    assert first["state"] == "done"
+    d = out / "replay" / "cut"
+    (d / "summary.json").unlink()  # what the kill leaves: the end mark, part of the outputs
+    (d / "steps.csv").unlink()
+    with live_server(out, idle_s=60) as (srv, base):
+        wait_finished(srv)
+        again = srv.status_dict()["sessions"][0]
+    assert again["state"] == "done" and again["result"] == first["result"]
+    assert json.loads((d / "summary.json").read_text())["steps"] == first["result"]["steps"] == run(rec).summary()["steps"]
+    with live_server(out, idle_s=60) as (srv, base):
+        done = srv.status_dict()["sessions"][0]
+    assert done["state"] == "done" and done["result"]["steps"] == first["result"]["steps"]
+    assert done["result"]["files"] == first["result"]["files"]
+
+
 def test_replay_in_order_live_steps_within_two_percent_of_run(tmp_path):
     """In-order batches at 20x: the streaming count against `pdrkit run` on the original file
     (the issue's tolerance: 2 % or 2 steps)."""

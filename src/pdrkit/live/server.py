@@ -49,7 +49,7 @@ from ..pipeline import run
 from .messages import SENSOR_FIELDS, PushError, PushMessage, parse_message
 from .page import live_page, session_figure_item
 from .phyphox import PhyphoxError, PhyphoxPoller
-from .store import ENDED_MARK, SessionStore, existing_sessions
+from .store import ENDED_MARK, MESSAGES_LOG, SessionStore, existing_sessions
 from .stream import StreamSettings
 from .worker import STREAM_SENSORS, StreamWorkers
 
@@ -208,6 +208,7 @@ class LiveServer:
         self.samples_received = 0
         self.stopping = False
         self._tasks: set = set()
+        self._unfinished: list = []  # ended sessions without outputs, found on start: run at start-up
         self.pollers = [PhyphoxPoller(u) for u in self.settings.phyphox]
         self.poll_errors: dict = {}
         self.push_handler_s: deque = deque(maxlen=PUSH_TIMES_KEPT)
@@ -231,15 +232,30 @@ class LiveServer:
         store = SessionStore(self.out, dev, ses)
         s = Session(store, time.monotonic())
         s.messages = len(store.message_ids)
-        if store.ended:
-            s.state = "done" if (store.path / "summary.json").is_file() else "failed"
+        summary = store.path / "summary.json"
+        if store.ended and summary.is_file():
+            s.state = "done"
+            try:
+                done = json.loads(summary.read_text())
+                s.result = {"steps": done["steps"], "distance_m": done["distance_m"],
+                            "files": sorted(p.name for p in store.path.iterdir() if p.is_file()
+                                            and p.name not in (MESSAGES_LOG, ENDED_MARK))}
+            except (OSError, ValueError, KeyError, TypeError):
+                s.result = {}
         else:
             self.worker.feed((dev, ses), _stored_rows(store))
+            if store.ended:  # a server stopped (killed) between a session's end and its outputs
+                s.state = "finishing"
+                self._unfinished.append(s)
         self.sessions[(dev, ses)] = s
 
     @contextlib.asynccontextmanager
     async def _lifespan(self, app):
         loops = [asyncio.create_task(self._idle_watcher())]
+        while self._unfinished:  # their offline runs, again
+            task = asyncio.create_task(self._finish(self._unfinished.pop()))
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
         loops += [asyncio.create_task(self._poll_phyphox(p)) for p in self.pollers]
         try:
             yield
