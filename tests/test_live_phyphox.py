@@ -28,7 +28,7 @@ pytest.importorskip("uvicorn")
 
 from pdrkit.cli import main as cli_main  # noqa: E402
 from pdrkit.io import read  # noqa: E402
-from pdrkit.live.messages import SENSOR_FIELDS  # noqa: E402
+from pdrkit.live.messages import SENSOR_FIELDS, PushMessage  # noqa: E402
 from pdrkit.live.phyphox import PhyphoxPoller, get_query, rows_from_get, streams_from_config  # noqa: E402
 from pdrkit.pipeline import run  # noqa: E402
 
@@ -238,6 +238,55 @@ def test_phyphox_session_resumes_after_a_restart_without_repeats(tmp_path):
     assert stored_rows(sdir) == phone.expected_rows()
     ids = [int(x) for x in (sdir / "messages.log").read_text().split()]
     assert ids == list(range(len(ids)))
+
+
+class _Poller:
+    """What :meth:`LiveServer.ingest_polled` asks of a phyphox poller: its session id, and
+    :meth:`new_session` (a restarted server's poller starts again at ``clears = 0``)."""
+
+    def __init__(self):
+        self.clears = 0
+
+    @property
+    def session_id(self) -> str:
+        return "phyphox-x" if not self.clears else f"phyphox-x-c{self.clears}"
+
+    def new_session(self):
+        self.clears += 1
+
+
+def _polled(n: int) -> PushMessage:
+    """A poll of the whole buffer: ``n`` accelerometer samples at 50 Hz, as the first read of a
+    (restarted) poller returns them."""
+    t0 = 1_700_000_000 * 10**9
+    rows = [(t0 + i * 20_000_000, 9.81, 0.1 * math.sin(i / 5), 0.0) for i in range(n)]
+    return PushMessage(0, "phyphox-x", "phyphox-phone", {"totalacceleration": rows}, {})
+
+
+def test_phyphox_restart_after_an_idle_end_stores_every_sample_once(tmp_path):
+    """The phone paused past ``idle_s`` (its session ended, a follow-on session took the rest), then
+    the server restarted: its new poller starts at the ended session again.  The rows already
+    stored by either session are not stored again and the rest are appended to the follow-on
+    session (the whole poll was dropped as a repeat: 5 s of samples lost)."""
+    out = tmp_path / "out"
+    with live_server(out, idle_s=0.3) as (srv, _):
+        poller = _Poller()
+        srv.ingest_polled(_polled(100), poller)
+        deadline = time.monotonic() + FINISH_TIMEOUT_S
+        while srv.sessions[("phyphox-phone", "phyphox-x")].state == "live":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        srv.ingest_polled(_polled(200), poller)  # resumed: a new session for what follows
+        assert poller.session_id == "phyphox-x-c1"
+    with live_server(out, idle_s=60) as (srv, _):
+        assert srv.sessions[("phyphox-phone", "phyphox-x-c1")].state == "live"
+        srv.ingest_polled(_polled(300), _Poller())
+        counts = {k[1]: s.store.message_ids for k, s in srv.sessions.items()}
+    stored = {name: stored_rows(out / "phyphox-phone" / name)["totalacceleration"] for name in ("phyphox-x", "phyphox-x-c1")}
+    assert len(stored["phyphox-x"]) == 100 and len(stored["phyphox-x-c1"]) == 200
+    times = sorted(int(r[0]) for rows in stored.values() for r in rows)
+    assert times == [int(r[0]) for r in _polled(300).rows["totalacceleration"]]  # every sample, once
+    assert sorted(counts["phyphox-x-c1"]) == [0, 1]
 
 
 def test_rows_from_get_drops_repeats_and_sees_a_clear():

@@ -300,17 +300,20 @@ class LiveServer:
     def ingest_polled(self, msg: PushMessage, poller: PhyphoxPoller) -> None:
         """Store a polled message: numbered after the session's stored ones, and without the rows
         already on disk (a restarted server reads the phone's buffers from the start again); a
-        session that has ended (idle) is followed by a new one."""
+        session that has ended (idle) is followed by a new one, which holds only what the ended
+        ones before it do not (a restarted poller starts again at the first of them)."""
+        last: dict = {}  # sensor -> newest time stored by this session and the ended ones before it
         s = self.sessions.get((msg.device_id, msg.session_id))
-        if s is not None and s.state != "live":
+        while s is not None:
+            for n, t in s.store.last_time_ns.items():
+                last[n] = max(last.get(n, -1), t)
+            if s.state == "live":
+                break
             poller.new_session()
-            s = None
-        rows, mid = msg.rows, 0
-        if s is not None:
-            last = s.store.last_time_ns
-            rows = {n: [r for r in rr if r[0] > last.get(n, -1)] for n, rr in msg.rows.items()}
-            rows = {n: rr for n, rr in rows.items() if rr}
-            mid = max(s.store.message_ids, default=-1) + 1
+            s = self.sessions.get((msg.device_id, poller.session_id))
+        mid = 0 if s is None else max(s.store.message_ids, default=-1) + 1
+        rows = {n: [r for r in rr if r[0] > last.get(n, -1)] for n, rr in msg.rows.items()}
+        rows = {n: rr for n, rr in rows.items() if rr}
         if rows:
             self.ingest(PushMessage(mid, poller.session_id, msg.device_id, rows, {}))
 
