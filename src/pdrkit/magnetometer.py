@@ -115,16 +115,26 @@ class MagneticCalibration:
         object.__setattr__(self, "notes", tuple(self.notes))
 
     def apply(self, mag_uT) -> np.ndarray:
-        """Corrected field ``(mag_uT - b) @ A``, uT, same shape as ``mag_uT`` ((n, 3) or (3,))."""
+        """Corrected field ``(mag_uT - b) @ A``, uT, same shape as ``mag_uT`` ((n, 3) or (3,)).
+
+        The product is three multiply-adds per row in elementwise arithmetic, not a BLAS matrix
+        product, so a row's result does not depend on how many rows are given at once nor on the
+        CPU's BLAS kernel (on an AMD machine, OpenBLAS gave a few rows of a small block values one
+        unit in the last place away from the same rows in a large one)."""
         m = np.asarray(mag_uT, dtype=float)
         if m.shape[-1:] != (3,):
             raise PdrkitError(f"'mag_uT' must have shape (n, 3) or (3,); got {m.shape}")
         if m.ndim != 2:
-            return (m - self.b) @ self.A
+            return self._product(m[None, :])[0]
         out = np.empty(m.shape, dtype=np.result_type(m, self.A))
         for rows in row_blocks(m.shape[0]):  # a block at a time: no (n, 3) temporary for m - b
-            out[rows] = (m[rows] - self.b) @ self.A
+            out[rows] = self._product(m[rows])
         return out
+
+    def _product(self, m: np.ndarray) -> np.ndarray:
+        d = m - self.b
+        A = np.asarray(self.A, dtype=float)
+        return d[:, 0:1] * A[0] + d[:, 1:2] * A[1] + d[:, 2:3] * A[2]
 
     @property
     def is_identity(self) -> bool:

@@ -341,10 +341,26 @@ def _infer_platform(tables, path: Path) -> str:
     n = min(len(o), len(g), 500)
     q = numeric_columns(o.iloc[:n], ["qw", "qx", "qy", "qz"], path, "orientation table")
     gv = numeric_columns(g.iloc[:n], ["x", "y", "z"], path, "gravity table")
-    r = quaternion_to_matrix(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
-    vertical = np.einsum("nij,nj->ni", r, gv)[:, 2]
-    s = np.nanmedian(vertical)
+    s = gravity_sign(q, gv)
     return "android" if s > 0 else "ios" if s < 0 else ""
+
+
+def gravity_sign(q_wxyz, gravity) -> float:
+    """+1 when Sensor Logger's gravity rows have Android's sign against its orientation quaternions'
+    vertical (gravity as a specific force, up), -1 when they have CoreMotion's (iOS with
+    "Standardise Units & Frames" off), 0 when the median cannot tell.
+
+    Parameters
+    ----------
+    q_wxyz : array_like, shape (n, 4)
+        Device-to-world quaternions ``(w, x, y, z)``, world z up.
+    gravity : array_like, shape (n, 3)
+        Gravity at the same times, device axes, m/s^2.
+    """
+    q = np.asarray(q_wxyz, dtype=float).reshape(-1, 4)
+    r = quaternion_to_matrix(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+    s = np.nanmedian(np.einsum("nj,nj->n", r[:, 2, :], np.asarray(gravity, dtype=float).reshape(-1, 3)))
+    return 1.0 if s > 0 else -1.0 if s < 0 else 0.0
 
 
 def _gps(df, t, path: Path) -> dict:

@@ -72,7 +72,7 @@ from ..heading import HeadingSettings, estimate_heading
 from ..heading.compass import compass_heading
 from ..heading.gyro import gyro_gaps, swing_axis_of_moment
 from ..heading.kalman import HeadingKalman
-from ..io._common import quaternion_to_matrix
+from ..io.sensorlogger import gravity_sign
 from ..recording import STREAM_UNITS, GpsFixes, Recording, Stream
 from ..step_length import StepLengthProfile, step_lengths
 from ..steps import StepSettings, detect_steps
@@ -404,8 +404,7 @@ class _GravitySum:
         if not len(qt):
             return 1.0
         g = np.column_stack([np.interp(qt, gt, gv[:, k]) for k in range(3)])
-        vertical = np.einsum("nj,nj->n", quaternion_to_matrix(q[:, 0], q[:, 1], q[:, 2], q[:, 3])[:, 2, :], g)
-        return -1.0 if np.nanmedian(vertical) < 0 else 1.0
+        return -1.0 if gravity_sign(q, g) < 0 else 1.0
 
 
 class StreamingPipeline:
