@@ -331,3 +331,26 @@ def test_window_medians_equal_numpy_median_bit_for_bit():
     lo, hi = np.searchsorted(t, t - 5.0, side="left"), np.searchsorted(t, t + 5.0, side="right")
     want = np.array([np.median(x[a:b]) for a, b in zip(lo, hi)])
     np.testing.assert_array_equal(window_medians(x, lo, hi), want)
+
+
+def test_steps_beyond_the_heading_span_are_said_and_the_gps_fit_uses_path_lengths(tmp_path):
+    """The heading covers only the time both the gyroscope and the magnetometer have samples.  A
+    magnetometer that stops half-way left the second half's steps with the last heading, without a
+    note, and the GPS fit compared those stretches' chords (short: the turns were lost) with the
+    GPS displacement, a gain 20 % low on a simulated square walk found by a conventions audit.  Now
+    the run says so and the GPS fit compares path lengths there."""
+    from pdrkit.pipeline import run
+
+    walk = simulate_walk(duration_s=240.0, rate_hz=50.0, seed=3)
+    whole = write_simulation(walk, tmp_path / "whole")
+    df = pd.read_csv(whole)
+    cut = tmp_path / "cut.csv"
+    df.loc[df["t_s"] > 120.0, [c for c in df.columns if c.startswith("mag_")]] = np.nan
+    df.to_csv(cut, index=False)
+    a, b = run(pdrkit.read(whole)), run(pdrkit.read(cut))
+    assert not any(n.startswith("heading: covers") for n in a.notes)
+    assert a.gps_calibration is not None and a.gps_calibration.measure == "displacement"
+    note = next(n for n in b.notes if n.startswith("heading: covers"))
+    later = int(np.count_nonzero(b.steps.t_s > b.heading.t_s[-1] + 0.5))
+    assert later > 50 and f"{later} after it of the {b.steps.count} steps" in note
+    assert b.gps_calibration is not None and b.gps_calibration.measure == "path"

@@ -150,7 +150,13 @@ def run(
     choice, notes = None, list(st.notes)
     if st.steps is not None:
         tick = time.perf_counter()
-        step_heading = heading.at(st.steps.t_s) if heading is not None and st.steps.count else None
+        step_heading = None
+        if heading is not None and st.steps.count:
+            note = _steps_beyond_heading_note(st.steps.t_s, heading.t_s)
+            if note:  # the chords of stretches with held headings would be short: the GPS fit uses path lengths
+                notes.append(note)
+            else:
+                step_heading = heading.at(st.steps.t_s)
         choice = choose_lengths(st.steps.t_s, st.lengths_m[profile.default_method], rec.gps,
                                 profile_calibrated=bool(profile.fitted_on), settings=gps_calibration,
                                 step_heading_rad=step_heading)
@@ -282,6 +288,28 @@ def _parts_left_out(rec: Recording) -> list[str]:
     recording (the notes give the same with the rest of the sanity actions)."""
     return [f"{a.stream}: {a.count} samples beyond a long gap not used ({a.detail})"
             for a in rec.metadata.get("sanity", ()) if a.kind == "outside the main part"]
+
+
+#: Steps up to this long before the heading's first time or after its last take its end value
+#: without a note, s (less than a step: the streams start and stop a few samples apart).
+HEADING_SPAN_TOLERANCE_S = 0.5
+
+
+def _steps_beyond_heading_note(step_t_s, heading_t_s) -> str | None:
+    """A note when steps lie beyond the heading's time span (it covers only the time both the
+    gyroscope and the magnetometer have samples): those steps, and the track there, take the
+    heading at its nearer end, so a turn there is lost.  None when every step is within
+    :data:`HEADING_SPAN_TOLERANCE_S` of the span."""
+    t0, t1 = float(heading_t_s[0]), float(heading_t_s[-1])
+    t = np.asarray(step_t_s, float)
+    before = int(np.count_nonzero(t < t0 - HEADING_SPAN_TOLERANCE_S))
+    after = int(np.count_nonzero(t > t1 + HEADING_SPAN_TOLERANCE_S))
+    if not before and not after:
+        return None
+    parts = [f"{n} {w}" for n, w in ((before, "before it"), (after, "after it")) if n]
+    return (f"heading: covers {t0:.1f}-{t1:.1f} s only (the time both its gyroscope and magnetometer have samples); "
+            f"{' and '.join(parts)} of the {t.size} steps take the heading at its nearer end (a turn there is lost), "
+            "and the GPS self-calibration compares path lengths, not displacements")
 
 
 #: ``distance_by_method_m["integrated"]`` more than this many times the default estimator's distance
