@@ -196,6 +196,15 @@ class TestBadInput:
             assert "Traceback" not in err
         assert not (tmp_path / "out" / "w").exists()
 
+    def test_a_malformed_scheduler_address_is_one_line_without_a_late_traceback(self, tmp_path):
+        write_simulation(simulate_walk(duration_s=10.0, rate_hz=50.0, seed=0), tmp_path / "corpus" / "w")
+        for cmd in ("batch", "evaluate"):
+            proc = _pdrkit(cmd, str(tmp_path / "corpus"), "--out", str(tmp_path / cmd), "--scheduler", "notaurl",
+                           "--no-progress")
+            out, err = proc.communicate(timeout=120)
+            assert proc.returncode == 2 and err.count("\n") == 1, err
+            assert "notaurl: not a Dask scheduler address" in err and "Traceback" not in err
+
     def test_a_broken_truth_sidecar_leaves_the_recording_run_without_truth(self, tmp_path):
         write_simulation(simulate_walk(duration_s=10.0, rate_hz=50.0, seed=0), tmp_path / "a")
         (tmp_path / "a" / "walk.csv.truth.json").write_text("{not json")

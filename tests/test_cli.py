@@ -174,6 +174,54 @@ def test_reused_out_folder_holds_only_the_last_runs_files(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "steps.csv", "summary.json"]
 
 
+def test_a_users_files_named_like_outputs_are_not_removed(tmp_path):
+    """Only the files an earlier run listed in its summary.json (`outputs`) are removed when a later
+    run does not write them; a user's own report.html or track.gpx in the folder was deleted."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.html").write_text("<html>mine</html>")
+    (out / "track.gpx").write_text("mine")
+    rec = corpus_path("seed/capstonewalk_12steps_8.2m.mat")  # accelerometer only: steps.csv and summary.json
+    assert pdrkit("run", rec, "--out", out, "--no-figures").returncode == 0
+    assert (out / "report.html").read_text() == "<html>mine</html>" and (out / "track.gpx").read_text() == "mine"
+    assert json.loads((out / "summary.json").read_text())["outputs"] == ["steps.csv", "summary.json"]
+
+
+def test_an_empty_out_is_refused(tmp_path):
+    r = pdrkit("run", corpus_path("seed/capstonewalk_12steps_8.2m.mat"), "--out", "", cwd=tmp_path)
+    assert r.returncode == 2 and "--out" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_closed_stdout_is_not_an_internal_error(tmp_path):
+    """`pdrkit info REC | head -1`: the reader goes away; quiet, with SIGPIPE's status (141), not
+    "internal error" and 1."""
+    with subprocess.Popen([sys.executable, "-m", "pdrkit", "info", str(corpus_path("sensorlogger/inhand-20-steps-Zyf"))],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE) as p:
+        p.stdout.close()  # before it writes
+        err = p.stderr.read().decode()
+        rc = p.wait(60)
+    assert rc == 141 and err == "", err
+
+
+def test_calibrate_with_a_distance_counts_linear_acceleration_steps(tmp_path):
+    """A linear-acceleration-only phyphox walk: `run` and `calibrate --gps` count its steps, and so
+    does `calibrate --distance` (it said "no accelerometer stream, cannot count steps")."""
+    out = tmp_path / "p.json"
+    r = pdrkit("calibrate", corpus_path("phyphox/sannatikk-walk"), "--distance", "405", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "544 steps" in r.stdout and json.loads(out.read_text())["weinberg_k"] > 0
+
+
+def test_a_bad_magnetometer_calibration_file_is_named(tmp_path):
+    bad = tmp_path / "cal.json"
+    bad.write_text('{"foo": 1}')
+    rec = corpus_path("sensorlogger/inhand-20-steps-Zyf")
+    r = pdrkit("run", rec, "--out", tmp_path / "o", "--no-figures", "--mag-calibration", bad)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert str(bad) in r.stderr and str(rec) not in r.stderr
+
+
 def test_calibrate_creates_the_profile_folder(tmp_path):
     out = tmp_path / "new" / "dir" / "p.json"
     r = pdrkit("calibrate", corpus_path("seed/capstonewalk_12steps_8.2m.mat"), "--out", out)

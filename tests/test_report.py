@@ -206,6 +206,10 @@ def test_summary_html_links_reports(tmp_path):
     assert html.count("<tr>") == 3
     assert '<a href="reports/a/x.mat/report.html">report</a>' in html
     assert "1 of 2 recordings evaluated; 1 with a report" in html
+    # An evaluation that did not write that report (an earlier one with --reports did) does not link it:
+    # its numbers may be another profile's.
+    html = write_summary_html(df, tmp_path, command="pdrkit evaluate c --out o", reports=set()).read_text()
+    assert "reports/a/x.mat" not in html and "0 with a report" in html
 
 
 def test_tyrex_motion_capture_is_a_reference_with_errors():

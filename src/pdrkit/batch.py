@@ -491,8 +491,18 @@ def connect(scheduler: str):
     """
     try:
         from distributed import Client
+        from distributed.comm import parse_address
+        from distributed.comm.addressing import parse_host_port
     except ImportError as ex:
         raise PdrkitError("--scheduler needs Dask distributed: pip install 'pdrkit[cluster]'") from ex
+    try:
+        # A malformed address is refused before a Client exists: a Client that fails in its
+        # constructor prints a traceback from its finaliser 20 s later.
+        protocol, location = parse_address(scheduler)
+        if protocol in ("tcp", "tls"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as ex:
+        raise PdrkitError(f"{scheduler}: not a Dask scheduler address, e.g. tcp://HOST:8786 ({ex})") from None
     try:
         return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as ex:

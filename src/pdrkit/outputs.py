@@ -392,8 +392,10 @@ def write_outputs(res, out_dir, *, figures: bool = True, report: bool = True) ->
     With ``figures`` and ``report`` (the default), ``report_data.json`` and the interactive
     ``report.html`` too (:mod:`pdrkit.report`); ``figures=False`` skips the report as well.
 
-    Files of an earlier run into the same folder that this run did not write (:data:`OUTPUT_NAMES`)
-    are removed.
+    ``summary.json`` lists the files the run wrote (``outputs``, names in the folder).  Files that
+    an earlier run into the same folder listed there and this run did not write are removed, so the
+    folder never mixes two runs' results; nothing else in the folder is touched (a file of the
+    user's named like an output is left alone unless this run writes that name).
 
     Parameters
     ----------
@@ -417,6 +419,7 @@ def write_outputs(res, out_dir, *, figures: bool = True, report: bool = True) ->
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise PdrkitError(f"{out}: cannot create output folder ({e.strerror})") from e
+    earlier = _earlier_outputs(out)
     written = []
     written.append(write_steps_csv(res, out / "steps.csv"))
     if res.heading is not None:
@@ -426,19 +429,21 @@ def write_outputs(res, out_dir, *, figures: bool = True, report: bool = True) ->
     if figures:
         written.extend(figures_for(res, out))
     p = out / "summary.json"
-    p.write_text(json.dumps(_jsonable(res.summary()), indent=2) + "\n")
+    names = [Path(w).name for w in written] + [p.name] + (list(REPORT_NAMES) if figures and report else [])
+    p.write_text(json.dumps(_jsonable({**res.summary(), "outputs": names}), indent=2) + "\n")
     written.append(p)
     if figures and report:
         from .report import write_report  # the one lazy pdrkit import: Bokeh only when a report is written
 
         written.extend(write_report(res, out))
-    _remove_stale_outputs(out, written)
+    _remove_stale_outputs(out, written, earlier)
     return written
 
 
-#: Files ``write_outputs`` may write (exact names); those of an earlier run into the same folder that
-#: this run did not write are removed, so the folder never mixes two recordings' results.  Nothing
-#: else is touched.
+#: The report's files, written after ``summary.json`` (which lists them).
+REPORT_NAMES = ("report_data.json", "report.html")
+#: Files ``write_outputs`` may write (exact names); those an earlier run into the same folder listed
+#: in its ``summary.json`` and this run did not write are removed (:func:`write_outputs`).
 OUTPUT_NAMES = ("summary.json", "steps.csv", "heading.csv", "track.csv", "track_magnetometer.csv",
                 "track_gyroscope.csv", "track_orientation.csv", "track.geojson", "track.gpx",
                 "pedometer.png", "distance.png", "heading.png", "paths.png", "report.html", "report_data.json")
@@ -456,9 +461,19 @@ def _check_not_the_recording(out: Path, source) -> None:
         raise PdrkitError(f"{src}: the recording would be overwritten by the output {src.name}; choose another --out")
 
 
-def _remove_stale_outputs(out: Path, written) -> None:
+def _earlier_outputs(out: Path) -> set:
+    """The output names an earlier run's ``summary.json`` in ``out`` lists (none when there is no
+    such file, it is not a pdrkit summary, or it comes from a version that did not list them)."""
+    try:
+        listed = json.loads((out / "summary.json").read_text()).get("outputs")
+    except (OSError, ValueError, AttributeError):
+        return set()
+    return {n for n in listed if n in OUTPUT_NAMES} if isinstance(listed, list) else set()
+
+
+def _remove_stale_outputs(out: Path, written, earlier) -> None:
     keep = {Path(p).resolve() for p in written}
-    for name in OUTPUT_NAMES:
+    for name in sorted(earlier):
         f = out / name
         if f.is_file() and not f.is_symlink() and f.resolve() not in keep:
             f.unlink()

@@ -96,7 +96,15 @@ def main(argv: list[str] | None = None) -> int:
     from ..errors import PdrkitError
 
     try:
+        if getattr(args, "out", None) == "":
+            raise PdrkitError("--out: an empty path (give a folder or file name)")
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        # The reader of stdout went away (`pdrkit info REC | head -1`): not an error of pdrkit's nor
+        # of the input.  Quiet, with the status of a process ended by SIGPIPE; stdout is pointed at
+        # /dev/null so that the interpreter's last flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + 13
     except PdrkitError as e:
         print(f"pdrkit {args.command}: error: {e}", file=sys.stderr)
         return 2

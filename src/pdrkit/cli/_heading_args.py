@@ -109,7 +109,10 @@ def load_mag_calibration(path):
     p = Path(path)
     if p.suffix.lower() == ".json" and p.is_file():
         d = read_json(p, "magnetometer calibration JSON")
-        return MagneticCalibration.from_dict(d.get("mag_calibration", d))
+        try:
+            return MagneticCalibration.from_dict(d.get("mag_calibration", d) if isinstance(d, dict) else d)
+        except PdrkitError as e:
+            raise PdrkitError(f"{p}: {e}") from e
     from ..heading import gravity_direction
     from ..io import read
 

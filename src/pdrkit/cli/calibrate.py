@@ -55,7 +55,6 @@ def main(args) -> int:
     from ..errors import PdrkitError, read_json
     from ..io import read
     from ..step_length import METHODS, fit_profile, step_lengths
-    from ..steps import detect_steps
 
     n = len(args.recordings)
     for flag, vals in (("--distance", args.distance), ("--steps", args.steps)):
@@ -87,10 +86,7 @@ def main(args) -> int:
             dist = sidecar.get("distance_m") if isinstance(sidecar, dict) else None
             if dist is None:
                 raise PdrkitError(f"{side}: has no distance_m; pass --distance")
-        rec = read(path)
-        if rec.accelerometer is None:
-            raise PdrkitError(f"{path}: no accelerometer stream, cannot count steps")
-        st = detect_steps(rec.accelerometer.t_s, rec.accelerometer.values)
+        st = _detect(path, read(path))
         walks.append((st, float(dist)))
         names.append(Path(path).name)
         msg = f"{path}: {st.count} steps"

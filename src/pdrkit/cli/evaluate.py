@@ -68,11 +68,10 @@ def main(args) -> int:
         parts += ["--profile", args.profile]
     command = " ".join(shlex.quote(a) for a in parts)
     csv, md = evaluation.write_results(evals, args.out, command=command)
-    if args.reports:
-        _write_reports(evals, args.corpus, args.out, profile)
+    reports = _write_reports(evals, args.corpus, args.out, profile) if args.reports else set()
     from ..report import write_summary_html
 
-    html = write_summary_html(evaluation.results_frame(evals), args.out, command=command)
+    html = write_summary_html(evaluation.results_frame(evals), args.out, command=command, reports=reports)
     walks = [e.walk for e in evals if e.walk is not None]
     cv_paths = evaluation.write_cv(evaluation.cross_validate_step_length(walks), args.out)
     if args.docs:
@@ -93,8 +92,9 @@ def main(args) -> int:
     return 0
 
 
-def _write_reports(evals, corpus, out, profile) -> None:
-    """Run outputs with report.html of every recording evaluated without error, one after another."""
+def _write_reports(evals, corpus, out, profile) -> set:
+    """Run outputs with report.html of every recording evaluated without error, one after another;
+    returns the paths of the recordings whose report was written."""
     from pathlib import Path
 
     from ..errors import PdrkitError
@@ -104,6 +104,7 @@ def _write_reports(evals, corpus, out, profile) -> None:
     from ..report import write_report
     from ..report.summary import report_dir_for
 
+    written = set()
     for e in evals:
         rel = e.row.get("path")
         if e.row.get("status") != "ok" or not rel:
@@ -113,5 +114,7 @@ def _write_reports(evals, corpus, out, profile) -> None:
             res = run(read(Path(corpus) / rel), profile=profile)
             write_outputs(res, d, figures=False)
             write_report(res, d)
+            written.add(rel)
         except PdrkitError as err:
             print(f"  {rel}: no report ({err})")
+    return written

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import ipaddress
+import math
 import secrets
 import signal
 import socket
@@ -56,6 +57,8 @@ def main(args) -> int:
         raise PdrkitError("--token must not be empty")
     if not is_loopback(args.host) and token is None:
         token = secrets.token_urlsafe(16)
+    if not (math.isfinite(args.max_body_mb) and args.max_body_mb > 0):
+        raise PdrkitError(f"--max-body-mb must be a positive number of MB; got {args.max_body_mb!r}")
     try:
         extra = {} if args.stream_workers is None else {"stream_workers": args.stream_workers}
         settings = ServerSettings(token=token, idle_s=args.idle_s, max_body_bytes=int(args.max_body_mb * 2**20),

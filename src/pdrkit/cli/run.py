@@ -53,9 +53,10 @@ def main(args) -> int:
     from ._heading_args import heading_options
 
     profile = load_profile_arg(args)
+    options = heading_options(args)  # its files' errors name those files, not the recording
     rec = read(args.recording)
     try:
-        res = run(rec, profile=profile, heading_options=heading_options(args))
+        res = run(rec, profile=profile, heading_options=options)
     except PdrkitError as e:  # a problem of this recording's data: name the file (issue 16)
         if str(rec.source) in str(e):
             raise

@@ -102,8 +102,8 @@ class ServerSettings:
     def __post_init__(self):
         if not self.phyphox_period_s > 0:
             raise ValueError(f"phyphox_period_s must be > 0 s; got {self.phyphox_period_s!r}")
-        if not self.idle_s > 0:
-            raise ValueError(f"idle_s must be > 0 s; got {self.idle_s!r}")
+        if not (self.idle_s > 0 and math.isfinite(self.idle_s)):
+            raise ValueError(f"idle_s must be a finite number of seconds > 0; got {self.idle_s!r}")
         if not self.max_body_bytes > 0:
             raise ValueError(f"max_body_bytes must be > 0; got {self.max_body_bytes!r}")
         if self.token is not None and not self.token:

@@ -41,7 +41,7 @@ def _fmt(v) -> str:
     return escape(str(v))
 
 
-def write_summary_html(df, out_dir, *, command: str = "") -> Path:
+def write_summary_html(df, out_dir, *, command: str = "", reports=None) -> Path:
     """Write ``summary.html`` (the corpus table) into ``out_dir``.
 
     Parameters
@@ -50,9 +50,12 @@ def write_summary_html(df, out_dir, *, command: str = "") -> Path:
         ``results.csv`` rows (:func:`pdrkit.evaluation.results_frame`).
     out_dir : path-like
         The evaluation's output folder; a row links to ``REPORTS_DIR/<path>/report.html`` when that
-        file exists.
+        file exists and, given ``reports``, when its path is one of them.
     command : str
         The command that produced it, shown on the page.
+    reports : collection of str, optional
+        The recording paths whose reports this evaluation wrote (an earlier run's reports in the
+        same folder are not linked: their numbers may be another profile's).
 
     Returns
     -------
@@ -67,7 +70,7 @@ def write_summary_html(df, out_dir, *, command: str = "") -> Path:
         rel = str(rec.get("path", ""))
         report = report_dir_for(out, rel) / "report.html"
         link = ""
-        if rel and report.is_file():
+        if rel and report.is_file() and (reports is None or rel in reports):
             href = Path(os.path.relpath(report, out)).as_posix()
             link = f'<a href="{escape(href)}">report</a>'
             n_links += 1
