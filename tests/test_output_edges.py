@@ -172,3 +172,26 @@ def test_report_on_a_file_says_it_is_not_a_run_folder(tmp_path, capsys):
     rc = cli_main(["report", str(f)])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "a file, not a run's output folder" in err, err
+
+
+def test_a_run_without_the_step_signals_has_the_same_numbers(tmp_path):
+    """`pdrkit run --no-figures` drops the step detector's resampled signals once the step lengths
+    are computed (82 MiB at ten hours): the result's numbers and files are the same; figures from
+    such a result are refused with the reason."""
+    from pdrkit.errors import PdrkitError
+    from pdrkit.outputs import write_outputs
+    from pdrkit.pipeline import run
+    from pdrkit.simulate import simulate_walk, write_simulation
+
+    rec = pdrkit.read(write_simulation(simulate_walk(duration_s=120.0, rate_hz=50.0, seed=4), tmp_path / "w"))
+    full, lean = run(rec), run(rec, keep_step_signals=False)
+    assert full.steps.signal_t_s.size > 1000 and lean.steps.signal_t_s.size == 0 == lean.steps.raw_mps2.size
+    a, b = full.summary(), lean.summary()
+    a.pop("timings_s"), b.pop("timings_s")
+    assert a == b
+    for name in ("a", "b"):
+        write_outputs(full if name == "a" else lean, tmp_path / name, figures=False)
+    for f in ("steps.csv", "heading.csv", "track.csv"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
+    with pytest.raises(PdrkitError, match="keep_step_signals"):
+        write_outputs(lean, tmp_path / "c", figures=True)

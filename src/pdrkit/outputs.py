@@ -415,6 +415,8 @@ def write_outputs(res, out_dir, *, figures: bool = True, report: bool = True) ->
     """
     out = Path(out_dir)
     _check_not_the_recording(out, res.recording.source)
+    if figures and res.steps is not None and not res.steps.signal_t_s.size:
+        raise PdrkitError("figures need the step detector's signals: run the pipeline with keep_step_signals=True")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:

@@ -8,7 +8,7 @@ only :func:`run` assembles the :class:`RunResult`.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -118,6 +118,7 @@ def run(
     heading_options: dict | None = None,
     step_settings: StepSettings | None = None,
     gps_calibration: GpsCalibrationSettings | None = None,
+    keep_step_signals: bool = True,
 ) -> RunResult:
     """Run the pipeline on a recording.
 
@@ -136,6 +137,12 @@ def run(
         (:func:`pdrkit.gps_calibration.choose_lengths`): without a calibrated profile, a trusted
         gain from the recording's GPS scales the default model's lengths (``distance_source``
         ``gps-calibrated``).
+    keep_step_signals : bool
+        Keep the step detector's resampled signals (``StepDetection.signal_t_s``, ``signal_mps2``,
+        ``raw_mps2``: three float arrays of the resampled length, 82 MiB at ten hours at 100 Hz),
+        which only the pedometer figure and the report draw.  False leaves them empty once the
+        step lengths are computed, before the heading (`pdrkit run --no-figures`); every number of
+        the result is the same.
 
     Returns
     -------
@@ -143,6 +150,9 @@ def run(
     """
     profile = profile or StepLengthProfile()
     st = steps_stage(rec, profile, step_settings)
+    if not keep_step_signals and st.steps is not None:
+        none = np.empty(0)
+        st = replace(st, steps=replace(st.steps, signal_t_s=none, signal_mps2=none, raw_mps2=none))
     timings = dict(st.timings_s)
     tick = time.perf_counter()
     heading, heading_skipped = heading_stage(rec, heading_options or {})

@@ -144,7 +144,9 @@ class StepDetection:
         estimate it; it is kept when no peak then passed the step tests, and ``pdrkit run`` reports
         it only when there are steps).
     signal_t_s, signal_mps2 : ndarray, shape (m,)
-        The band-passed magnitude on its uniform grid (for figures).
+        The band-passed magnitude on its uniform grid (for figures; empty in a
+        :func:`pdrkit.pipeline.run` result computed with ``keep_step_signals=False``, as are
+        ``raw_mps2``'s).
     raw_mps2 : ndarray, shape (m,)
         The resampled magnitude minus gravity, same grid.
     toe_idx, heel_idx : ndarray of int, shape (n_steps,)

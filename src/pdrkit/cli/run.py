@@ -56,7 +56,7 @@ def main(args) -> int:
     options = heading_options(args)  # its files' errors name those files, not the recording
     rec = read(args.recording)
     try:
-        res = run(rec, profile=profile, heading_options=options)
+        res = run(rec, profile=profile, heading_options=options, keep_step_signals=not args.no_figures)
     except PdrkitError as e:  # a problem of this recording's data: name the file (issue 16)
         if str(rec.source) in str(e):
             raise
