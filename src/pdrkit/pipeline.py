@@ -317,7 +317,7 @@ def _steps_beyond_heading_note(step_t_s, heading_t_s) -> str | None:
     if not before and not after:
         return None
     parts = [f"{n} {w}" for n, w in ((before, "before it"), (after, "after it")) if n]
-    return (f"heading: covers {t0:.1f}-{t1:.1f} s only (the time both its gyroscope and magnetometer have samples); "
+    return (f"heading: covers {t0:.1f}-{t1:.1f} s only (the time all its heading streams cover); "
             f"{' and '.join(parts)} of the {t.size} steps take the heading at its nearer end (a turn there is lost), "
             "and the GPS self-calibration compares path lengths, not displacements")
 
