@@ -350,3 +350,27 @@ def test_results_say_which_heading_method(evaluated):
     _, df, _ = evaluated
     ok = df[df["status"] == "ok"]
     assert set(ok["heading_method"]) == {"rts smoother"}
+
+
+@pytest.mark.corpus
+def test_landmarks_are_scored_on_the_recordings_clock():
+    """A GetSensorData log's t_s is 0.02-0.13 s from its sidecar's time base (the reader says where,
+    ``truth_base_offset_s``); the evaluation used the sidecar's times as they were (found by a
+    metrics audit: up to 0.05 m on a loop's p75).  The position at each landmark is now the track's
+    at the landmark's time on the recording's clock."""
+    rel = "getsensordata/ipin2023/IPIN2023_T3_TrainingTrial51_repetition02.txt"
+    rec = read(corpus_path(rel))
+    truth = evaluation.load_truth(corpus_path(rel + ".truth.json"))
+    off = rec.metadata["truth_base_offset_s"]
+    assert 0.0 < off < 0.2
+    given = evaluation.truth_waypoints(truth)
+    wp = evaluation.on_recording_clock(given, rec)
+    np.testing.assert_allclose(wp.t_s - given.t_s, off, atol=1e-12)
+    np.testing.assert_array_equal(wp.en_m, given.en_m)
+    ev = evaluation.evaluate_recording(corpus_path(rel), truth, source="getsensordata", rel=rel)
+    res = run(rec)
+    heading = evaluation._heading_series(res)
+    for w, same in ((wp, True), (given, False)):
+        track = evaluation._build_track(res, heading, t0_s=float(w.t_s[0]), origin_en_m=w.en_m[0])
+        row, _ = evaluation.waypoint_metrics(track, w, heading_reference=heading[2])
+        assert (ev.row["pos_p75_m"] == pytest.approx(row["pos_p75_m"], abs=1e-9)) == same

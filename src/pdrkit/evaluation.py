@@ -62,6 +62,7 @@ __all__ = [
     "find_recordings",
     "entry_truth",
     "truth_waypoints",
+    "on_recording_clock",
     "reference_waypoints",
     "RONIN_TRUTH",
     "OXIOD_TRUTH",
@@ -270,6 +271,16 @@ class Waypoints:
 
     def __len__(self) -> int:
         return int(self.t_s.size)
+
+
+def on_recording_clock(wp: Waypoints | None, rec) -> Waypoints | None:
+    """Sidecar waypoints with their times moved onto the recording's ``t_s``: a reader whose
+    ``t_s = 0`` is not the sidecars' time base (GetSensorData and IPIN 2019 logs: 0.02-0.13 s)
+    says where that base is in ``metadata["truth_base_offset_s"]``."""
+    off = float(rec.metadata.get("truth_base_offset_s", 0.0) or 0.0)
+    if wp is None or off == 0.0:
+        return wp
+    return Waypoints(wp.t_s + off, wp.en_m, wp.floor, wp.frame)
 
 
 def truth_waypoints(truth: dict) -> Waypoints | None:
@@ -729,7 +740,7 @@ def evaluate_recording(path, truth: dict | None = None, *, source: str = "", rel
         for key, n in _step_counters(rec).items():
             row[f"steps_{key}"] = n
             row[f"steps_{key}_error_pct"] = _pct(n, n_true) if n_true > 0 else NAN
-    wp = block("waypoints", truth_waypoints, truth)
+    wp = on_recording_clock(block("waypoints", truth_waypoints, truth), rec)
     if wp is None and truth.get("reference") == "tango":
         wp = block("tango", reference_waypoints, rec, "tango")
     mocap = None

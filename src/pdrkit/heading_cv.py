@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import PdrkitError
-from .evaluation import WORSE_THAN_GYRO_M, find_recordings, load_truth, truth_waypoints, waypoint_metrics
+from .evaluation import WORSE_THAN_GYRO_M, find_recordings, load_truth, on_recording_clock, truth_waypoints, waypoint_metrics
 from .evaluation import route_of as evaluation_route_of
 from .heading import HeadingSettings, estimate_heading
 from .io import read
@@ -159,7 +159,7 @@ def score_corpus(corpus_dir, candidates: dict | None = None, *, progress=None) -
     for i, e in enumerate(loops):
         rec = read(e.recording)
         res = run(rec)
-        wp = truth_waypoints(load_truth(e.truth_path))
+        wp = on_recording_clock(truth_waypoints(load_truth(e.truth_path)), rec)
         rows.extend(score_loop(e.rel, rec, res, wp, candidates))
         if progress is not None:
             progress(f"{i + 1}/{len(loops)} {e.rel}")
