@@ -187,6 +187,19 @@ def test_a_users_files_named_like_outputs_are_not_removed(tmp_path):
     assert json.loads((out / "summary.json").read_text())["outputs"] == ["steps.csv", "summary.json"]
 
 
+def test_a_report_rebuilt_into_a_run_folder_is_listed_with_its_outputs(tmp_path):
+    """`pdrkit report DIR` writes report.html into a run's folder after the run: it is added to the
+    summary's `outputs`, so a later run of another recording into the folder removes it (it would
+    be the first recording's report beside the second's files)."""
+    out = tmp_path / "out"
+    assert pdrkit("run", corpus_path("sensorlogger/inhand-20-steps-Zyf"), "--out", out, "--no-report").returncode == 0
+    assert not (out / "report.html").exists()
+    assert pdrkit("report", out).returncode == 0
+    assert "report.html" in json.loads((out / "summary.json").read_text())["outputs"]
+    assert pdrkit("run", corpus_path("seed/capstonewalk_12steps_8.2m.mat"), "--out", out, "--no-figures").returncode == 0
+    assert not (out / "report.html").exists()
+
+
 def test_an_empty_out_is_refused(tmp_path):
     r = pdrkit("run", corpus_path("seed/capstonewalk_12steps_8.2m.mat"), "--out", "", cwd=tmp_path)
     assert r.returncode == 2 and "--out" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -542,6 +542,19 @@ def test_a_stream_without_samples_is_left_out_and_said(tmp_path, capsys):
     assert [x["name"] if isinstance(x, dict) else x[0] for x in s["streams"]] == ["accelerometer"]
 
 
+def test_the_empty_stream_note_keeps_the_readers_own_notes_list():
+    """A reader may add notes to its list after build_recording (OxIOD's motion-capture notes):
+    the note about an empty stream goes into that list, not a copy that drops them."""
+    from pdrkit.recording import build_recording
+
+    notes = ["from the reader"]
+    t = np.arange(0.0, 5.0, 0.02)
+    rec = build_recording({"accelerometer": (t, np.tile([0.0, 0.0, 9.81], (t.size, 1))),
+                           "gyroscope": (np.empty(0), np.empty((0, 3)))}, metadata={"notes": notes})
+    notes.append("added after")
+    assert rec.metadata["notes"] == ["from the reader", "gyroscope: no samples; the stream is left out", "added after"]
+
+
 def test_hyperimu_with_a_utf8_bom_reads_like_the_file(tmp_path):
     # A re-save in a Windows editor or Excel puts a BOM before the app's '@' banner lines.
     src = corpus_path("hyperimu/hyperimu-extdata/HIMU-new_with_timestamp.csv")

@@ -608,6 +608,12 @@ def test_a_session_ended_without_outputs_is_run_on_restart(tmp_path):
         done = srv.status_dict()["sessions"][0]
     assert done["state"] == "done" and done["result"]["steps"] == first["result"]["steps"]
     assert done["result"]["files"] == first["result"]["files"]
+    # Killed after summary.json but before a file it lists (the report comes after it): run again too.
+    (d / "track.csv").unlink()
+    with live_server(out, idle_s=60) as (srv, base):
+        wait_finished(srv)
+        again = srv.status_dict()["sessions"][0]
+    assert again["state"] == "done" and (d / "track.csv").is_file()
 
 
 def test_replay_in_order_live_steps_within_two_percent_of_run(tmp_path):

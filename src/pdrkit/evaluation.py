@@ -277,8 +277,11 @@ def on_recording_clock(wp: Waypoints | None, rec) -> Waypoints | None:
     """Sidecar waypoints with their times moved onto the recording's ``t_s``: a reader whose
     ``t_s = 0`` is not the sidecars' time base (GetSensorData and IPIN 2019 logs: 0.02-0.13 s)
     says where that base is in ``metadata["truth_base_offset_s"]``."""
-    off = float(rec.metadata.get("truth_base_offset_s", 0.0) or 0.0)
-    if wp is None or off == 0.0:
+    try:
+        off = float(rec.metadata.get("truth_base_offset_s", 0.0) or 0.0)
+    except (TypeError, ValueError):
+        off = 0.0
+    if wp is None or off == 0.0 or not math.isfinite(off):
         return wp
     return Waypoints(wp.t_s + off, wp.en_m, wp.floor, wp.frame)
 

@@ -306,10 +306,12 @@ HEADING_SPAN_TOLERANCE_S = 0.5
 
 
 def _steps_beyond_heading_note(step_t_s, heading_t_s) -> str | None:
-    """A note when steps lie beyond the heading's time span (it covers only the time both the
-    gyroscope and the magnetometer have samples): those steps, and the track there, take the
-    heading at its nearer end, so a turn there is lost.  None when every step is within
-    :data:`HEADING_SPAN_TOLERANCE_S` of the span."""
+    """A note when steps lie beyond the heading's time span (it covers only the time all its
+    heading streams cover, e.g. the gyroscope and the magnetometer together): those steps, and the
+    track there, take the heading at its nearer end, so a turn there is lost.  None when every
+    step is within :data:`HEADING_SPAN_TOLERANCE_S` of the span (or there is no heading sample)."""
+    if not len(heading_t_s):
+        return None
     t0, t1 = float(heading_t_s[0]), float(heading_t_s[-1])
     t = np.asarray(step_t_s, float)
     before = int(np.count_nonzero(t < t0 - HEADING_SPAN_TOLERANCE_S))

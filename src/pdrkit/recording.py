@@ -391,7 +391,11 @@ def build_recording(
             start = None
     meta = dict(metadata or {})
     if empty:
-        meta["notes"] = [*(meta.get("notes") or []), *(f"{name}: no samples; the stream is left out" for name in empty)]
+        said = [f"{name}: no samples; the stream is left out" for name in empty]
+        if isinstance(meta.get("notes"), list):
+            meta["notes"].extend(said)  # the reader's own list: notes it adds after this call stay in it
+        else:
+            meta["notes"] = list(meta.get("notes") or []) + said
     meta.setdefault("clock_offset_s", t0)
     meta["sanity"] = tuple(meta.get("sanity", ())) + shift_actions(actions, t0)
     return Recording(

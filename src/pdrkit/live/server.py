@@ -49,7 +49,7 @@ from ..pipeline import run
 from .messages import SENSOR_FIELDS, PushError, PushMessage, parse_message
 from .page import live_page, session_figure_item
 from .phyphox import PhyphoxError, PhyphoxPoller
-from .store import ENDED_MARK, MESSAGES_LOG, SessionStore, existing_sessions
+from .store import ENDED_MARK, SessionStore, existing_sessions
 from .stream import StreamSettings
 from .worker import STREAM_SENSORS, StreamWorkers
 
@@ -161,6 +161,20 @@ def _percentiles_ms(times_s) -> dict:
     return {"n": len(x), "median": at(0.5), "p99": at(0.99), "max": at(1.0)}
 
 
+def _finished(store: SessionStore) -> dict | None:
+    """The result of an ended session whose outputs are complete (its ``summary.json`` parses and
+    every file it lists is there), else None: the offline run was cut short (the server killed
+    while it wrote them) and must run again."""
+    try:
+        done = json.loads((store.path / "summary.json").read_text())
+        files = done["outputs"]
+        if not all(isinstance(f, str) and (store.path / f).is_file() for f in files):
+            return None
+        return {"steps": done["steps"], "distance_m": done["distance_m"], "files": sorted(files)}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def _stored_rows(store: SessionStore) -> dict:
     """A restarted session's stored samples of the streaming sensors and its fixes, for a new
     streaming pipeline."""
@@ -232,16 +246,9 @@ class LiveServer:
         store = SessionStore(self.out, dev, ses)
         s = Session(store, time.monotonic())
         s.messages = len(store.message_ids)
-        summary = store.path / "summary.json"
-        if store.ended and summary.is_file():
-            s.state = "done"
-            try:
-                done = json.loads(summary.read_text())
-                s.result = {"steps": done["steps"], "distance_m": done["distance_m"],
-                            "files": sorted(p.name for p in store.path.iterdir() if p.is_file()
-                                            and p.name not in (MESSAGES_LOG, ENDED_MARK))}
-            except (OSError, ValueError, KeyError, TypeError):
-                s.result = {}
+        done = _finished(store) if store.ended else None
+        if done is not None:
+            s.state, s.result = "done", done
         else:
             self.worker.feed((dev, ses), _stored_rows(store))
             if store.ended:  # a server stopped (killed) between a session's end and its outputs

@@ -35,14 +35,21 @@ def build_report(out_dir, *, path=None) -> Path:
     -------
     Path
     """
+    from ..outputs import list_outputs
+
     files = load_run(out_dir)
     p = Path(path) if path is not None else Path(out_dir) / REPORT_HTML
     p.write_text(render_report(files), encoding="utf-8")
+    if p.resolve() == (Path(out_dir) / REPORT_HTML).resolve():
+        list_outputs(out_dir, [REPORT_HTML])  # the run's folder: a later run there replaces or removes it
     return p
 
 
 def write_report(res, out_dir) -> list[Path]:
     """Write ``report_data.json`` and ``report.html`` for a run whose other outputs are already in
     ``out_dir`` (:func:`pdrkit.outputs.write_outputs` calls it last); returns both paths."""
+    from ..outputs import list_outputs
+
     data = write_report_data(res, out_dir)
+    list_outputs(out_dir, [data.name])
     return [data, build_report(out_dir)]
