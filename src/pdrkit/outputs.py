@@ -473,25 +473,6 @@ def _earlier_outputs(out: Path) -> set:
     return {n for n in listed if n in OUTPUT_NAMES} if isinstance(listed, list) else set()
 
 
-def list_outputs(out_dir, names) -> None:
-    """Add ``names`` to the ``outputs`` list of the run's ``summary.json`` in ``out_dir`` (for a
-    file written into a run folder after it, e.g. by ``pdrkit report``), so that a later run into
-    the folder removes them when it does not write them.  A folder without such a summary is left
-    alone."""
-    p = Path(out_dir) / "summary.json"
-    try:
-        summary = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return
-    listed = summary.get("outputs") if isinstance(summary, dict) else None
-    if not isinstance(listed, list):
-        return
-    new = [n for n in names if n not in listed]
-    if new:
-        summary["outputs"] = listed + new
-        p.write_text(json.dumps(summary, indent=2) + "\n")
-
-
 def _remove_stale_outputs(out: Path, written, earlier) -> None:
     keep = {Path(p).resolve() for p in written}
     for name in sorted(earlier):

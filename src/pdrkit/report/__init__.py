@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .data import REPORT_DATA, report_data, write_report_data
-from .files import RunFiles, load_run
+from .files import RunFiles, list_outputs, load_run
 from .html import render_report
 from .summary import write_summary_html
 
@@ -35,8 +35,6 @@ def build_report(out_dir, *, path=None) -> Path:
     -------
     Path
     """
-    from ..outputs import list_outputs
-
     files = load_run(out_dir)
     p = Path(path) if path is not None else Path(out_dir) / REPORT_HTML
     p.write_text(render_report(files), encoding="utf-8")
@@ -48,8 +46,6 @@ def build_report(out_dir, *, path=None) -> Path:
 def write_report(res, out_dir) -> list[Path]:
     """Write ``report_data.json`` and ``report.html`` for a run whose other outputs are already in
     ``out_dir`` (:func:`pdrkit.outputs.write_outputs` calls it last); returns both paths."""
-    from ..outputs import list_outputs
-
     data = write_report_data(res, out_dir)
     list_outputs(out_dir, [data.name])
     return [data, build_report(out_dir)]

@@ -76,3 +76,22 @@ def load_run(out_dir) -> RunFiles:
         if missing:
             raise PdrkitError(f"{out}: the {name} track lacks the columns {', '.join(sorted(missing))}")
     return RunFiles(out_dir=out, summary=summary, steps=steps, tracks=tracks, data=read_report_data(out))
+
+
+def list_outputs(out_dir, names) -> None:
+    """Add ``names`` to the ``outputs`` list of the run's ``summary.json`` in ``out_dir``
+    (:func:`pdrkit.outputs.write_outputs`), for files written into a run folder after it (the
+    report), so that a later run into the folder removes them when it does not write them.  A
+    folder without such a summary is left alone."""
+    p = Path(out_dir) / "summary.json"
+    try:
+        summary = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return
+    listed = summary.get("outputs") if isinstance(summary, dict) else None
+    if not isinstance(listed, list):
+        return
+    new = [n for n in names if n not in listed]
+    if new:
+        summary["outputs"] = listed + new
+        p.write_text(json.dumps(summary, indent=2) + "\n")
