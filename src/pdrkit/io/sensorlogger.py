@@ -118,8 +118,10 @@ def read(path: Path) -> Recording:
     rel = {k: (t - ref_ns).astype(float) / 1e9 for k, t in times.items()}
 
     platform = str(meta.get("platform", "")).strip().lower()
+    # gravity's sign against the orientation quaternion ("" without them); Android's needs no test
+    measured = "" if platform == "android" else _infer_platform(tables, path)
     if platform not in ("ios", "android"):
-        platform = _infer_platform(tables, path)
+        platform = measured
         if platform:
             notes.append(f"platform not stated; inferred {platform} from gravity against the orientation quaternion")
         else:
@@ -130,7 +132,6 @@ def read(path: Path) -> Recording:
         # "Standardise Units & Frames" (app >= 1.29, off by default) already gives iOS gravity and
         # acceleration Android's sign.  Gravity against the orientation quaternion's vertical shows
         # it; without an orientation table, the Metadata.csv column the app writes says it.
-        measured = _infer_platform(tables, path)
         stated = str(meta.get("standardisation", "")).strip().lower()
         if measured == "android":
             sign = 1.0

@@ -50,8 +50,8 @@ from .messages import SENSOR_FIELDS, PushError, PushMessage, parse_message
 from .page import live_page, session_figure_item
 from .phyphox import PhyphoxError, PhyphoxPoller
 from .store import ENDED_MARK, SessionStore, existing_sessions
-from .stream import StreamSettings
-from .worker import STREAM_SENSORS, StreamWorkers
+from .stream import FED_SENSORS, StreamSettings
+from .worker import StreamWorkers
 
 
 @dataclass(frozen=True)
@@ -179,7 +179,7 @@ def _stored_rows(store: SessionStore) -> dict:
     """A restarted session's stored samples of the streaming sensors and its fixes, for a new
     streaming pipeline."""
     out = {}
-    for name in ("orientation", *STREAM_SENSORS, "location"):  # orientation: the acceleration sum's sign; fixes: the declination
+    for name in ("orientation", *FED_SENSORS, "location"):  # orientation: the acceleration sum's sign; fixes: the declination
         fname, fields, _ = SENSOR_FIELDS[name]
         f = store.recording / fname
         if f.is_file():

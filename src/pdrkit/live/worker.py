@@ -27,9 +27,6 @@ import numpy as np
 from .messages import SENSOR_FIELDS
 from .stream import FED_SENSORS, StreamingPipeline, StreamSettings, latency_summary, rows_to_arrays, valid_fix
 
-#: Sensors the streaming pipeline uses, in the order they are fed (the orientation's first rows
-#: are fed before them, for the sign of ``accelerometer + gravity``).
-STREAM_SENSORS = FED_SENSORS
 #: Orientation rows of a message passed on (the sign test needs a few).
 ORIENTATION_ROWS = 20
 #: Positions of time and the quaternion's w, x, y, z in a stored ``orientation`` row.
@@ -68,7 +65,7 @@ def _merge(feeds: list) -> dict:
     """The rows of several batches of one session as one batch (sensor -> (times, values); ``fix``
     -> the earliest fix)."""
     out = {}
-    for name in ("orientation", *STREAM_SENSORS):
+    for name in ("orientation", *FED_SENSORS):  # the orientation first, for the sign of accelerometer + gravity
         parts = [f[name] for f in feeds if name in f]
         if parts:
             out[name] = (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
@@ -200,7 +197,7 @@ def _feed(p: StreamingPipeline, rows: dict) -> None:
         p.add_fix(*rows["fix"])
     if "orientation" in rows:
         p.add_orientation(*rows["orientation"])
-    for name in STREAM_SENSORS:
+    for name in FED_SENSORS:
         if name in rows:
             p.add_arrays(name, *rows[name])
 
@@ -228,7 +225,7 @@ class StreamWorker:
         """Queue a message's rows (sensor name -> rows ``(time_ns, z, y, x)``, and ``location`` rows)
         for session ``key``, as arrays (a few objects to pickle, not one per sample), with the
         message's earliest valid fix (:func:`earliest_fix`)."""
-        feed = {k: rows_to_arrays(rows[k]) for k in STREAM_SENSORS if rows.get(k)}
+        feed = {k: rows_to_arrays(rows[k]) for k in FED_SENSORS if rows.get(k)}
         if rows.get("orientation") and "totalacceleration" not in feed:
             q = rows["orientation"][:ORIENTATION_ROWS]
             feed["orientation"] = (np.fromiter((r[0] for r in q), dtype=np.int64, count=len(q)),
