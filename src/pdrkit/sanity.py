@@ -26,6 +26,13 @@ The rules, in the order they are applied to one stream:
 6. **Repeated times**: a run of at least ``min_repeated_run`` samples sharing one time (with
    different values: a frozen clock) is spread evenly up to the next distinct time; of shorter
    runs only the first sample is kept (so ``t_s`` is strictly increasing) and the others counted.
+   **Batched delivery**: when at least a third of the steps are under a quarter of the stream's
+   period (the median, over windows of 64 samples, of their mean step), the samples came in
+   bursts stamped on arrival a few microseconds apart (a logger stamping each sample as it is
+   handed a batch); the steps under a quarter of the period join a burst, and each burst's
+   samples are spread evenly from its first time towards the next burst's (over at most its
+   samples times the period).  Without this a stream delivered so looked mostly gaps (rule 8:
+   its median step is the burst's) and was not used.
 7. **Gaps** longer than ``gap_s`` (and than 3 median sample periods, so a 1 Hz barometer's ticks
    are not gaps) that remain are reported, not changed.
 8. **Mostly gaps**: a stream whose span (over ``split_gap_s``) is more than 16 times its samples
@@ -63,8 +70,8 @@ REMOVING_KINDS = ("non-finite time", "out of range", "duplicate rows", "outside 
                   "same-time samples", "samples dropped", "rows dropped")
 
 #: Every kind of :class:`SanityAction`.
-ALL_KINDS = REMOVING_KINDS + ("clock jump back", "out of order", "repeated times", "gap", "gaps", "cut line",
-                              "damaged member", "unreadable file")
+ALL_KINDS = REMOVING_KINDS + ("clock jump back", "out of order", "repeated times", "batched samples", "gap", "gaps",
+                              "cut line", "damaged member", "unreadable file")
 
 #: Accepted GPS ranges: latitude, longitude (some files give 0..360), altitude, accuracy, speed.
 GPS_RANGES: dict[str, tuple[float, float]] = {
@@ -130,7 +137,7 @@ class SanityAction:
         Samples removed: ``"non-finite time"``, ``"out of range"``, ``"duplicate rows"``,
         ``"outside the main part"``, ``"time spikes"``, ``"same-time samples"``, ``"samples
         dropped"``, ``"rows dropped"``; samples changed: ``"clock jump back"``, ``"out of
-        order"``, ``"repeated times"``; reported only: ``"gap"``/``"gaps"``; file level: ``"cut
+        order"``, ``"repeated times"``, ``"batched samples"``; reported only: ``"gap"``/``"gaps"``; file level: ``"cut
         line"``, ``"damaged member"``.
     count : int
         Samples (or gaps, for ``gap``) concerned.
@@ -243,6 +250,52 @@ def _spread_runs(t: np.ndarray, min_run: int) -> tuple[np.ndarray, np.ndarray, i
     return t, keep, int(lengths[spread].sum()), float(t[starts[np.argmax(spread)]])
 
 
+#: Rule 6's batched delivery: a step under this fraction of the stream's period is inside a burst;
+#: the rule applies when at least ``_BURST_SHARE`` of the steps are.
+_BURST_FRACTION = 0.25
+_BURST_SHARE = 1.0 / 3.0
+#: Samples per window of the period estimate (a burst shorter than half of it does not move it).
+_PERIOD_WINDOW = 64
+
+
+def _period(t: np.ndarray) -> float:
+    """The sample period of strictly increasing ``t``: the median over windows of
+    ``_PERIOD_WINDOW`` samples of their mean step (a burst of samples stamped together does not
+    move it, as it moves the median step)."""
+    m = min(_PERIOD_WINDOW, (t.size - 1) // 2)
+    if m < 1:
+        return 0.0
+    return float(np.median(t[m:] - t[:-m])) / m
+
+
+def _batched(d: np.ndarray, period: float) -> bool:
+    """Whether steps ``d`` are batched delivery of a stream of period ``period`` (rule 6)."""
+    return period > 0 and np.count_nonzero(d < _BURST_FRACTION * period) >= _BURST_SHARE * d.size
+
+
+def _spread_bursts(t: np.ndarray) -> tuple[np.ndarray, int, int, float]:
+    """Strictly increasing ``t`` with the bursts of batched delivery spread evenly (rule 6).
+
+    Returns the new times (``t`` itself when the stream is not batched), the samples re-timed,
+    the number of bursts and the time of the first.  O(n).
+    """
+    if t.size < 8:
+        return t, 0, 0, float("nan")
+    d = np.diff(t)
+    period = _period(t)
+    if not _batched(d, period):
+        return t, 0, 0, float("nan")
+    starts = np.flatnonzero(np.r_[True, d >= _BURST_FRACTION * period])
+    lengths = np.diff(np.r_[starts, t.size])
+    t0 = t[starts]
+    span = np.minimum(np.r_[t0[1:], np.inf] - t0, lengths * period)
+    run = np.repeat(np.arange(starts.size), lengths)
+    pos = np.arange(t.size) - starts[run]
+    new = t0[run] + span[run] * pos / lengths[run]
+    burst = lengths > 1
+    return new, int(lengths[burst].sum()), int(burst.sum()), float(t0[np.argmax(burst)])
+
+
 def clean_stream(name: str, t, v, settings: SanitySettings | None = None) -> _Cleaned:
     """Apply rules 1-7 of the module docstring to one stream.
 
@@ -305,6 +358,10 @@ def clean_stream(name: str, t, v, settings: SanitySettings | None = None) -> _Cl
         acts.append(SanityAction(name, "same-time samples", int((~keep).sum()), float(t[~keep][0]),
                                  "samples sharing a time with the one before, dropped"))
         t, v = t[keep], v[keep]
+    t, n_burst, bursts, t_burst = _spread_bursts(t)
+    if n_burst:
+        acts.append(SanityAction(name, "batched samples", n_burst, t_burst,
+                                 f"{bursts} bursts stamped together on arrival, spread evenly over the period"))
     if t.size > 1:
         d = np.diff(t)
         dt = _median_step(d)
@@ -351,6 +408,9 @@ def _clean_in_order(name, t, v, s) -> _Cleaned | None:
     lo, hi = PHYSICAL_RANGES.get(name, (-MAX_ABS_VALUE, MAX_ABS_VALUE))
     # nan anywhere makes a min or max nan and the comparison False: the full path handles it.
     if not (d.min() > 0 and d.max() <= s.split_gap_s and v.min() >= lo and v.max() <= hi):
+        return None
+    mean_step = (t[-1] - t[0]) / d.size  # at least the period: a cheap first test for batched delivery
+    if _batched(d, mean_step) and _batched(d, _period(t)):
         return None
     # Own, C-ordered, writable arrays, as the boolean indexing of the full path returns.
     t, v = (x if x.flags.c_contiguous and x.flags.writeable and x.base is None else x.copy() for x in (t, v))

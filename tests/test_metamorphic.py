@@ -1,0 +1,82 @@
+"""Transformations of a recording that must not change the answer (metamorphic tests).
+
+Each test here comes from a case a metamorphic audit found (session 15): the same walk delivered,
+stamped or written another way that real loggers use gave a different, silently wrong result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pdrkit
+from conftest import corpus_path
+from pdrkit import sanity
+from pdrkit.recording import build_recording
+
+HCU = "hcu-hamburg/EightExperiment"
+OXFORD = "oxford-step/validation/user1_hand_1506421989895.csv"
+
+
+def _raw(rec):
+    return {n: (s.t_s.copy(), s.values.copy()) for n, s in rec.streams.items() if len(s)}
+
+
+def _rebuilt(rec, streams):
+    """A Recording from modified raw streams, through the sanity layer as a reader builds one."""
+    meta = {k: v for k, v in rec.metadata.items() if k not in ("sanity", "clock_offset_s", "notes")}
+    return build_recording(streams, source=rec.source + "#modified", format=rec.format,
+                           reference=rec.reference, metadata=meta)
+
+
+def _bursts(t, k, eps):
+    """Times of samples delivered ``k`` at a time, each stamped on arrival (the burst's last
+    sample's time) ``eps`` seconds after the one before."""
+    i = np.arange(t.size)
+    last = t[np.minimum((i // k) * k + k - 1, t.size - 1)]
+    return last + (i % k) * eps
+
+
+# --- batched delivery (sanity rule 6) ---------------------------------------------------------------
+
+def test_a_stream_delivered_in_bursts_is_spread_not_dropped():
+    # 100 Hz for 120 s, delivered 5 at a time, stamped 10 us apart: before, rule 8 took the median
+    # step (10 us) for the period, judged the stream mostly gaps and dropped all of it.
+    t = 50.0 + 0.01 * np.arange(12_000)
+    v = np.column_stack([np.sin(t), np.cos(t), 9.81 + 0 * t])
+    c = sanity.clean_stream("accelerometer", _bursts(t, 5, 1e-5), v)
+    kinds = {a.kind: a for a in c.actions}
+    assert "samples dropped" not in kinds
+    assert kinds["batched samples"].count == 12_000
+    assert c.t.size == t.size and np.all(np.diff(c.t) > 0)
+    # spread from each burst's arrival to the next's: every sample 40 ms late at most (the arrival
+    # stamp is the burst's last sample's time), the intervals the period within rounding; the last
+    # burst, with no next arrival, over five of the estimated period (windows of 64 samples, 12.8
+    # bursts: within 2 %)
+    late = c.t - t
+    assert np.all((late[:-5] >= -1e-9) & (late[:-5] <= 0.04 + 1e-9))
+    assert np.allclose(np.diff(c.t)[:-5], 0.01, atol=1e-6)
+    assert np.allclose(np.diff(c.t)[-4:], 0.01, rtol=0.02)
+
+
+@pytest.mark.parametrize("jitter", [0.0, 0.2, 0.45])
+def test_a_jittered_stream_is_not_taken_for_bursts(jitter):
+    # Android's delivery jitter: intervals of 10 ms +- up to 45 %, never under a quarter of the period.
+    rng = np.random.default_rng(3)
+    t = np.cumsum(0.01 * (1 + jitter * rng.uniform(-1, 1, 6000)))
+    v = np.column_stack([np.sin(t), np.cos(t), 9.81 + 0 * t])
+    c = sanity.clean_stream("accelerometer", t, v)
+    assert c.actions == () and np.array_equal(c.t, t)
+
+
+@pytest.mark.parametrize("k, eps", [(2, 1e-4), (5, 1e-5), (10, 1e-4)])
+def test_a_corpus_walk_delivered_in_bursts_counts_the_same_steps(k, eps):
+    # The HCU figure-eight (222 steps, 129 s): every sensor delivered in bursts of k stamped eps
+    # apart.  The steps are the same walk's; the distance within 0.1 % (each burst's samples are
+    # re-timed evenly from its arrival, up to 0.1 s late, not at their own instants).
+    rec = pdrkit.read(corpus_path(HCU))
+    base = pdrkit.run(rec)
+    streams = {n: (_bursts(t, k, eps), v) for n, (t, v) in _raw(rec).items()}
+    new = pdrkit.run(_rebuilt(rec, streams))
+    assert new.step_count == base.step_count == 222
+    assert np.sum(new.step_lengths_m) == pytest.approx(np.sum(base.step_lengths_m), rel=1e-3)
