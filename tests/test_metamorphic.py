@@ -80,3 +80,71 @@ def test_a_corpus_walk_delivered_in_bursts_counts_the_same_steps(k, eps):
     new = pdrkit.run(_rebuilt(rec, streams))
     assert new.step_count == base.step_count == 222
     assert np.sum(new.step_lengths_m) == pytest.approx(np.sum(base.step_lengths_m), rel=1e-3)
+
+
+# --- generic CSV without units: the values and times say what the header does not ------------------
+
+_CSV_NAMES = {"accelerometer": "acc", "gyroscope": "gyro", "magnetometer": "mag"}
+
+
+def _write_generic(rec, path, *, time_header="t_s", time_of=lambda t: t, time_fmt="%.6f", scale=None):
+    """The recording's accelerometer, gyroscope and magnetometer as a generic CSV without units in
+    the header, one sensor per row (rows leave the other sensors' cells empty); ``scale`` divides a
+    stream's values (the unit the file is written in)."""
+    scale = scale or {}
+    names = [n for n in _CSV_NAMES if n in rec.streams]
+    header = [time_header] + [f"{_CSV_NAMES[n]}_{a}" for n in names for a in "xyz"]
+    rows = []
+    for j, n in enumerate(names):
+        s = rec.streams[n]
+        cells = np.full((len(s), 3 * len(names)), "", dtype=object)
+        cells[:, 3 * j:3 * j + 3] = [[f"{x:.9g}" for x in row] for row in s.values / scale.get(n, 1.0)]
+        times = [time_fmt % x for x in time_of(s.t_s)]
+        rows += [(s.t_s[i], times[i], cells[i]) for i in range(len(s))]
+    rows.sort(key=lambda r: r[0])
+    with open(path, "w") as f:
+        f.write(",".join(header) + "\n")
+        for _, tt, cells in rows:
+            f.write(tt + "," + ",".join(cells) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def hcu_csv_base(tmp_path_factory):
+    rec = pdrkit.read(corpus_path(HCU))
+    path = _write_generic(rec, tmp_path_factory.mktemp("csv") / "base.csv")
+    res = pdrkit.run(pdrkit.read(path))
+    assert res.step_count == 222
+    return rec, res
+
+
+@pytest.mark.parametrize("stream, unit, factor", [("accelerometer", "g", 9.80665),
+                                                  ("gyroscope", "deg/s", np.pi / 180)])
+def test_a_unitless_generic_csv_in_g_or_deg_per_s_is_read_so(tmp_path, hcu_csv_base, stream, unit, factor):
+    # Before: an accelerometer in g (an iPhone's CoreMotion) under acc_x..z was read as m/s^2, and
+    # the walk came out 49 % short (HCU: 135 -> 69 m) or with no steps at all; a gyroscope in deg/s
+    # turned every compass-less heading 57 times too far.  Exit 0, no note, either way.
+    rec, base = hcu_csv_base
+    rec2 = pdrkit.read(_write_generic(rec, tmp_path / f"{stream}.csv", scale={stream: factor}))
+    notes = rec2.metadata.get("notes", [])
+    assert any(n.startswith(f"{stream}: no unit in the header") and f"read as {unit}" in n for n in notes), notes
+    res = pdrkit.run(rec2)
+    assert res.step_count == base.step_count
+    assert np.sum(res.step_lengths_m) == pytest.approx(np.sum(base.step_lengths_m), rel=1e-4)
+    h0, h1 = base.heading.gyroscope_rad, res.heading.gyroscope_rad
+    assert np.max(np.abs(h1 - h0)) < np.radians(0.1)
+
+
+@pytest.mark.parametrize("uptime_s", [5 * 3600.0, 2 * 86400.0, 30 * 86400.0])
+def test_a_bare_timestamp_of_android_sensor_clock_is_read_as_nanoseconds(tmp_path, hcu_csv_base, uptime_s):
+    # Android's SensorEvent.timestamp (ns since boot) under a bare 'timestamp': its magnitude alone
+    # says epoch ms (5 h of uptime) or us (2 or 30 days), which made it a 0.1 Hz recording of 36 h
+    # (no steps, exit 0); the median step says ns.
+    rec, base = hcu_csv_base
+    path = _write_generic(rec, tmp_path / "bootns.csv", time_header="timestamp", time_fmt="%d",
+                          time_of=lambda t: np.round((t + uptime_s) * 1e9).astype(np.int64))
+    rec2 = pdrkit.read(path)
+    assert any(n.startswith("time column 'timestamp' has no unit: read as nanoseconds")
+               for n in rec2.metadata.get("notes", []))
+    assert rec2.duration_s == pytest.approx(rec.duration_s, abs=1e-3)
+    assert pdrkit.run(rec2).step_count == base.step_count

@@ -6,13 +6,20 @@ Header rules (case-insensitive; ``_``, ``.``, ``-`` and spaces separate words)
 ------------------------------------------------------------------------------
 * Time: ``t_s``, ``time_s``, ``time (s)``, ``timestamp_ms``, ``time_ms``, ``t_us``, ``t_ns``,
   or a bare ``time``/``timestamp`` whose unit is inferred from its magnitude (epoch s, ms, us or
-  ns) or which holds ISO date-times.
+  ns) or which holds ISO date-times.  When the magnitude's unit would make the median step of the
+  times implausible for a sensor (outside 0.1 ms - 1 s) and one other unit makes it plausible,
+  that unit is used, and noted: Android's sensor clock (``SensorEvent.timestamp``, ns since boot)
+  is too small for epoch ns.
 * Sensors: ``<sensor>_<axis>[_<unit>]`` or ``<sensor> <axis> (<unit>)``, sensor one of
   ``acc``/``accel``/``accelerometer``/``acceleration`` (gravity-inclusive), ``gravity``,
   ``linacc``/``linear_acceleration``/``user_acceleration`` (gravity removed), ``gyro``/``gyroscope``/
   ``angular_velocity``, ``mag``/``magnetometer``/``magnetic_field``; axis x, y, z.  Units:
   ``mps2``, ``m/s^2``, ``m/s2``, ``g`` (standard gravity); ``radps``, ``rad/s``, ``dps``, ``deg/s``;
-  ``uT``, ``nT``, ``mG``, ``G``.  Without a unit: m/s^2, rad/s, uT.
+  ``uT``, ``nT``, ``mG``, ``G``.  Without a unit: m/s^2, rad/s, uT, except where the values
+  themselves say otherwise (noted): a gravity-inclusive acceleration (or gravity) whose median
+  magnitude is 0.5-2 is in g (a phone at rest reads 1 g; in m/s^2 it is 9.81), a gyroscope whose
+  90th-percentile rate is over 10 (rad/s: 570 deg/s, beyond what a walking phone sustains) is in
+  deg/s.
 * Orientation: ``azimuth``/``yaw``, ``pitch``, ``roll`` with ``_deg``/``_rad`` (default degrees);
   azimuth clockwise from magnetic north.
 * Pressure: ``pressure``/``pres``/``baro``/``barometer`` with ``_pa``, ``_hpa``, ``_mbar`` or ``_kpa``
@@ -152,11 +159,12 @@ def read(path: Path) -> Recording:
     cols = _read_blocks(path, sep)
     if cols is None:
         cols = _read_whole(path, sep)
-    t, origin, raw, gps = cols
+    t, origin, raw, gps, found = cols
     t_ok = np.isfinite(t)
-    notes = []
+    notes = list(found["notes"])
     for stream in list(raw):  # one stream at a time: each full array is freed once compacted
         raw[stream] = _finite_rows(t, t_ok, raw.pop(stream), stream, notes)
+    _infer_units(raw, found["unitless"], notes)
     if "accelerometer" not in raw and "linear_acceleration" in raw and "gravity" in raw:
         _rebuild_total(raw)
     if not raw:
@@ -174,15 +182,15 @@ def _time_column(path: Path, roles: dict) -> str:
     return tcols[0]
 
 
-def _layout(path: Path, roles: dict) -> tuple[dict, dict]:
+def _layout(path: Path, roles: dict) -> tuple[dict, dict, set]:
     """The streams' columns and factors (stream -> ([column per axis], factor for :func:`_scaled`),
-    pressure included) and the GPS columns (key -> column; empty without latitude and longitude),
-    checked."""
+    pressure included), the GPS columns (key -> column; empty without latitude and longitude),
+    checked, and the sensor streams whose header gives no unit."""
     groups: dict[str, dict[str, tuple[str, str]]] = {}
     for col, r in roles.items():
         if r[0] in _SENSORS or r[0] == "orientation":
             groups.setdefault(r[0], {})[r[1]] = (col, r[2])
-    streams = {}
+    streams, unitless = {}, set()
     for stream, axes in groups.items():
         order = ("azimuth", "pitch", "roll") if stream == "orientation" else ("x", "y", "z")
         missing = [a for a in order if a not in axes]
@@ -191,7 +199,10 @@ def _layout(path: Path, roles: dict) -> tuple[dict, dict]:
         units = {axes[a][1] for a in order}
         if len(units) != 1:
             raise RecordingError(path, f"{stream} columns have different units {sorted(units)}")
-        streams[stream] = ([axes[a][0] for a in order], _stream_factor(path, stream, units.pop()))
+        unit = units.pop()
+        streams[stream] = ([axes[a][0] for a in order], _stream_factor(path, stream, unit))
+        if not unit and stream != "orientation":
+            unitless.add(stream)
     pcols = [(c, r[1]) for c, r in roles.items() if r[0] == "pressure"]
     if pcols:
         col, unit = pcols[0]
@@ -201,7 +212,7 @@ def _layout(path: Path, roles: dict) -> tuple[dict, dict]:
     gcols = {r[1]: c for c, r in roles.items() if r[0] == "gps"}
     if not ("lat_deg" in gcols and "lon_deg" in gcols):
         gcols = {}
-    return streams, gcols
+    return streams, gcols, unitless
 
 
 def _stream_factor(path: Path, stream: str, unit: str):
@@ -238,8 +249,9 @@ def _read_whole(path: Path, sep: str):
     tcol = _time_column(path, roles)
     if not len(df):
         raise RecordingError(path, "the CSV has a header but no data rows")
-    t, origin = _times(df[tcol], roles[tcol][1], path)
-    streams, gcols = _layout(path, roles)
+    notes: list[str] = []
+    t, origin = _times(df[tcol], roles[tcol][1], path, notes)
+    streams, gcols, unitless = _layout(path, roles)
     raw = {}
     for stream, (names, factor) in streams.items():
         values = np.empty((len(df), len(names)))
@@ -251,7 +263,7 @@ def _read_whole(path: Path, sep: str):
         g = {k: _numeric(df[c]) for k, c in gcols.items()}
         ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]) & np.isfinite(t)
         gps = {"t": t[ok], **{k: v[ok] for k, v in g.items()}}
-    return t, origin, raw, gps
+    return t, origin, raw, gps, {"unitless": unitless, "notes": notes}
 
 
 def _read_blocks(path: Path, sep: str):
@@ -289,7 +301,7 @@ def _fill_blocks(path: Path, reader):
         raise _NotBlockwise
     roles = _parse_header(first.columns)
     tcol = _time_column(path, roles)
-    streams, gcols = _layout(path, roles)
+    streams, gcols, unitless = _layout(path, roles)
     cap = _row_bound(path, len(first.columns))
     x = np.empty(cap)
     raw = {stream: np.empty((cap, len(names))) for stream, (names, _) in streams.items()}
@@ -317,13 +329,14 @@ def _fill_blocks(path: Path, reader):
         a.resize((n, *a.shape[1:]), refcheck=False)
     if np.isfinite(x).mean() < 0.5:  # not a numeric clock: the whole-file path parses date-times
         raise _NotBlockwise
-    scale = _clock_scale(x, roles[tcol][1])
+    notes: list[str] = []
+    scale = _clock_scale(x, roles[tcol][1], tcol, notes)
     t, origin = _numeric_times(x, scale)
     raw = {stream: _scaled(v, streams[stream][1]) for stream, v in raw.items()}
     gps = None
     if gcols:
         gps = {"t": np.concatenate(gps_parts["_x"]) * scale, **{k: np.concatenate(gps_parts[k]) for k in gcols}}
-    return t, origin, raw, gps
+    return t, origin, raw, gps, {"unitless": unitless, "notes": notes}
 
 
 def _block_column(block, name: str) -> np.ndarray:
@@ -385,7 +398,7 @@ def _rebuild_total(raw: dict) -> None:
     raw["accelerometer"] = (tl, vl + g)
 
 
-def _times(col, unit: str, path: Path):
+def _times(col, unit: str, path: Path, notes: list):
     import pandas as pd
 
     x = pd.to_numeric(col, errors="coerce").to_numpy(float)
@@ -396,15 +409,69 @@ def _times(col, unit: str, path: Path):
         ns = ts.to_numpy(dtype="datetime64[ns]").astype("int64").astype(float)
         ns[ts.isna().to_numpy()] = np.nan
         return ns * 1e-9, dt.datetime(1970, 1, 1, tzinfo=dt.timezone.utc)
-    return _numeric_times(x, _clock_scale(x, unit), copy=True)
+    return _numeric_times(x, _clock_scale(x, unit, col.name, notes), copy=True)
 
 
-def _clock_scale(x: np.ndarray, unit: str) -> float:
-    """Seconds per clock unit: the header's unit, else inferred from the magnitude (epoch s, ms, us, ns)."""
+#: Median steps of a sensor's times a clock unit must give to be taken without a header unit, s
+#: (10 kHz to 1 Hz).
+_PLAUSIBLE_STEP_S = (1e-4, 1.0)
+_CLOCK_UNITS = {1e-9: "nanoseconds", 1e-6: "microseconds", 1e-3: "milliseconds", 1.0: "seconds"}
+
+
+def _clock_scale(x: np.ndarray, unit: str, column: str, notes: list) -> float:
+    """Seconds per clock unit: the header's unit, else inferred from the magnitude (epoch s, ms,
+    us, ns), unless that unit makes the median step of the times implausible and exactly one other
+    unit makes it plausible (then that one, noted in ``notes``)."""
     if unit:
         return _TIME_UNITS[unit]
-    big = np.nanmax(np.abs(x)) if np.isfinite(x).any() else 0.0
-    return 1e-9 if big > 1e17 else 1e-6 if big > 1e14 else 1e-3 if big > 1e11 else 1.0
+    finite = x[np.isfinite(x)]
+    big = np.max(np.abs(finite)) if finite.size else 0.0
+    guess = 1e-9 if big > 1e17 else 1e-6 if big > 1e14 else 1e-3 if big > 1e11 else 1.0
+    d = np.diff(np.sort(finite[:10_000]))
+    d = d[d > 0]
+    if not d.size:
+        return guess
+    step = float(np.median(d))
+    lo, hi = _PLAUSIBLE_STEP_S
+    plausible = [s for s in _CLOCK_UNITS if lo <= step * s <= hi]
+    if guess in plausible or len(plausible) != 1:
+        return guess
+    scale = plausible[0]
+    notes.append(f"time column {column!r} has no unit: read as {_CLOCK_UNITS[scale]} (median step "
+                 f"{step * scale:.3g} s), not as {_CLOCK_UNITS[guess]} as its magnitude suggests "
+                 f"(median step {step * guess:.3g} s); e.g. Android's sensor clock, ns since boot")
+    return scale
+
+
+#: A gravity-inclusive acceleration without a unit whose median magnitude is in this range is in g.
+_G_MEDIAN_RANGE = (0.5, 2.0)
+#: A gyroscope without a unit whose 90th-percentile rate is above this is in deg/s.
+_DEG_P90 = 10.0
+_G = 9.80665
+
+
+def _infer_units(raw: dict, unitless: set, notes: list) -> None:
+    """Convert, in place, unit-less streams whose values say they are in g or deg/s (noted)."""
+    in_g = set()
+    for stream in ("accelerometer", "gravity"):
+        if stream in unitless and stream in raw and len(raw[stream][1]):
+            med = float(np.median(np.linalg.norm(raw[stream][1], axis=1)))
+            if _G_MEDIAN_RANGE[0] <= med <= _G_MEDIAN_RANGE[1]:
+                in_g.add(stream)
+                notes.append(f"{stream}: no unit in the header and a median magnitude of {med:.3g}: read as g "
+                             f"(x {_G} m/s^2; a phone at rest reads 9.81 m/s^2)")
+    if "gravity" in in_g and "linear_acceleration" in unitless and "linear_acceleration" in raw:
+        in_g.add("linear_acceleration")
+        notes.append("linear_acceleration: no unit in the header, read as g as the gravity beside it")
+    for stream in in_g:
+        raw[stream][1][...] *= _G
+    gyro = raw.get("gyroscope")
+    if "gyroscope" in unitless and gyro is not None and len(gyro[1]):
+        p90 = float(np.percentile(np.linalg.norm(gyro[1], axis=1), 90))
+        if p90 > _DEG_P90:
+            np.deg2rad(gyro[1], out=gyro[1])
+            notes.append(f"gyroscope: no unit in the header and a 90th-percentile rate of {p90:.3g}: read as deg/s "
+                         f"(as rad/s that is {np.degrees(p90):.0f} deg/s, beyond a walking phone)")
 
 
 def _numeric_times(x: np.ndarray, scale: float, copy: bool = False):
