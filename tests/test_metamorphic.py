@@ -148,3 +148,57 @@ def test_a_bare_timestamp_of_android_sensor_clock_is_read_as_nanoseconds(tmp_pat
                for n in rec2.metadata.get("notes", []))
     assert rec2.duration_s == pytest.approx(rec.duration_s, abs=1e-3)
     assert pdrkit.run(rec2).step_count == base.step_count
+
+
+# --- a gap in the gyroscope ------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def hcu_run():
+    rec = pdrkit.read(corpus_path(HCU))
+    return rec, pdrkit.run(rec)
+
+
+@pytest.mark.parametrize("start_s, length_s", [(20.0, 1.0), (64.65, 3.0), (100.0, 3.0)])
+def test_a_gyroscope_gap_on_a_straight_leg_invents_no_turn(hcu_run, start_s, length_s):
+    # The HCU figure-eight has no usable compass (relative heading: nothing corrects the gyroscope).
+    # On these straight stretches the walker turns by under 3 deg across the gap; the trapezoid
+    # stepped over it by the mean of the swing rates at its two ends times the gap: 12, 32 and 14 deg
+    # of heading error for good.  Now the mean rate over 2 s on each side: under 5 deg.
+    rec, base = hcu_run
+    streams = _raw(rec)
+    t, v = streams["gyroscope"]
+    keep = (t < start_s) | (t > start_s + length_s)
+    streams["gyroscope"] = (t[keep], v[keep])
+    new = pdrkit.run(_rebuilt(rec, streams))
+    after = start_s + length_s + 5.0
+    h0 = np.interp(after, base.heading.t_s, base.heading.gyroscope_rad)
+    h1 = np.interp(after, new.heading.t_s, new.heading.gyroscope_rad)
+    true_turn = np.interp(start_s + length_s, base.heading.t_s, base.heading.gyroscope_rad) - \
+        np.interp(start_s, base.heading.t_s, base.heading.gyroscope_rad)
+    assert abs(np.degrees(true_turn)) < 7.0  # a straight stretch (the premise)
+    assert abs(np.degrees(np.angle(np.exp(1j * (h1 - h0))))) < 5.0
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.25, 0.5, 0.75])
+def test_a_turn_continuing_through_a_gyroscope_gap_is_carried_across(phase):
+    # A phone turning steadily at 10 deg/s for 20 s with a swing of 30 deg/s at 1.8 Hz on top (the
+    # swing's phase varied), 2 s of the gyroscope missing in the middle.  Across the gap the heading
+    # turns at the rate it turns on both sides: the steady 10 deg/s within the swing's mean over a
+    # 2 s window, at most 2 x 30 / (2 pi 1.8 x 2) = 2.65 deg/s, times the gap (the swing's own
+    # excursion inside the gap is not seen by any rule).  Missing the turn would be 20 deg; the
+    # trapezoid over the two edge samples was off by up to 60 deg, with the phase.
+    from pdrkit.heading.gyro import gyro_heading
+    from pdrkit.recording import Stream
+
+    t = np.arange(0.0, 20.0, 0.01)
+    keep = (t < 9.0) | (t > 11.0)
+    f, a = 1.8, np.radians(30.0)
+    w_z = np.radians(10.0) + a * np.sin(2 * np.pi * (f * t + phase))
+    w = np.column_stack([0 * t, 0 * t, -w_z])[keep]  # clockwise turn: negative rate about +z (up)
+    up = np.tile([0.0, 0.0, 1.0], (keep.sum(), 1))
+    tk = t[keep]
+    h = gyro_heading(Stream("gyroscope", tk, w, "rad/s"), np.zeros(3), up, tk)
+    i = np.flatnonzero(np.diff(tk) > 1.0)[0]
+    gap = tk[i + 1] - tk[i]
+    across = np.degrees(h[i + 1] - h[i])
+    assert abs(across - 10.0 * gap) < 2 * 30.0 / (2 * np.pi * f * 2.0) * gap

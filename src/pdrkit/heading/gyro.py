@@ -18,7 +18,7 @@ from ..errors import PdrkitError
 
 __all__ = ["steady_segments", "still_mask", "gyro_bias", "gyro_heading", "heading_rate", "turning",
            "gyro_heading_upright", "upright_stretches", "swing_axis", "swing_axis_of_moment", "UprightStretch", "UPRIGHT_MIN_DURATION_S", "UPRIGHT_GAP_INTERVALS", "UPRIGHT_MAX_STEP_S",
-           "GAP_WINDOW", "gyro_gaps"]
+           "GAP_WINDOW", "GAP_RATE_WINDOW_S", "gyro_gaps"]
 
 #: Upright stretches shorter than this are left to the rate about the vertical, s (a phone turned
 #: upright for a moment in the hand, not carried so).
@@ -220,13 +220,44 @@ def gyro_gaps(t_s) -> np.ndarray:
     return (dt > UPRIGHT_GAP_INTERVALS * around) | (dt > UPRIGHT_MAX_STEP_S)
 
 
+#: Across a gap in the gyroscope (:func:`gyro_gaps`) the heading turns at the mean rate about the
+#: vertical over this long on each side of it, s (about two strides: a walking phone's swing
+#: averages out over it, a turn in progress does not), the smaller of the two when they agree in
+#: sign, else not at all.
+GAP_RATE_WINDOW_S = 2.0
+
+
 def _rate_about_vertical_integrated(gyro, bias_radps, up) -> np.ndarray:
-    """``-(omega - bias) . up`` integrated at the gyroscope's own samples (trapezoid), rad."""
+    """``-(omega - bias) . up`` integrated at the gyroscope's own samples (trapezoid), rad; across
+    a gap, :func:`_across_gaps`."""
     vals = gyro.values
     rate_h = np.empty(vals.shape[0])
     for rows in row_blocks(vals.shape[0]):  # a block of rows at a time: no (n, 3) temporary (the same numbers)
         rate_h[rows] = -np.einsum("ij,ij->i", vals[rows] - bias_radps, up[rows])
-    return cumulative_trapezoid(rate_h, gyro.t_s)
+    return _across_gaps(cumulative_trapezoid(rate_h, gyro.t_s), gyro.t_s)
+
+
+def _across_gaps(heading: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """The integrated heading ``heading`` (n,) at the gyroscope's times ``t_s``, its step across
+    each gap (:func:`gyro_gaps`) replaced by the gap times the rate of ``GAP_RATE_WINDOW_S``.
+
+    The trapezoid steps over a gap by the mean of the two samples at its ends times the gap; in a
+    walk those are the phone's swing (10-40 deg/s), so a 1-3 s gap on a straight leg added 12-32 deg
+    for good.  ``heading`` itself is returned where there is no gap.
+    """
+    i = np.flatnonzero(gyro_gaps(t_s))
+    if not i.size:
+        return heading
+    w = GAP_RATE_WINDOW_S
+    lo = np.searchsorted(t_s, t_s[i] - w, side="left")
+    hi = np.searchsorted(t_s, t_s[i + 1] + w, side="right") - 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        before = np.where(lo < i, (heading[i] - heading[lo]) / (t_s[i] - t_s[lo]), 0.0)
+        after = np.where(hi > i + 1, (heading[hi] - heading[i + 1]) / (t_s[hi] - t_s[i + 1]), 0.0)
+    rate = np.where(np.sign(before) == np.sign(after), np.sign(before) * np.minimum(np.abs(before), np.abs(after)), 0.0)
+    change = np.zeros(heading.size)
+    change[i + 1] = rate * (t_s[i + 1] - t_s[i]) - (heading[i + 1] - heading[i])
+    return heading + np.cumsum(change)
 
 
 def gyro_heading(gyro, bias_radps, up, t_s) -> np.ndarray:
