@@ -202,3 +202,20 @@ def test_a_turn_continuing_through_a_gyroscope_gap_is_carried_across(phase):
     gap = tk[i + 1] - tk[i]
     across = np.degrees(h[i + 1] - h[i])
     assert abs(across - 10.0 * gap) < 2 * 30.0 / (2 * np.pi * f * 2.0) * gap
+
+
+# --- a stream emptied by the sanity checks ---------------------------------------------------------
+
+def test_a_pressure_stream_all_out_of_range_is_named_not_missing():
+    # Pressure in Pa where hPa was expected (x 100: 10 MPa, beyond the physical range): the range
+    # check's note was lost with the emptied stream, and the run said the phone had no barometer.
+    t = np.arange(0.0, 60.0, 0.02)
+    acc = np.column_stack([0 * t, 0 * t, 9.81 + 0.5 * np.sin(2 * np.pi * 1.8 * t)])
+    rec = build_recording({"accelerometer": (t, acc), "pressure": (t[::5], np.full((t[::5].size, 1), 1.0e7))},
+                          source="pa-as-hpa", format="test")
+    assert "pressure" not in rec.streams
+    notes = pdrkit.sanity.notes(rec) + rec.metadata["notes"]
+    assert any(n.startswith("pressure: 600 out of range") for n in notes), notes
+    assert "pressure: all 600 samples dropped by the sanity checks (noted); the stream is left out" in notes
+    res = pdrkit.run(rec)
+    assert any(s.startswith("floors (up_m, floor): no usable barometer samples") for s in res.skipped), res.skipped

@@ -205,7 +205,10 @@ def floor_stage(rec: Recording, steps: StepDetection | None):
     floors, notes = floors_of_recording(rec, step_t_s=None if steps is None else steps.t_s)
     skipped = []
     if floors is None:
-        skipped.append("floors (up_m, floor): " + ("no usable barometer samples" if notes
+        # a pressure stream the sanity checks emptied (every value out of range: a unit mistake) is a
+        # barometer's, not a recording without one
+        dropped = any(a.stream == "pressure" for a in rec.metadata.get("sanity", ()))
+        skipped.append("floors (up_m, floor): " + ("no usable barometer samples" if notes or dropped
                                                   else "the recording has no barometer (pressure stream)"))
     return floors, notes, skipped
 

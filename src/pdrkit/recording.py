@@ -362,7 +362,10 @@ def build_recording(
     Recording, and ``metadata["notes"]`` says so: readers need not check for empty streams.
     """
     cleaned = {name: clean_stream(name, t, v) for name, (t, v) in raw_streams.items()}
-    empty = [name for name, c in cleaned.items() if not len(c.t)]
+    # every stream's actions, those of a stream emptied by them too (its values all out of range: the
+    # note must say why there is no stream, not only that there is none)
+    actions = [a for c in cleaned.values() for a in c.actions]
+    empty = {name: len(raw_streams[name][0]) for name, c in cleaned.items() if not len(c.t)}
     for name in empty:  # a header without rows, columns left empty, or every row dropped above
         del cleaned[name]
     firsts = [float(c.t[0]) for c in cleaned.values()]
@@ -370,7 +373,6 @@ def build_recording(
     if not firsts:
         raise RecordingError(source, "no sensor samples found")
     t0 = float(min(firsts))
-    actions = [a for c in cleaned.values() for a in c.actions]
     streams = {name: Stream(name, t, c.v, STREAM_UNITS.get(name, "")) for name, (c, t) in _shifted_times(cleaned, t0).items()}
     fixes = None
     if gps is not None and len(gps.get("t", [])):
@@ -391,7 +393,9 @@ def build_recording(
             start = None
     meta = dict(metadata or {})
     if empty:
-        said = [f"{name}: no samples; the stream is left out" for name in empty]
+        said = [f"{name}: no samples; the stream is left out" if not n else
+                f"{name}: all {n} samples dropped by the sanity checks (noted); the stream is left out"
+                for name, n in empty.items()]
         if isinstance(meta.get("notes"), list):
             meta["notes"].extend(said)  # the reader's own list: notes it adds after this call stay in it
         else:
