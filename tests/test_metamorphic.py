@@ -219,3 +219,28 @@ def test_a_pressure_stream_all_out_of_range_is_named_not_missing():
     assert "pressure: all 600 samples dropped by the sanity checks (noted); the stream is left out" in notes
     res = pdrkit.run(rec)
     assert any(s.startswith("floors (up_m, floor): no usable barometer samples") for s in res.skipped), res.skipped
+
+
+# --- GPS fixes from before the recording (a cached location) ----------------------------------------
+
+def test_a_cached_fix_before_the_recording_is_not_the_origin():
+    # Android hands an app its last-known location when it starts: here five fixes a minute before
+    # the first sensor sample and 5 km north.  Before, the first became the origin of track.csv's
+    # lat/lon, the GeoJSON and the GPX, and the GPS RMSE read 4836 m; nothing was noted.
+    rec = pdrkit.read(corpus_path("seed/fieldwalk3.mat"))
+    g = rec.gps
+    n = 5
+    t_stale = -60.0 + np.arange(n)
+    gps = dict(t=np.r_[t_stale, g.t_s], lat_deg=np.r_[np.full(n, g.lat_deg[0] + 0.045), g.lat_deg],
+               lon_deg=np.r_[np.full(n, g.lon_deg[0]), g.lon_deg], alt_m=np.r_[np.full(n, np.nan), g.alt_m],
+               accuracy_m=np.r_[np.full(n, 5.0), g.accuracy_m])
+    meta = {k: v for k, v in rec.metadata.items() if k not in ("sanity", "clock_offset_s", "notes")}
+    build = dict(source=rec.source, format=rec.format, clock_origin=rec.start_time, metadata=meta)
+    fixes = dict(t=g.t_s, lat_deg=g.lat_deg, lon_deg=g.lon_deg, alt_m=g.alt_m, accuracy_m=g.accuracy_m)
+    base = pdrkit.run(build_recording(_raw(rec), gps=fixes, **build))
+    rec2 = build_recording(_raw(rec), gps=gps, **build)
+    assert len(rec2.gps) == len(g)
+    assert any(a.kind == "outside the sensors' span" and a.count == n for a in rec2.metadata["sanity"])
+    res = pdrkit.run(rec2)
+    assert res.origin == base.origin
+    assert res.gps_comparison["rmse_m"] == pytest.approx(base.gps_comparison["rmse_m"], rel=1e-9)

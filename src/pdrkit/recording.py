@@ -376,7 +376,10 @@ def build_recording(
     streams = {name: Stream(name, t, c.v, STREAM_UNITS.get(name, "")) for name, (c, t) in _shifted_times(cleaned, t0).items()}
     fixes = None
     if gps is not None and len(gps.get("t", [])):
-        g, gps_actions = clean_gps(gps)
+        span = None
+        if cleaned:  # the sensors' own first and last times (not other times the reader gave)
+            span = (min(float(c.t[0]) for c in cleaned.values()), max(float(c.t[-1]) for c in cleaned.values()))
+        g, gps_actions = clean_gps(gps, span=span)
         actions.extend(gps_actions)
         order = np.argsort(g["t"], kind="stable")
         g = {k: val[order] for k, val in g.items()}

@@ -66,7 +66,8 @@ PHYSICAL_RANGES: dict[str, tuple[float, float]] = {
 }
 
 #: Kinds of :class:`SanityAction` whose ``count`` is samples removed from a stream.
-REMOVING_KINDS = ("non-finite time", "out of range", "duplicate rows", "outside the main part", "time spikes",
+REMOVING_KINDS = ("non-finite time", "out of range", "duplicate rows", "outside the main part",
+                  "outside the sensors' span", "time spikes",
                   "same-time samples", "samples dropped", "rows dropped")
 
 #: Every kind of :class:`SanityAction`.
@@ -490,11 +491,19 @@ def clean_times(t, settings: SanitySettings | None = None) -> np.ndarray:
     return t[(t >= lo) & (t <= hi)]
 
 
-def clean_gps(g: Mapping[str, np.ndarray]) -> tuple[dict, tuple]:
+#: GPS fixes more than this before the sensors' first sample or after their last are not the
+#: walk's (a phone's cached last-known location, handed to the app when it starts), s.
+GPS_SPAN_MARGIN_S = 5.0
+
+
+def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = None) -> tuple[dict, tuple]:
     """GPS columns with rows of non-finite time or out-of-range fields dropped.
 
     Latitude and longitude must be finite and in range; the other fields, when out of range, are
-    set to nan (the fix is kept).  Returns the cleaned columns and the actions.
+    set to nan (the fix is kept).  With ``span`` (the sensors' first and last times, on the fixes'
+    clock), fixes more than :data:`GPS_SPAN_MARGIN_S` outside it are dropped: before, a cached fix
+    from a minute earlier and 5 km away became the origin of every geo-referenced output.  Returns
+    the cleaned columns and the actions.
     """
     g = {k: np.asarray(val, dtype=float).reshape(-1) for k, val in g.items()}
     acts = []
@@ -525,6 +534,14 @@ def clean_gps(g: Mapping[str, np.ndarray]) -> tuple[dict, tuple]:
         if not m.all():
             acts.append(SanityAction("gps", "outside the main part", int((~m).sum()), float("nan"),
                                      "fix times more than 1 h from the others, fixes dropped"))
+            g = {k: val[m] for k, val in g.items()}
+    if span is not None and len(g["t"]):
+        lo, hi = span[0] - GPS_SPAN_MARGIN_S, span[1] + GPS_SPAN_MARGIN_S
+        m = (g["t"] >= lo) & (g["t"] <= hi)
+        if not m.all():
+            acts.append(SanityAction("gps", "outside the sensors' span", int((~m).sum()), _first(g["t"], ~m),
+                                     f"fixes more than {GPS_SPAN_MARGIN_S:g} s before the sensors' first sample or "
+                                     "after their last (a cached location), dropped"))
             g = {k: val[m] for k, val in g.items()}
     return g, tuple(acts)
 
