@@ -233,3 +233,38 @@ class TestReadersExposePressure:
         track = pd.read_csv(tmp_path / "out" / "track.csv")
         assert list(track.columns[-2:]) == ["up_m", "floor"]
         assert set(track["floor"]) == {0, 1, -1}
+
+
+@pytest.mark.corpus
+@pytest.mark.parametrize("burst_s, sign", [(1.5, 1.0), (1.5, -1.0), (3.0, 1.0)])
+def test_a_barometer_glitch_of_a_second_is_not_a_hundred_floors(burst_s, sign):
+    # +-50 hPa for 1.5 s at 10 Hz on Trial51 (a barometer glitch, found by an audit helper): the
+    # spike test, over 3 neighbours either side, kept it, and the loop got a 140-floor change and
+    # 13 of 16 landmark floors wrong, with no note.  Now the burst is left out and noted; every
+    # landmark floor is the truth's, and the changes are the unmodified recording's.
+    rec, t, floors = landmark_floors(f"{IPIN}Trial51_repetition02.txt")
+    p = rec.get("pressure")
+    v = p.values[:, 0].copy()
+    glitch = (p.t_s >= 100.0) & (p.t_s < 100.0 + burst_s)
+    v[glitch] += sign * 5000.0
+    base, _ = floors_of_recording(rec)
+    est = estimate_floors(p.t_s, v, settings=FloorSettings())
+    _, _, notes = clean_pressure(p.t_s, v)
+    assert any("burst(s)" in n and "barometer glitch" in n for n in notes), notes
+    assert [(c.floors, c.kind) for c in est.changes] == [(c.floors, c.kind) for c in base.changes]
+    assert est.with_known_floor(*floors_known(rec)).at(t)[1].tolist() == floors.tolist()
+
+
+def floors_known(rec):
+    from pdrkit.floors import known_floor
+    return known_floor(rec)
+
+
+def test_stairs_and_a_fast_lift_are_not_bursts():
+    # A height that only rises or only falls is its window's median wherever it is: a lift 10
+    # floors down at 5 m/s (the burst test's limit) and stairs lose no sample.
+    t, h, p = walk_pressure([(60, 0.0), (6, -30.0), (60, 0.0), (20, 3.2), (60, 0.0)])
+    _, _, notes = clean_pressure(t, p)
+    assert not any("burst" in n for n in notes), notes
+    est = estimate_floors(t, p)
+    assert [c.floors for c in est.changes] == [-10, 1]

@@ -81,6 +81,16 @@ class FloorSettings:
     spike_pa : float
         A sample further than this from the moving median of its neighbours is a spike, Pa
         (30 Pa is 2.5 m: no walker or lift moves that much within the median window and back).
+    burst_window_s : float
+        Window of the burst test, s: a sample further than ``spike_pa`` plus a lift's climb at
+        ``max_lift_speed_mps`` over half this window from the window's median (of 1 s medians) is a
+        burst (a barometer glitch of a few seconds, which the spike test's few neighbours miss).  A
+        height that only rises or only falls is its window's median wherever it is, so stairs and
+        lifts are never bursts; a walker who goes up and comes back within half the window cannot
+        move further than the climb allowed.
+    max_lift_speed_mps : float
+        The fastest vertical speed the burst test allows, m/s (office lifts 1-2.5 m/s, fast ones up
+        to about 5 m/s).
     """
 
     floor_height_m: float = 3.0
@@ -91,10 +101,12 @@ class FloorSettings:
     level_s: float = 3.0
     max_gap_s: float = 5.0
     spike_pa: float = 30.0
+    burst_window_s: float = 20.0
+    max_lift_speed_mps: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("floor_height_m", "min_speed_mps", "smoothing_s", "speed_window_s", "level_s",
-                     "max_gap_s", "spike_pa"):
+                     "max_gap_s", "spike_pa", "burst_window_s", "max_lift_speed_mps"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise PdrkitError(f"FloorSettings: '{name}' must be a positive number, got {v!r}")
@@ -223,6 +235,12 @@ def clean_pressure(t_s, p_pa, *, settings: FloorSettings | None = None):
         notes.append(f"pressure: {int(spikes.sum())} spike samples (more than {s.spike_pa:g} Pa off their "
                      f"neighbours' median) ignored")
         t, p = t[~spikes], p[~spikes]
+    bursts, limit = _bursts(t, p, s)
+    if bursts.any():
+        notes.append(f"pressure: {int(bursts.sum())} samples in {_runs(bursts)[0].size} burst(s) more than "
+                     f"{limit:.0f} Pa off the median of the {s.burst_window_s:g} s around them (faster than a lift "
+                     "there and back: a barometer glitch) ignored")
+        t, p = t[~bursts], p[~bursts]
     if t.size >= 2:
         dt = np.diff(t)
         gaps = dt > s.max_gap_s
@@ -246,6 +264,29 @@ def _spikes(t: np.ndarray, p: np.ndarray, s: FloorSettings) -> np.ndarray:
     half = int(np.clip(round(s.smoothing_s / max(dt, 1e-3) / 2), 1, _SPIKE_HALF_MAX))
     med = _moving_median(p, half)
     return np.abs(p - med) > s.spike_pa
+
+
+#: Pressure change per metre of height near the ground, Pa/m (air density 1.2 kg/m^3 times g).
+_PA_PER_M = 11.8
+#: Bins of the burst test's medians, s.
+_BURST_BIN_S = 1.0
+
+
+def _bursts(t: np.ndarray, p: np.ndarray, s: FloorSettings) -> tuple[np.ndarray, float]:
+    """Samples of sorted ``t`` further from the median of the ``burst_window_s`` around them than a
+    lift can climb over half of it (``FloorSettings.burst_window_s``), and that limit, Pa."""
+    limit = s.spike_pa + _PA_PER_M * s.max_lift_speed_mps * s.burst_window_s / 2
+    if t.size < 3:
+        return np.zeros(t.size, bool), limit
+    b = np.floor((t - t[0]) / _BURST_BIN_S).astype(np.int64)
+    order = np.lexsort((p, b))  # by bin, then by pressure within the bin
+    starts = np.flatnonzero(np.r_[True, np.diff(b[order]) > 0])
+    counts = np.diff(np.r_[starts, t.size])
+    med_bins = p[order][starts + (counts - 1) // 2]  # the lower median of each 1 s bin
+    t_bins = (b[order][starts] + 0.5) * _BURST_BIN_S + t[0]
+    half = max(1, int(round(s.burst_window_s / 2 / _BURST_BIN_S)))
+    base = _moving_median(med_bins, half)
+    return np.abs(p - np.interp(t, t_bins, base)) > limit, limit
 
 
 def _moving_median(x: np.ndarray, half: int) -> np.ndarray:
