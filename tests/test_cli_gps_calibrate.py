@@ -65,3 +65,23 @@ def test_calibrate_gps_on_indoor_gps_is_exit_2(tmp_path):
 def test_calibrate_gps_with_distance_is_usage_error(gps_walk, tmp_path):
     r = pdrkit("calibrate", "--gps", gps_walk[1], "--distance", "100", "--out", tmp_path / "p.json")
     assert r.returncode == 2 and "--gps" in r.stderr
+
+
+def test_calibrate_gps_gives_the_walk_the_distance_run_gives_it(tmp_path):
+    # pdrkit run fits the gain on displacements along the fused heading; calibrate --gps fitted it
+    # on path lengths (which cut corners), so the same walk's profile gave it 117.62 m where run gave
+    # 121.11 m, and run --profile then noted that GPS would scale it by 1.030 (found by an audit helper).
+    rec = corpus_path("seed/fieldwalk3.mat")
+    r = pdrkit("run", rec, "--out", tmp_path / "plain", "--no-figures", "--no-report")
+    assert r.returncode == 0, r.stderr
+    plain = json.loads((tmp_path / "plain" / "summary.json").read_text())
+    assert plain["distance_source"] == "gps-calibrated"
+    r = pdrkit("calibrate", "--gps", rec, "--out", tmp_path / "p.json")
+    assert r.returncode == 0, r.stderr
+    assert f"{plain['distance_m']:.2f} m from GPS" in r.stdout
+    r = pdrkit("run", rec, "--profile", tmp_path / "p.json", "--out", tmp_path / "prof", "--no-figures", "--no-report")
+    assert r.returncode == 0, r.stderr
+    prof = json.loads((tmp_path / "prof" / "summary.json").read_text())
+    assert prof["distance_source"] == "profile"
+    assert prof["distance_m"] == pytest.approx(plain["distance_m"], rel=1e-6)
+    assert any("the recording's GPS would scale it by 1.000" in n for n in prof["notes"]), prof["notes"]

@@ -20,17 +20,23 @@ def register(sub) -> None:
 
 
 def gps_walk(path, rec):
-    """(steps, distance_m, message) of a walk whose distance comes from its own GPS."""
-    from ..errors import PdrkitError
-    from ..gps_calibration import fit_gps_gain
-    from ..step_length import step_lengths
+    """(steps, distance_m, message) of a walk whose distance comes from its own GPS: the gain
+    ``pdrkit run`` fits on it (displacements along the fused heading, else path lengths) times the
+    default model's distance, so the profile gives the walk the distance ``pdrkit run`` gives it."""
+    import numpy as np
 
-    st = _detect(path, rec)
-    lengths = step_lengths(st)
-    cal = fit_gps_gain(st.t_s, lengths, rec.gps)
+    from ..errors import PdrkitError
+    from ..pipeline import run
+
+    res = run(rec)  # the step signals kept: fit_profile computes every model's features from them
+    st, cal = res.steps, res.gps_calibration
+    if st is None or not st.count:
+        raise PdrkitError(f"{path}: no steps found, cannot calibrate on this walk")
+    if cal is None:
+        raise PdrkitError(f"{path}: GPS cannot calibrate this walk: the recording has no GPS fixes")
     if not cal.trusted:
         raise PdrkitError(f"{path}: GPS cannot calibrate this walk: {cal.reason}")
-    dist = cal.gain * float(lengths.sum())
+    dist = cal.gain * float(np.sum(res.lengths_m[res.profile.default_method]))
     msg = (f"{path}: {st.count} steps, {dist:.2f} m from GPS (gain {cal.gain:.3f} +- {cal.gain_sd:.3f} on the "
            f"default model, {cal.n_stretches} stretches, {cal.gps_distance_m:.0f} m of GPS path)")
     return st, dist, msg
