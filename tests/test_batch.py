@@ -374,3 +374,47 @@ def test_evaluate_on_the_cluster_matches_local(folder, cluster, tmp_path):
         runs[name] = pd.read_csv(tmp_path / name / "results.csv").drop(columns=TIMING_COLUMNS)
     assert len(runs["dask"]) == 6  # the recordings with a sidecar
     pd.testing.assert_frame_equal(runs["dask"], runs["local"])
+
+
+_POOL_CHILD = """
+import os, sys, time
+from pdrkit.evaluation import local_pool
+with local_pool(1) as pool:
+    print(pool.submit(os.getpid).result(), flush=True)
+    pool.submit(time.sleep, 60)
+    time.sleep(60)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux) to watch the worker")
+def test_local_workers_end_when_their_parent_is_killed():
+    # `kill -9` (or a job scheduler's time limit) on pdrkit batch/evaluate left its pool's workers
+    # running on, orphaned, through the recordings they held (found in session 15).  A worker busy
+    # for 60 s must now be gone within a few seconds of its parent's death.
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    child = subprocess.Popen([sys.executable, "-c", _POOL_CHILD], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(child.stdout.readline())
+        assert _alive(worker)
+        child.send_signal(signal.SIGKILL)
+        child.wait(10)
+        deadline = time.monotonic() + 5.0
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(worker), "the worker outlived its parent"
+    finally:
+        child.kill()
+        child.wait(10)
+        child.stdout.close()

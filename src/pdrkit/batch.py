@@ -469,10 +469,9 @@ def _run_local(tasks: list, jobs: int, bar):
             bar.set_postfix_str(t.entry.rel[-40:], refresh=False)
             yield i, process_task(t)
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+    with evaluation.local_pool(jobs) as pool:
         futures = {pool.submit(process_task, t): i for i, t in tasks}
         for fut in as_completed(futures):
             try:

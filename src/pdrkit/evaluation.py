@@ -875,13 +875,38 @@ def _progress_bar(total: int, enabled: bool):
     return tqdm(total=total, file=sys.stderr, disable=not enabled, unit="rec", desc="evaluate", dynamic_ncols=True)
 
 
-def _run_pool(entries, order, jobs, profile, heading_options, results, bar):
+def exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
+    """A worker process's initializer: a daemon thread ends the worker once ``parent_pid`` is no
+    longer its parent (killed: ``kill``, a job scheduler's time limit), instead of running on,
+    orphaned, through the recording it holds (a pool's workers outlive a parent killed by a signal
+    it cannot catch)."""
+    import threading
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(period_s)
+
+    threading.Thread(target=watch, name="pdrkit-exit-with-parent", daemon=True).start()
+
+
+def local_pool(jobs: int):
+    """The local worker processes of ``pdrkit evaluate`` and ``pdrkit batch``: ``jobs`` spawned
+    processes (a forked one would inherit the parent's threads and locks), each ending when its
+    parent goes (:func:`exit_with_parent`)."""
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
+                               initializer=exit_with_parent, initargs=(os.getpid(),))
+
+
+def _run_pool(entries, order, jobs, profile, heading_options, results, bar):
+    from concurrent.futures import as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    with local_pool(jobs) as pool:
         futures = {pool.submit(evaluate_entry, (entries[i], profile, heading_options)): i for i in order}
         for fut in as_completed(futures):
             i = futures[fut]
