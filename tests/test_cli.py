@@ -206,6 +206,21 @@ def test_an_empty_out_is_refused(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("args, named", [
+    (("report", ""), "OUT_DIR"),  # wrote the report of the current folder
+    (("batch", "", "--out", "o"), "CORPUS_DIR"),  # searched the current folder for recordings
+    (("run", "REC", "--out", "o", "--profile", ""), "--profile"),  # ran on the default profile
+    (("run", "REC", "--out", "o", "--mag-calibration", ""), "--mag-calibration"),  # ran without it
+    (("calibrate", "REC", "", "--out", "p.json"), "RECORDING"),
+])
+def test_an_empty_path_argument_is_refused(tmp_path, args, named):
+    rec = str(corpus_path("seed/capstonewalk_12steps_8.2m.mat"))
+    r = pdrkit(*(rec if a == "REC" else a for a in args), cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == f"pdrkit {args[0]}: error: {named}: an empty path (give a folder or file name)"
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_closed_stdout_is_not_an_internal_error(tmp_path):
     """`pdrkit info REC | head -1`: the reader goes away; quiet, with SIGPIPE's status (141), not
     "internal error" and 1."""

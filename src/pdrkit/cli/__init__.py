@@ -96,8 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     from ..errors import PdrkitError
 
     try:
-        if getattr(args, "out", None) == "":
-            raise PdrkitError("--out: an empty path (give a folder or file name)")
+        empty = _empty_path_argument(args)
+        if empty:
+            raise PdrkitError(f"{empty}: an empty path (give a folder or file name)")
         return int(args.func(args) or 0)
     except BrokenPipeError:
         # The reader of stdout went away (`pdrkit info REC | head -1`): not an error of pdrkit's nor
@@ -121,6 +122,22 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Exception as e:  # noqa: BLE001 - the one place that turns bugs into exit status 1
         return _internal_error(args, e)
+
+
+#: The path arguments (argparse dest -> how the user wrote it): an empty one is refused, not taken
+#: for the current folder (``pdrkit batch ""`` searched it) nor for an option not given
+#: (``--profile ""`` ran on the default profile).
+PATH_ARGUMENTS = {"recording": "RECORDING", "recordings": "RECORDING", "corpus": "CORPUS_DIR", "out_dir": "OUT_DIR",
+                  "out": "--out", "profile": "--profile", "noise": "--noise", "mag_calibration": "--mag-calibration",
+                  "docs": "--docs"}
+
+
+def _empty_path_argument(args) -> str | None:
+    for dest, shown in PATH_ARGUMENTS.items():
+        v = getattr(args, dest, None)
+        if v == "" or (isinstance(v, list) and "" in v):
+            return shown
+    return None
 
 
 def _internal_error(args, e: Exception) -> int:
