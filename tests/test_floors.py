@@ -268,3 +268,21 @@ def test_stairs_and_a_fast_lift_are_not_bursts():
     assert not any("burst" in n for n in notes), notes
     est = estimate_floors(t, p)
     assert [c.floors for c in est.changes] == [-10, 1]
+
+
+@pytest.mark.corpus
+def test_a_start_floor_the_barometer_did_not_see_leaves_the_floors_relative():
+    # Trial51 with the barometer starting 100 s late (found by an audit helper): the first POSI
+    # landmark (61.4 s, floor 0) set the absolute floors from the barometer's first level, mid-descent,
+    # and every floor came out one too high ('absolute', unnoted).  Now relative, and said.
+    rec, t, floors = landmark_floors(f"{IPIN}Trial51_repetition02.txt")
+    p = rec.get("pressure")
+    keep = p.t_s >= 100.0
+    streams = {n: (s.t_s, s.values) for n, s in rec.streams.items() if n != "pressure"}
+    streams["pressure"] = (p.t_s[keep], p.values[keep])
+    late = build_recording(streams, source=rec.source + "#late", format=rec.format, reference=rec.reference)
+    est, notes = floors_of_recording(late)
+    assert est.reference == "relative"
+    assert any(n.startswith("floors: relative; the recording gives floor 0 at") for n in notes), notes
+    full, _ = floors_of_recording(rec)
+    assert full.reference == "absolute"  # the unmodified loop keeps its absolute floors

@@ -453,6 +453,12 @@ def floors_of_recording(rec, *, step_t_s=None, settings: FloorSettings | None = 
         _, _, notes = clean_pressure(stream.t_s, stream.values[:, 0], settings=settings)
         return None, notes + [f"floors: skipped, {e}"]
     known = known_floor(rec)
+    notes = list(est.notes)
     if known is not None:
-        est = est.with_known_floor(*known)
-    return est, list(est.notes)
+        t0, t1, tol = float(est.t_s[0]), float(est.t_s[-1]), est.settings.max_gap_s
+        if t0 - tol <= known[0] <= t1 + tol:
+            est = est.with_known_floor(*known)
+        else:  # the floor there is the barometer's first or last level, not a measured one
+            notes.append(f"floors: relative; the recording gives floor {known[1]} at {known[0]:.1f} s, outside "
+                         f"the barometer's span ({t0:.1f}-{t1:.1f} s)")
+    return est, notes
