@@ -27,9 +27,10 @@ The rules, in the order they are applied to one stream:
    different values: a frozen clock) is spread evenly up to the next distinct time; of shorter
    runs only the first sample is kept (so ``t_s`` is strictly increasing) and the others counted.
    **Batched delivery**: when at least a third of the steps are under a quarter of the stream's
-   period (the median, over windows of 64 samples, of their mean step), the samples came in
-   bursts stamped on arrival a few microseconds apart (a logger stamping each sample as it is
-   handed a batch); the steps under a quarter of the period join a burst, and each burst's
+   period (the median, over windows of 64 samples, of their mean step) and under 2 ms, the samples
+   came in bursts stamped on arrival microseconds apart (a logger stamping each sample as it is
+   handed a batch; a clock of 1 ms resolution stamps them 0-1 ms apart); those steps join a burst,
+   and each burst's
    samples are spread evenly from its first time towards the next burst's (over at most its
    samples times the period).  Without this a stream delivered so looked mostly gaps (rule 8:
    its median step is the burst's) and was not used.
@@ -251,9 +252,12 @@ def _spread_runs(t: np.ndarray, min_run: int) -> tuple[np.ndarray, np.ndarray, i
     return t, keep, int(lengths[spread].sum()), float(t[starts[np.argmax(spread)]])
 
 
-#: Rule 6's batched delivery: a step under this fraction of the stream's period is inside a burst;
-#: the rule applies when at least ``_BURST_SHARE`` of the steps are.
+#: Rule 6's batched delivery: a step under this fraction of the stream's period, and under
+#: ``_BURST_MAX_STEP_S`` (no phone sensor samples faster than 500 Hz: a dense stretch of a stream
+#: that is mostly gaps is not a burst), is inside a burst; the rule applies when at least
+#: ``_BURST_SHARE`` of the steps are.
 _BURST_FRACTION = 0.25
+_BURST_MAX_STEP_S = 0.002
 _BURST_SHARE = 1.0 / 3.0
 #: Samples per window of the period estimate (a burst shorter than half of it does not move it).
 _PERIOD_WINDOW = 64
@@ -269,9 +273,14 @@ def _period(t: np.ndarray) -> float:
     return float(np.median(t[m:] - t[:-m])) / m
 
 
+def _burst_step(period: float) -> float:
+    """Steps under this are inside a burst of a stream of period ``period``, s (rule 6)."""
+    return min(_BURST_FRACTION * period, _BURST_MAX_STEP_S)
+
+
 def _batched(d: np.ndarray, period: float) -> bool:
     """Whether steps ``d`` are batched delivery of a stream of period ``period`` (rule 6)."""
-    return period > 0 and np.count_nonzero(d < _BURST_FRACTION * period) >= _BURST_SHARE * d.size
+    return period > 0 and np.count_nonzero(d < _burst_step(period)) >= _BURST_SHARE * d.size
 
 
 def _spread_bursts(t: np.ndarray) -> tuple[np.ndarray, int, int, float]:
@@ -286,7 +295,7 @@ def _spread_bursts(t: np.ndarray) -> tuple[np.ndarray, int, int, float]:
     period = _period(t)
     if not _batched(d, period):
         return t, 0, 0, float("nan")
-    starts = np.flatnonzero(np.r_[True, d >= _BURST_FRACTION * period])
+    starts = np.flatnonzero(np.r_[True, d >= _burst_step(period)])
     lengths = np.diff(np.r_[starts, t.size])
     t0 = t[starts]
     span = np.minimum(np.r_[t0[1:], np.inf] - t0, lengths * period)
