@@ -244,3 +244,35 @@ def test_a_cached_fix_before_the_recording_is_not_the_origin():
     res = pdrkit.run(rec2)
     assert res.origin == base.origin
     assert res.gps_comparison["rmse_m"] == pytest.approx(base.gps_comparison["rmse_m"], rel=1e-9)
+
+
+# --- the same walk elsewhere on Earth ---------------------------------------------------------------
+
+@pytest.mark.parametrize("lon0, as_0_360", [(-179.9999, False), (-179.9999, True), (-160.0, True)])
+def test_a_walk_across_the_antimeridian_or_in_0_360_longitudes_is_the_same_walk(lon0, as_0_360):
+    # fieldwalk3's fixes moved, their east/north metres kept, to straddle +-180 or written 0..360
+    # (found by a geo audit helper): the GPS calibration's local frame sat at the median longitude,
+    # near 0 for fixes on both sides of 180, and 0..360 longitudes were dropped as invalid there; the
+    # walk's distance came out 4.2 % longer (the default model's) and its note blamed the GPS.
+    import pymap3d
+
+    rec = pdrkit.read(corpus_path("seed/fieldwalk3.mat"))
+    g = rec.gps
+    e, n, u = pymap3d.geodetic2enu(g.lat_deg, g.lon_deg, 0 * g.lat_deg, g.lat_deg[0], g.lon_deg[0], 0.0)
+    lat, lon, _ = pymap3d.enu2geodetic(e, n, u, g.lat_deg[0], lon0, 0.0)
+    lon = (np.asarray(lon) + 180.0) % 360.0 - 180.0
+    if as_0_360:
+        lon = np.where(lon < 0, lon + 360.0, lon)
+    meta = {k: v for k, v in rec.metadata.items() if k not in ("sanity", "clock_offset_s", "notes")}
+    build = dict(source=rec.source, format=rec.format, clock_origin=rec.start_time, metadata=meta)
+    fixes = dict(t=g.t_s, lat_deg=g.lat_deg, lon_deg=g.lon_deg, alt_m=g.alt_m, accuracy_m=g.accuracy_m)
+    moved = dict(fixes, lat_deg=np.asarray(lat), lon_deg=lon)
+    # the magnetic model at the walk's own place for both (declination, field strength and dip for
+    # the compass screening): only the geometry differs
+    pinned = {"location": (float(g.lat_deg[0]), float(g.lon_deg[0]))}
+    base = pdrkit.run(build_recording(_raw(rec), gps=fixes, **build), heading_options=pinned)
+    new = pdrkit.run(build_recording(_raw(rec), gps=moved, **build), heading_options=pinned)
+    assert base.distance_source == new.distance_source == "gps-calibrated"
+    assert np.sum(new.step_lengths_m) == pytest.approx(np.sum(base.step_lengths_m), rel=1e-6)
+    assert new.gps_comparison["rmse_m"] == pytest.approx(base.gps_comparison["rmse_m"], rel=1e-4)
+    assert -180.0 <= new.origin["lon_deg"] < 180.0

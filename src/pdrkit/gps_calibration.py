@@ -325,7 +325,7 @@ def screen_fixes(gps: GpsFixes, settings: GpsCalibrationSettings | None = None) 
         return ScreenedFixes(empty, empty, empty, empty, (np.nan, np.nan), int(t.size), dropped)
     order = np.argsort(t[keep], kind="stable")
     t, lat, lon, acc = (x[keep][order] for x in (t, lat, lon, acc))
-    origin = (float(np.median(lat)), float(np.median(lon)))
+    origin = (float(np.median(lat)), _median_longitude(lon))
     e, n, _ = geodetic2local(lat, lon, None, origin[0], origin[1], 0.0)
     lo, hi = _window_index(t, s.smoothing_s)
     med_e, med_n = window_medians(e, lo, hi), window_medians(n, lo, hi)
@@ -606,6 +606,15 @@ def _gls_gain(rows: np.ndarray):
     r = g - gain * m
     chi2_dof = float(r @ solve(r)) / (k - 1)
     return gain, float(np.sqrt(max(1.0, chi2_dof) / info)), chi2_dof
+
+
+def _median_longitude(lon: np.ndarray) -> float:
+    """The median of longitudes ``lon`` (deg, -180..180): across the antimeridian, taken about the
+    first (the plain median of fixes on both sides of +-180 is near 0, on the far side of the Earth)."""
+    if np.ptp(lon) <= 180.0:
+        return float(np.median(lon))
+    rel = (lon - lon[0] + 180.0) % 360.0 - 180.0
+    return float((lon[0] + np.median(rel) + 180.0) % 360.0 - 180.0)
 
 
 def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsCalibrationSettings | None = None,
