@@ -255,3 +255,15 @@ def test_calibrate_creates_the_profile_folder(tmp_path):
     r = pdrkit("calibrate", corpus_path("seed/capstonewalk_12steps_8.2m.mat"), "--out", out)
     assert r.returncode == 0, r.stderr
     assert json.loads(out.read_text())["weinberg_k"] > 0
+
+
+def test_a_southern_location_as_the_readme_writes_it(tmp_path):
+    # `--location -37.8,144.96` (the README's LAT,LON form) was taken by argparse for an option:
+    # "expected one argument", exit 2, for every southern-hemisphere user (found by a geo audit helper).
+    rec = corpus_path("seed/fieldwalk3.mat")
+    r = pdrkit("run", rec, "--out", tmp_path / "a", "--no-figures", "--no-report", "--location", "-37.8,144.96")
+    assert r.returncode == 0, r.stderr
+    r2 = pdrkit("run", rec, "--out", tmp_path / "b", "--no-figures", "--no-report", "--location=-37.8,144.96")
+    assert r2.returncode == 0, r2.stderr
+    a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in "ab")
+    assert a["declination_deg"] == b["declination_deg"] is not None

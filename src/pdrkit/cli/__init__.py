@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 from .._version import __version__
@@ -86,10 +87,29 @@ def release_freed_memory() -> None:
     trim(0)
 
 
+#: Options whose value may start with '-' and is not a plain number (argparse takes
+#: ``--location -37.8,144.96``, the README's form for a southern latitude, for two options).
+_SIGNED_VALUE_OPTIONS = ("--location",)
+
+
+def _joined_signed_values(argv: list[str]) -> list[str]:
+    """``argv`` with ``OPTION -VALUE`` written ``OPTION=-VALUE`` for :data:`_SIGNED_VALUE_OPTIONS`."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a in _SIGNED_VALUE_OPTIONS and i + 1 < len(argv) and re.match(r"^-[\d.]", argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     _one_blas_thread()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_joined_signed_values(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "command", None):
         parser.print_help()
         return 2

@@ -31,7 +31,7 @@ def add_heading_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="LAT,LON",
         type=_location,
         help="where the recording was made (degrees), for the World Magnetic Model when it has no GPS; "
-        "write a negative latitude as --location=-37.8,144.96",
+        "a negative latitude as --location -37.8,144.96 or --location=-37.8,144.96",
     )
     g.add_argument(
         "--noise",
