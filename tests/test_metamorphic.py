@@ -276,3 +276,54 @@ def test_a_walk_across_the_antimeridian_or_in_0_360_longitudes_is_the_same_walk(
     assert np.sum(new.step_lengths_m) == pytest.approx(np.sum(base.step_lengths_m), rel=1e-6)
     assert new.gps_comparison["rmse_m"] == pytest.approx(base.gps_comparison["rmse_m"], rel=1e-4)
     assert -180.0 <= new.origin["lon_deg"] < 180.0
+
+
+# --- the library's own entry points, given what a user plausibly gives them -----------------------
+
+def test_a_stream_in_another_unit_or_time_order_is_refused():
+    # Found by an API audit helper: Stream's unit was a label nothing read (an accelerometer in g,
+    # labelled "g", walked 38 m of 68), and times out of order silently lost the stream later on
+    # ("its samples do not overlap the magnetometer's", "no gyroscope stream").
+    from pdrkit import PdrkitError, Stream
+
+    t = np.arange(10) * 0.01
+    v = np.ones((10, 3))
+    assert Stream("accelerometer", t, v, "").unit == "m/s^2"  # empty: the package's unit
+    with pytest.raises(PdrkitError, match=r"stream 'accelerometer': 'unit' must be 'm/s\^2'.*got 'g'"):
+        Stream("accelerometer", t, v, "g")
+    with pytest.raises(PdrkitError, match=r"stream 'gyroscope': 't_s' must be finite and non-decreasing"):
+        Stream("gyroscope", t[::-1], v, "rad/s")
+    with pytest.raises(PdrkitError, match="'t_s' must be finite"):
+        Stream("gyroscope", np.r_[t[:5], np.nan, t[6:]], v, "rad/s")
+    with pytest.raises(ValueError):  # still a ValueError, as documented before
+        Stream("gyroscope", t, v[:5], "rad/s")
+    rec = pdrkit.build_recording({"gyroscope": (t[::-1], v)}, source="mine", format="test")
+    assert np.all(np.diff(rec.gyroscope.t_s) > 0)  # the documented way to raw times: sorted, and said
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"rec": "walk.mat"}, r"'rec' must be a Recording \(pdrkit.read\(path\) reads one\); got str"),
+    ({"profile": {"weinberg_k": 0.5}}, r"'profile' must be a StepLengthProfile"),
+    ({"step_settings": {"max_rate_hz": 3}}, r"'step_settings' must be a StepSettings; got dict"),
+    ({"gps_calibration": {}}, r"'gps_calibration' must be a GpsCalibrationSettings; got dict"),
+    ({"heading_options": {"declination": 11.0}}, r"'heading_options' has unknown key\(s\) 'declination'"),
+])
+def test_run_names_the_argument_of_the_wrong_kind(kwargs, message):
+    # Each gave an AttributeError or TypeError from deep inside (an internal error, exit 1, for a
+    # program built on the library), or, for gps_calibration, nothing until a recording had GPS.
+    from pdrkit import PdrkitError
+
+    rec = kwargs.pop("rec", None) or pdrkit.read(corpus_path("seed/uni47steps_run2.mat"))
+    with pytest.raises(PdrkitError, match=message):
+        pdrkit.run(rec, **kwargs)
+
+
+def test_lengths_of_a_lean_run_say_why_they_cannot_be_computed():
+    # run(keep_step_signals=False) (what pdrkit run --no-figures uses) leaves the step signals out;
+    # step_lengths on its steps raised IndexError for every method.
+    from pdrkit import PdrkitError
+
+    res = pdrkit.run(pdrkit.read(corpus_path("seed/uni47steps_run2.mat")), keep_step_signals=False)
+    assert res.step_count > 0
+    with pytest.raises(PdrkitError, match="'steps' holds no signals"):
+        pdrkit.step_lengths(res.steps, method="fixed")

@@ -18,6 +18,7 @@ _LAZY = {
     "Recording": "recording",
     "Stream": "recording",
     "GpsFixes": "recording",
+    "build_recording": "recording",
     "PdrkitError": "errors",
     "RecordingError": "errors",
     "read": "io",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import Mapping
 
 import numpy as np
 
@@ -18,6 +19,7 @@ from .gps_calibration import GpsCalibration, GpsCalibrationSettings, choose_leng
 from .heading import HEADING_SOURCES, HeadingEstimate, estimate_heading, heading_streams
 from .metrics import compare_tracks_with_gps, has_as_is_errors
 from .path import anchor_tracks, source_tracks
+from .errors import PdrkitError
 from .recording import Recording
 from .sanity import notes as sanity_notes
 from .sanity import reader_notes
@@ -111,6 +113,31 @@ class RunResult:
         return out
 
 
+#: What ``heading_options`` may hold: :func:`pdrkit.heading.estimate_heading`'s keywords.
+HEADING_OPTIONS = ("mag_calibration", "declination_deg", "location", "noise", "settings")
+
+
+def _check_run_arguments(rec, profile, heading_options, step_settings, gps_calibration) -> None:
+    """:func:`run`'s arguments of the wrong kind, refused with the one that is (a path for a
+    Recording, a dict for settings: each failed deep inside, or only on a recording with GPS)."""
+    if not isinstance(rec, Recording):
+        hint = " (pdrkit.read(path) reads one)" if isinstance(rec, (str, bytes)) or hasattr(rec, "__fspath__") else ""
+        raise PdrkitError(f"'rec' must be a Recording{hint}; got {type(rec).__name__}")
+    for name, value, kind, hint in (("profile", profile, StepLengthProfile, " (pdrkit.step_length.load_profile reads one)"),
+                                    ("step_settings", step_settings, StepSettings, ""),
+                                    ("gps_calibration", gps_calibration, GpsCalibrationSettings, "")):
+        if value is not None and not isinstance(value, kind):
+            raise PdrkitError(f"'{name}' must be a {kind.__name__}{hint}; got {type(value).__name__}")
+    if heading_options is not None:
+        if not isinstance(heading_options, Mapping):
+            raise PdrkitError(f"'heading_options' must be a dict of estimate_heading's keywords ({', '.join(HEADING_OPTIONS)}); "
+                              f"got {type(heading_options).__name__}")
+        unknown = sorted(set(heading_options) - set(HEADING_OPTIONS))
+        if unknown:
+            raise PdrkitError(f"'heading_options' has unknown key(s) {', '.join(map(repr, unknown))}; "
+                              f"expected some of {', '.join(HEADING_OPTIONS)}")
+
+
 def run(
     rec: Recording,
     *,
@@ -142,12 +169,14 @@ def run(
         ``raw_mps2``: three float arrays of the resampled length, 82 MiB at ten hours at 100 Hz),
         which only the pedometer figure and the report draw.  False leaves them empty once the
         step lengths are computed, before the heading (`pdrkit run --no-figures`); every number of
-        the result is the same.
+        the result is the same, but ``step_lengths`` cannot compute other lengths from its
+        ``steps`` (a PdrkitError says so).
 
     Returns
     -------
     RunResult
     """
+    _check_run_arguments(rec, profile, heading_options, step_settings, gps_calibration)
     profile = profile or StepLengthProfile()
     st = steps_stage(rec, profile, step_settings)
     if not keep_step_signals and st.steps is not None:

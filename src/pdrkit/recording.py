@@ -21,10 +21,10 @@ from typing import Mapping
 
 import numpy as np
 
-from .errors import RecordingError
+from .errors import PdrkitError, RecordingError
 from .sanity import MAX_ABS_VALUE, clean_gps, clean_stream, clean_times, shift_actions
 
-__all__ = ["Stream", "GpsFixes", "Recording", "STREAM_UNITS"]
+__all__ = ["Stream", "GpsFixes", "Recording", "STREAM_UNITS", "build_recording"]
 
 #: Canonical stream names and their units.
 STREAM_UNITS: dict[str, str] = {
@@ -49,19 +49,22 @@ class Stream:
         Canonical name (see :data:`STREAM_UNITS`).
     t_s : array_like, shape (n,)
         Sample times, s since the recording's first sample of any sensor; stored as a float
-        ndarray.  Expected non-decreasing (not checked here; :func:`build_recording`, which every
-        reader uses, makes them strictly increasing).
+        ndarray.  Finite and non-decreasing (checked: :func:`build_recording`, which every reader
+        uses, sorts, repairs and says what it did to times that are not).
     values : array_like, shape (n, k) or (n,)
         Samples in ``unit``, stored as a float ndarray of shape (n, k); a 1-D input becomes (n, 1).
         k = 3 for the vector sensors (device axes x, y, z) and for ``orientation`` (azimuth, pitch,
         roll); k = 1 for ``pressure`` and ``step_counter``.
     unit : str
-        Unit of ``values`` (see :data:`STREAM_UNITS`; empty for a name not listed there).
+        Unit of ``values``: for a name of :data:`STREAM_UNITS`, that unit (or empty, which means it);
+        any other is refused, since nothing converts it (an accelerometer labelled ``"g"`` would be
+        read as m/s^2).  Empty for a name not listed there.
 
     Raises
     ------
-    ValueError
-        ``t_s`` is not 1-D, or ``values`` does not have one row per time.
+    PdrkitError
+        (a ``ValueError``) ``t_s`` is not 1-D or not finite and non-decreasing, ``values`` does not
+        have one row per time, or ``unit`` is not the stream's package unit.
     """
 
     name: str
@@ -75,9 +78,18 @@ class Stream:
         if v.ndim == 1:
             v = v[:, None]
         if t.ndim != 1 or v.ndim != 2 or v.shape[0] != t.shape[0]:
-            raise ValueError(
+            raise PdrkitError(
                 f"stream {self.name!r}: 't_s' must be (n,) and 'values' (n, k); got {t.shape} and {v.shape}"
             )
+        unit = STREAM_UNITS.get(self.name)
+        if unit is not None and self.unit not in ("", unit):
+            raise PdrkitError(f"stream {self.name!r}: 'unit' must be {unit!r} (the package's unit; convert the values "
+                              f"first, e.g. g x 9.80665, deg/s x pi/180); got {self.unit!r}")
+        if t.size and not (np.isfinite(t[0]) and np.isfinite(t[-1]) and np.all(t[1:] >= t[:-1])):
+            raise PdrkitError(f"stream {self.name!r}: 't_s' must be finite and non-decreasing (pdrkit.build_recording "
+                              "sorts and repairs raw times, and says what it did)")
+        if unit is not None and not self.unit:
+            object.__setattr__(self, "unit", unit)
         object.__setattr__(self, "t_s", t)
         object.__setattr__(self, "values", np.ascontiguousarray(v))
 

@@ -250,6 +250,9 @@ def step_features(steps: StepDetection) -> StepFeatures:
     if n == 0:
         z = np.zeros(0)
         return StepFeatures(z, z, z)
+    if steps.signal_mps2.size == 0:
+        raise PdrkitError("'steps' holds no signals (pdrkit.run(..., keep_step_signals=False) leaves them out): its "
+                          "lengths are in RunResult.lengths_m; run with keep_step_signals=True (the default) to compute others")
     x = np.abs(steps.signal_mps2)
     c = np.concatenate([[0.0], np.cumsum(x)])
     half = np.maximum((steps.duration_s * steps.rate_hz / 2).astype(int), 1)
@@ -286,7 +289,8 @@ def step_lengths(steps: StepDetection, profile: StepLengthProfile | None = None,
     Raises
     ------
     PdrkitError
-        ``method`` (or ``profile.default_method``) is not one of :data:`METHODS`.
+        ``method`` (or ``profile.default_method``) is not one of :data:`METHODS`; ``steps`` without
+        its signals (``pdrkit.run(..., keep_step_signals=False)``) and no ``features``.
     """
     p = profile or StepLengthProfile()
     m = method or p.default_method

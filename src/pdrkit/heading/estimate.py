@@ -359,6 +359,8 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     PdrkitError
         Neither a gyroscope nor a magnetometer; bad ``declination_deg``/``location``/``noise``.
     """
+    if not hasattr(rec, "streams") or not hasattr(rec, "source"):
+        raise PdrkitError(f"'rec' must be a Recording (pdrkit.read(path) reads one); got {type(rec).__name__}")
     settings, declination_deg, location = _checked_arguments(settings, mag_calibration, declination_deg, location)
     gyro, mag = heading_streams(rec)
     if gyro is None and mag is None:
