@@ -236,9 +236,11 @@ def test_utm_scale_and_convergence_off_the_meridian():
     assert np.degrees(np.arctan2(n[2], e[2])) == pytest.approx(-gamma, abs=1e-3)  # grid east, anticlockwise from east
 
 
-def test_utm_zone_is_validated():
-    with pytest.raises(PdrkitError, match="utm_zone"):
-        utm_to_geodetic([500000.0], [0.0], "north")
+@pytest.mark.parametrize("zone", ["north", "55", 55, "61N", "32NN"])
+def test_utm_zone_is_validated(zone):
+    # "55" (no letter) was taken for the northern hemisphere: "55S"'s waypoints 10,000 km off
+    with pytest.raises(PdrkitError, match=r"'zone' must be a zone number and a hemisphere or band letter"):
+        utm_to_geodetic([320000.0], [5814000.0], zone)
 
 
 # --------------------------------------------------------------------------------------------------

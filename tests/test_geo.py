@@ -163,3 +163,14 @@ class TestCourseLegs:
         # Four left turns around a rectangle: each leg about 90 degrees anticlockwise of the last
         # (three changes between four legs); GPS course noise is a few degrees.
         assert np.all((turns > -110) & (turns < -70)), turns
+
+
+def test_local_coordinates_of_impossible_latitudes_are_refused():
+    # geodetic2local(lat=120) returned thousands of km (found by an API audit helper)
+    from pdrkit.errors import PdrkitError
+    from pdrkit.geo import geodetic2local
+
+    with pytest.raises(PdrkitError, match=r"'lat_deg' must be in \[-90, 90\]"):
+        geodetic2local([120.0], [10.0], None, 50.0, 10.0, 0.0)
+    e, n, u = geodetic2local([50.0, np.nan], [10.0, np.nan], None, 50.0, 10.0, 0.0)  # nan: no fix, allowed
+    assert e[0] == pytest.approx(0.0, abs=1e-6) and np.isnan(e[1])

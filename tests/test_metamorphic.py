@@ -327,3 +327,43 @@ def test_lengths_of_a_lean_run_say_why_they_cannot_be_computed():
     assert res.step_count > 0
     with pytest.raises(PdrkitError, match="'steps' holds no signals"):
         pdrkit.step_lengths(res.steps, method="fixed")
+
+
+def test_settings_and_profiles_of_impossible_values_are_refused():
+    # Each ran: StepSettings(min 3 Hz > max 1 Hz) gave 0 steps, weinberg_k=-1 steps of -1.72 m,
+    # a profile's "abc" gain a numpy UFuncTypeError inside step_lengths (found by an API audit helper).
+    from pdrkit import PdrkitError, StepLengthProfile, StepSettings
+
+    with pytest.raises(PdrkitError, match="'min_step_hz' must be positive and under 'max_step_hz'"):
+        StepSettings(min_step_hz=3.0, max_step_hz=1.0)
+    with pytest.raises(PdrkitError, match="'min_sequence' must be a finite number"):
+        StepSettings(min_sequence="5")
+    with pytest.raises(PdrkitError, match="'weinberg_k' must be positive"):
+        StepLengthProfile(weinberg_k=-1.0)
+    with pytest.raises(PdrkitError, match="'weinberg_k' must be a finite number"):
+        StepLengthProfile(weinberg_k="abc")
+    assert StepLengthProfile(weinberg_k=0.5, accel_ref_mps2=None).weinberg_k == 0.5
+
+
+def test_the_library_reads_no_empty_path_and_names_a_wrong_type():
+    from pdrkit import PdrkitError
+
+    with pytest.raises(PdrkitError, match="'path' is empty"):
+        pdrkit.read("")  # read the current folder before
+    with pytest.raises(PdrkitError, match="'path' must be a file or folder name"):
+        pdrkit.read(None)
+
+
+def test_a_summary_is_strict_json_and_the_modules_are_attributes():
+    # summary() held NaN on an IPIN loop (its GPS legs' course statistics with no leg): strict JSON
+    # parsers refuse it, though summary.json (written through the same dict) has null there.
+    import json
+    import subprocess
+    import sys
+
+    res = pdrkit.run(pdrkit.read(corpus_path("getsensordata/ipin2023/IPIN2023_T3_TrainingTrial01_repetition02.txt")))
+    json.dumps(res.summary(), allow_nan=False)
+    # pdrkit.metrics after a plain `import pdrkit` (the docs write pdrkit.gaps.stream_gaps, ...)
+    code = "import pdrkit; print(pdrkit.metrics.turn_errors.__name__, pdrkit.gaps.stream_gaps.__name__)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["turn_errors", "stream_gaps"]

@@ -52,6 +52,12 @@ def __getattr__(name: str):
     if name in _LAZY:
         mod = importlib.import_module(f".{_LAZY[name]}", __name__)
         return getattr(mod, name)
+    if not name.startswith("_"):  # a module of the package (pdrkit.metrics.turn_errors after import pdrkit)
+        try:
+            return importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
     raise AttributeError(f"module 'pdrkit' has no attribute {name!r}")
 
 

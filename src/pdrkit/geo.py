@@ -89,6 +89,10 @@ def geodetic2local(lat_deg, lon_deg, alt_m, lat0, lon0, alt0):
     lon = np.asarray(lon_deg, dtype=float)
     if lat.shape != lon.shape:
         raise PdrkitError(f"'lat_deg' and 'lon_deg' must have the same shape; got {lat.shape} and {lon.shape}")
+    with np.errstate(invalid="ignore"):
+        if np.any(np.abs(lat) > 90.0) or np.any(np.abs(lon) > 360.0):
+            raise PdrkitError("'lat_deg' must be in [-90, 90] and 'lon_deg' in [-360, 360] degrees (nan for none); "
+                              f"got latitudes {np.nanmin(lat):g}..{np.nanmax(lat):g}, longitudes {np.nanmin(lon):g}..{np.nanmax(lon):g}")
     h = _alt(alt_m, lat, alt0)
     e, n, u = pymap3d.geodetic2enu(lat, lon, h, lat0, lon0, alt0, deg=True)
     return np.asarray(e, dtype=float), np.asarray(n, dtype=float), np.asarray(u, dtype=float)
@@ -312,9 +316,10 @@ def utm_to_geodetic(east_m, north_m, zone: str):
     """
     z = str(zone).strip().upper()
     num = "".join(ch for ch in z if ch.isdigit())
-    letter = z[len(num):] or "N"
-    if not num or not (1 <= int(num) <= 60):
-        raise PdrkitError(f"'utm_zone' must look like '32N'; got {zone!r}")
+    letter = z[len(num):]
+    if not num or not (1 <= int(num) <= 60) or len(letter) != 1 or not ("C" <= letter <= "X"):
+        # no letter, no hemisphere: the northings of the two differ by 10,000 km
+        raise PdrkitError(f"'zone' must be a zone number and a hemisphere or band letter, e.g. '32N' or '55S'; got {zone!r}")
     south = letter == "S" if letter in ("N", "S") else letter < "N"
     a, f, k0 = 6378137.0, 1 / 298.257223563, 0.9996
     n = f / (2 - f)

@@ -77,6 +77,9 @@ class RunResult:
         return out
 
     def summary(self) -> dict:
+        """The content of ``summary.json`` (before its numbers are rounded to 6 decimals): plain
+        values, lists and dicts, with ``None`` for a number that is not finite (strict JSON has no
+        NaN), so ``json.dumps(res.summary(), allow_nan=False)`` works on every result."""
         rec = self.recording
         by = self.distance_by_method()
         h = self.heading
@@ -110,7 +113,22 @@ class RunResult:
         if self.floors is not None:
             out["floors"] = self.floors.summary()
         out["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
-        return out
+        return _finite_or_none(out)
+
+
+def _finite_or_none(x):
+    """``x`` with every float that is not finite replaced by None, in new dicts and lists."""
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, tuple):
+        return tuple(_finite_or_none(v) for v in x)
+    if isinstance(x, np.ndarray):
+        return _finite_or_none(x.tolist())
+    if isinstance(x, (float, np.floating)) and not np.isfinite(x):
+        return None
+    return x
 
 
 #: What ``heading_options`` may hold: :func:`pdrkit.heading.estimate_heading`'s keywords.

@@ -129,8 +129,9 @@ class StepLengthProfile:
     Raises
     ------
     PdrkitError
-        ``default_method`` is not one of :data:`METHODS`, or ``fixed_length_m``, ``mean_step_m``
-        or ``leg_length_m`` is not a length in (0, 3) m.
+        ``default_method`` is not one of :data:`METHODS`; a parameter is not a finite number;
+        ``fixed_length_m``, ``mean_step_m`` or ``leg_length_m`` is not a length in (0, 3) m;
+        ``weinberg_k``, ``kim_k`` or ``pendulum_k`` is not positive.
     """
 
     fixed_length_m: float = 0.54
@@ -153,10 +154,21 @@ class StepLengthProfile:
     def __post_init__(self):
         if self.default_method not in METHODS:
             raise PdrkitError(f"'default_method' must be one of {', '.join(METHODS)}; got {self.default_method!r}")
+        numbers = ("fixed_length_m", "mean_step_m", "shoe_m", "alpha", "beta", "weinberg_k", "kim_k", "cadence_c0_m",
+                   "cadence_c1_m_per_hz", "pendulum_k", "leg_length_m", "accel_ref_mps2", "duration_ref_s")
+        for name in numbers:
+            v = getattr(self, name)
+            if v is None and name in ("accel_ref_mps2", "duration_ref_s"):
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+                raise PdrkitError(f"'{name}' must be a finite number; got {v!r}")
         for name in ("fixed_length_m", "mean_step_m", "leg_length_m"):
             v = getattr(self, name)
-            if not (np.isfinite(v) and 0 < v < 3):
+            if not 0 < v < 3:
                 raise PdrkitError(f"'{name}' must be a step length in metres (0, 3); got {v!r}")
+        for name in ("weinberg_k", "kim_k", "pendulum_k"):  # gains on positive features: a length's sign
+            if not getattr(self, name) > 0:
+                raise PdrkitError(f"'{name}' must be positive; got {getattr(self, name)!r}")
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)

@@ -17,6 +17,7 @@ gait's principal axis.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,6 +121,20 @@ class StepSettings:
     short_bout_min: int = 3
     short_bout_max_pause_s: float = 10.0
     short_bout_prominence: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "edge_gap_range":
+                ok = isinstance(v, (tuple, list)) and len(v) == 2 and all(np.isfinite(x) for x in v) and 0 < v[0] < v[1]
+                if not ok:
+                    raise PdrkitError(f"StepSettings: 'edge_gap_range' must be (low, high) with 0 < low < high; got {v!r}")
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not (np.isfinite(v) and v >= 0):
+                raise PdrkitError(f"StepSettings: {f.name!r} must be a finite number >= 0; got {v!r}")
+        if not 0 < self.min_step_hz < self.max_step_hz:
+            raise PdrkitError(f"StepSettings: 'min_step_hz' must be positive and under 'max_step_hz'; got "
+                              f"{self.min_step_hz!r} and {self.max_step_hz!r}")
 
 
 @dataclass(frozen=True)

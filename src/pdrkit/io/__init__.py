@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingError, UnknownFormatError, one_line
+from ..errors import PdrkitError, RecordingError, UnknownFormatError, one_line
 from ..recording import Recording
 from ..sanity import SanityAction, cut_lines, unreadable_entries
 from ._common import listing
@@ -97,6 +97,8 @@ def read(path) -> Recording:
 
     Raises
     ------
+    pdrkit.PdrkitError
+        ``path`` is not a str or path-like, or is empty.
     pdrkit.RecordingError
         The path does not exist, is an empty file or a truncated zip, a reader finds it damaged,
         or it holds no sensor samples; the message is ``"<path>: <problem>"`` (for a zip, the
@@ -107,6 +109,10 @@ def read(path) -> Recording:
         ``except pdrkit.RecordingError`` catches it too), not exported at top level: import it
         from :mod:`pdrkit.errors`.
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise PdrkitError(f"'path' must be a file or folder name (str or path-like); got {type(path).__name__}")
+    if os.fspath(path) == "":
+        raise PdrkitError("'path' is empty (give a file or folder name; '.' is the current folder)")
     p = Path(os.fspath(path))
     if not p.exists():
         raise RecordingError(p, "no such file or folder")
