@@ -82,6 +82,28 @@ def test_a_corpus_walk_delivered_in_bursts_counts_the_same_steps(k, eps):
     assert np.sum(new.step_lengths_m) == pytest.approx(np.sum(base.step_lengths_m), rel=1e-3)
 
 
+def test_a_stretch_sampled_faster_is_not_a_burst():
+    # 12 s at 1 kHz, a 20 s pause, then 100 Hz (a review helper's case): the 1 kHz steps were taken
+    # for bursts (under 2 ms and a quarter of the 100 Hz period) and re-timed over 32 s, the pause
+    # almost gone.  A run of more than 32 short steps is a faster stretch, not a burst.
+    t = np.r_[np.arange(0.0, 12.0, 0.001), 32.0 + np.arange(0.0, 200.0, 0.01)]
+    v = np.column_stack([np.sin(t), np.cos(t), 9.81 + 0 * t])
+    c = sanity.clean_stream("accelerometer", t, v)
+    assert "batched samples" not in {a.kind for a in c.actions}
+    assert np.array_equal(c.t, t)
+
+
+def test_pairs_stamped_alike_by_a_millisecond_clock_are_both_kept():
+    # Pairs delivered together and stamped by a 1 ms clock share a time: before, rule 6 kept the
+    # first of each pair (half the samples, with their values) as same-time samples.
+    t = 0.01 * np.arange(12_000)
+    stamped = np.floor(t[(np.arange(t.size) // 2) * 2 + 1] * 1000.0) / 1000.0
+    v = np.column_stack([np.sin(t), np.cos(t), 9.81 + 0 * t])
+    c = sanity.clean_stream("accelerometer", stamped, v)
+    assert c.t.size == t.size and "batched samples" in {a.kind for a in c.actions}
+    assert np.allclose(np.diff(c.t)[:-2], 0.01, atol=1e-3)
+
+
 # --- generic CSV without units: the values and times say what the header does not ------------------
 
 _CSV_NAMES = {"accelerometer": "acc", "gyroscope": "gyro", "magnetometer": "mag"}
@@ -152,6 +174,18 @@ def test_a_bare_timestamp_of_android_sensor_clock_is_read_as_nanoseconds(tmp_pat
 
 # --- a gap in the gyroscope ------------------------------------------------------------------------
 
+def test_a_bare_timestamp_of_interleaved_fast_sensors_is_read_as_nanoseconds(tmp_path):
+    # Rows of three 400 Hz sensors 0.8 ms apart on Android's boot clock (5 h): both ns (0.8 ms) and
+    # us (0.8 s) give a plausible step, and the magnitude's ms was kept: one sample per stream, 0
+    # steps.  The unit nearer 10 ms is taken.
+    from pdrkit.io.generic_csv import _clock_scale
+
+    t = np.sort(np.r_[np.arange(0, 60, 1 / 400), np.arange(0, 60, 1 / 400) + 0.0008, np.arange(0, 60, 1 / 400) + 0.0016])
+    notes = []
+    assert _clock_scale(np.round((t + 5 * 3600.0) * 1e9), "", "timestamp", notes) == 1e-9
+    assert notes and "read as nanoseconds" in notes[0]
+
+
 @pytest.fixture(scope="module")
 def hcu_run():
     rec = pdrkit.read(corpus_path(HCU))
@@ -202,6 +236,22 @@ def test_a_turn_continuing_through_a_gyroscope_gap_is_carried_across(phase):
     gap = tk[i + 1] - tk[i]
     across = np.degrees(h[i + 1] - h[i])
     assert abs(across - 10.0 * gap) < 2 * 30.0 / (2 * np.pi * f * 2.0) * gap
+
+
+@pytest.mark.parametrize("rate_hz", [1.0, 1.5])
+def test_a_slow_gyroscope_is_not_all_gaps(rate_hz):
+    # A gyroscope at 1-1.5 Hz has every interval over 0.5 s (the swing azimuth's absolute bound);
+    # taken for gaps, a 90 deg turn came out as 15-27 deg (found by a review helper).  Gaps are
+    # judged against the intervals around them alone.
+    from pdrkit.heading.gyro import gyro_heading
+    from pdrkit.recording import Stream
+
+    t = np.arange(0.0, 30.0, 1.0 / rate_hz)
+    w_z = np.where((t >= 10.0) & (t < 13.0), np.radians(30.0), 0.0)  # 90 deg clockwise over 3 s
+    gyro = Stream("gyroscope", t, np.column_stack([0 * t, 0 * t, -w_z]), "rad/s")
+    h = gyro_heading(gyro, np.zeros(3), np.tile([0.0, 0.0, 1.0], (t.size, 1)), t)
+    sampled = np.sum(0.5 * (w_z[1:] + w_z[:-1]) * np.diff(t))  # the samples' own turn: 90 deg at 1 Hz, 100 at 1.5
+    assert h[-1] == pytest.approx(sampled, rel=1e-9) and np.degrees(sampled) > 89.9
 
 
 # --- a stream emptied by the sanity checks ---------------------------------------------------------

@@ -31,9 +31,13 @@ def _streams():
     yield "accelerometer", np.r_[t[:3000], t[3000:] + 100.0], v  # a 100 s gap cuts the stream
     yield "accelerometer", t[::-1].copy(), v  # reversed rows
     yield "accelerometer", t[:1], v[:1]
+    # 1 kHz for 3 s, then 100 Hz for 40 s (found by a review helper: the fast path's test for batched
+    # delivery assumed the mean step is at least the period, so a NaN row elsewhere changed the result)
+    t2 = np.r_[np.arange(0.0, 3.0, 0.001), 3.0 + np.arange(1, 4001) * 0.01]
+    yield "accelerometer", t2, np.column_stack([np.sin(t2), np.cos(t2), 9.81 + 0 * t2])
 
 
-@pytest.mark.parametrize("case", range(12))
+@pytest.mark.parametrize("case", range(13))
 def test_clean_stream_in_order_path_equals_full_path(case, monkeypatch):
     name, t, v = list(_streams())[case]
     fast = sanity.clean_stream(name, t, v)

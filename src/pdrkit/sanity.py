@@ -26,11 +26,11 @@ The rules, in the order they are applied to one stream:
 6. **Repeated times**: a run of at least ``min_repeated_run`` samples sharing one time (with
    different values: a frozen clock) is spread evenly up to the next distinct time; of shorter
    runs only the first sample is kept (so ``t_s`` is strictly increasing) and the others counted.
-   **Batched delivery**: when at least a third of the steps are under a quarter of the stream's
-   period (the median, over windows of 64 samples, of their mean step) and under 2 ms, the samples
-   came in bursts stamped on arrival microseconds apart (a logger stamping each sample as it is
-   handed a batch; a clock of 1 ms resolution stamps them 0-1 ms apart); those steps join a burst,
-   and each burst's
+   Before that, **batched delivery**: when at least a third of the steps are under a quarter of the
+   stream's period (the median, over windows of 64 samples, of their mean step) and under 2 ms, in
+   runs of at most 32, the samples came in bursts of up to 33 stamped on arrival microseconds apart
+   (a logger stamping each sample as it is handed a batch; a clock of 1 ms resolution stamps them
+   0-1 ms apart, equal times included); those steps join a burst, and each burst's
    samples are spread evenly from its first time towards the next burst's (over at most its
    samples times the period).  Without this a stream delivered so looked mostly gaps (rule 8:
    its median step is the burst's) and was not used.
@@ -259,6 +259,9 @@ def _spread_runs(t: np.ndarray, min_run: int) -> tuple[np.ndarray, np.ndarray, i
 _BURST_FRACTION = 0.25
 _BURST_MAX_STEP_S = 0.002
 _BURST_SHARE = 1.0 / 3.0
+#: A run of more short steps than this in a row is a stretch sampled faster, not a burst (12 s at
+#: 1 kHz in a 100 Hz stream was re-timed over 32 s).
+_BURST_MAX_STEPS = 32
 #: Samples per window of the period estimate (a burst shorter than half of it does not move it).
 _PERIOD_WINDOW = 64
 
@@ -278,13 +281,27 @@ def _burst_step(period: float) -> float:
     return min(_BURST_FRACTION * period, _BURST_MAX_STEP_S)
 
 
+def _burst_steps(d: np.ndarray, period: float) -> np.ndarray:
+    """Which steps ``d`` (of sorted times) are inside a burst of a stream of period ``period``:
+    under :func:`_burst_step`, in runs of at most ``_BURST_MAX_STEPS``."""
+    short = d < _burst_step(period)
+    if not short.any():
+        return short
+    edges = np.diff(np.r_[0, short.view(np.int8), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    for a, b in zip(starts[ends - starts > _BURST_MAX_STEPS], ends[ends - starts > _BURST_MAX_STEPS]):
+        short[a:b] = False
+    return short
+
+
 def _batched(d: np.ndarray, period: float) -> bool:
     """Whether steps ``d`` are batched delivery of a stream of period ``period`` (rule 6)."""
-    return period > 0 and np.count_nonzero(d < _burst_step(period)) >= _BURST_SHARE * d.size
+    return period > 0 and np.count_nonzero(_burst_steps(d, period)) >= _BURST_SHARE * d.size
 
 
 def _spread_bursts(t: np.ndarray) -> tuple[np.ndarray, int, int, float]:
-    """Strictly increasing ``t`` with the bursts of batched delivery spread evenly (rule 6).
+    """Sorted ``t`` with the bursts of batched delivery spread evenly (rule 6); strictly increasing
+    where it is batched (equal times inside a burst are spread with the others).
 
     Returns the new times (``t`` itself when the stream is not batched), the samples re-timed,
     the number of bursts and the time of the first.  O(n).
@@ -295,7 +312,7 @@ def _spread_bursts(t: np.ndarray) -> tuple[np.ndarray, int, int, float]:
     period = _period(t)
     if not _batched(d, period):
         return t, 0, 0, float("nan")
-    starts = np.flatnonzero(np.r_[True, d >= _burst_step(period)])
+    starts = np.flatnonzero(np.r_[True, ~_burst_steps(d, period)])
     lengths = np.diff(np.r_[starts, t.size])
     t0 = t[starts]
     span = np.minimum(np.r_[t0[1:], np.inf] - t0, lengths * period)
@@ -360,6 +377,10 @@ def clean_stream(name: str, t, v, settings: SanitySettings | None = None) -> _Cl
         order = np.argsort(t, kind="stable")
         acts.append(SanityAction(name, "out of order", back, float("nan"), "samples sorted by time"))
         t, v = t[order], v[order]
+    t, n_burst, bursts, t_burst = _spread_bursts(t)
+    if n_burst:
+        acts.append(SanityAction(name, "batched samples", n_burst, t_burst,
+                                 f"{bursts} bursts stamped together on arrival, spread evenly over the period"))
     t, keep, spread, t_spread = _spread_runs(t, s.min_repeated_run)
     if spread:
         acts.append(SanityAction(name, "repeated times", spread, t_spread,
@@ -368,10 +389,6 @@ def clean_stream(name: str, t, v, settings: SanitySettings | None = None) -> _Cl
         acts.append(SanityAction(name, "same-time samples", int((~keep).sum()), float(t[~keep][0]),
                                  "samples sharing a time with the one before, dropped"))
         t, v = t[keep], v[keep]
-    t, n_burst, bursts, t_burst = _spread_bursts(t)
-    if n_burst:
-        acts.append(SanityAction(name, "batched samples", n_burst, t_burst,
-                                 f"{bursts} bursts stamped together on arrival, spread evenly over the period"))
     if t.size > 1:
         d = np.diff(t)
         dt = _median_step(d)
@@ -419,8 +436,8 @@ def _clean_in_order(name, t, v, s) -> _Cleaned | None:
     # nan anywhere makes a min or max nan and the comparison False: the full path handles it.
     if not (d.min() > 0 and d.max() <= s.split_gap_s and v.min() >= lo and v.max() <= hi):
         return None
-    mean_step = (t[-1] - t[0]) / d.size  # at least the period: a cheap first test for batched delivery
-    if _batched(d, mean_step) and _batched(d, _period(t)):
+    # batched delivery needs a third of the steps under 2 ms (whatever the period): the full path looks
+    if np.count_nonzero(d < _BURST_MAX_STEP_S) >= _BURST_SHARE * d.size:
         return None
     # Own, C-ordered, writable arrays, as the boolean indexing of the full path returns.
     t, v = (x if x.flags.c_contiguous and x.flags.writeable and x.base is None else x.copy() for x in (t, v))

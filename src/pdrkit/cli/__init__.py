@@ -97,7 +97,8 @@ def _joined_signed_values(argv: list[str]) -> list[str]:
     out, i = [], 0
     while i < len(argv):
         a = argv[i]
-        if a in _SIGNED_VALUE_OPTIONS and i + 1 < len(argv) and re.match(r"^-[\d.]", argv[i + 1]):
+        named = len(a) > 2 and any(o.startswith(a) for o in _SIGNED_VALUE_OPTIONS)  # argparse takes --loc too
+        if named and i + 1 < len(argv) and re.match(r"^-[\d.]", argv[i + 1]):
             out.append(f"{a}={argv[i + 1]}")
             i += 2
             continue

@@ -206,18 +206,18 @@ class UprightStretch:
     gaps: int = 0
 
 
-def gyro_gaps(t_s) -> np.ndarray:
+def gyro_gaps(t_s, max_step_s: float = UPRIGHT_MAX_STEP_S) -> np.ndarray:
     """Intervals of ``t_s`` (n,) that are gaps, a boolean mask of shape (n - 1,): longer than
     ``UPRIGHT_GAP_INTERVALS`` times the mean of the ``GAP_WINDOW`` intervals on each side (so a
     gyroscope that slows down is not all gaps, nor one that delivers its samples in bursts), or than
-    ``UPRIGHT_MAX_STEP_S``."""
+    ``max_step_s`` (the swing axis' azimuth: ``UPRIGHT_MAX_STEP_S``; ``inf`` for the local test alone)."""
     dt = np.diff(np.asarray(t_s, float))
     if dt.size == 0:
         return np.zeros(0, dtype=bool)
     c = np.concatenate([[0.0], np.cumsum(np.pad(dt, GAP_WINDOW, mode="edge"))])
     w = 2 * GAP_WINDOW + 1
     around = (c[w:] - c[:-w] - dt) / (w - 1)  # the window's mean without the interval itself
-    return (dt > UPRIGHT_GAP_INTERVALS * around) | (dt > UPRIGHT_MAX_STEP_S)
+    return (dt > UPRIGHT_GAP_INTERVALS * around) | (dt > max_step_s)
 
 
 #: Across a gap in the gyroscope (:func:`gyro_gaps`) the heading turns at the mean rate about the
@@ -243,9 +243,15 @@ def _across_gaps(heading: np.ndarray, t_s: np.ndarray) -> np.ndarray:
 
     The trapezoid steps over a gap by the mean of the two samples at its ends times the gap; in a
     walk those are the phone's swing (10-40 deg/s), so a 1-3 s gap on a straight leg added 12-32 deg
-    for good.  ``heading`` itself is returned where there is no gap.
+    for good.  A turn inside a gap is lost by every rule that sees only the two sides.  Chosen over 1452
+    gaps of 0.5-3 s cut from 7 walks of 6 sources (``benchmarks/gyro_gaps.py``: the heading change
+    across each gap against the gap-free walk's, mean absolute error): this rule 22.7 deg (straight
+    stretches 4.5, gaps holding a turn over 15 deg 62.7), the trapezoid 30.3 (13.8, 66.4), the mean of
+    the two sides 23.8 (9.4, 55.5), no turn at all 25.1 (3.0, 73.6).  ``heading`` itself is returned
+    where there is no gap.
     """
-    i = np.flatnonzero(gyro_gaps(t_s))
+    # the local test alone: a gyroscope sampled at 1 Hz (every interval over 0.5 s) is not all gaps
+    i = np.flatnonzero(gyro_gaps(t_s, max_step_s=np.inf))
     if not i.size:
         return heading
     w = GAP_RATE_WINDOW_S

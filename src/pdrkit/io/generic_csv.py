@@ -7,8 +7,8 @@ Header rules (case-insensitive; ``_``, ``.``, ``-`` and spaces separate words)
 * Time: ``t_s``, ``time_s``, ``time (s)``, ``timestamp_ms``, ``time_ms``, ``t_us``, ``t_ns``,
   or a bare ``time``/``timestamp`` whose unit is inferred from its magnitude (epoch s, ms, us or
   ns) or which holds ISO date-times.  When the magnitude's unit would make the median step of the
-  times implausible for a sensor (outside 0.1 ms - 1 s) and one other unit makes it plausible,
-  that unit is used, and noted: Android's sensor clock (``SensorEvent.timestamp``, ns since boot)
+  times implausible for a sensor (outside 0.1 ms - 1 s) and another unit makes it plausible,
+  that unit is used (the nearer 10 ms when two do), and noted: Android's sensor clock (``SensorEvent.timestamp``, ns since boot)
   is too small for epoch ns.
 * Sensors: ``<sensor>_<axis>[_<unit>]`` or ``<sensor> <axis> (<unit>)``, sensor one of
   ``acc``/``accel``/``accelerometer``/``acceleration`` (gravity-inclusive), ``gravity``,
@@ -416,12 +416,13 @@ def _times(col, unit: str, path: Path, notes: list):
 #: (10 kHz to 1 Hz).
 _PLAUSIBLE_STEP_S = (1e-4, 1.0)
 _CLOCK_UNITS = {1e-9: "nanoseconds", 1e-6: "microseconds", 1e-3: "milliseconds", 1.0: "seconds"}
+_TYPICAL_STEP_S = 0.01
 
 
 def _clock_scale(x: np.ndarray, unit: str, column: str, notes: list) -> float:
     """Seconds per clock unit: the header's unit, else inferred from the magnitude (epoch s, ms,
-    us, ns), unless that unit makes the median step of the times implausible and exactly one other
-    unit makes it plausible (then that one, noted in ``notes``)."""
+    us, ns), unless that unit makes the median step of the times implausible and another unit makes
+    it plausible (then that one, the nearer 10 ms when two do, noted in ``notes``)."""
     if unit:
         return _TIME_UNITS[unit]
     finite = x[np.isfinite(x)]
@@ -434,9 +435,11 @@ def _clock_scale(x: np.ndarray, unit: str, column: str, notes: list) -> float:
     step = float(np.median(d))
     lo, hi = _PLAUSIBLE_STEP_S
     plausible = [s for s in _CLOCK_UNITS if lo <= step * s <= hi]
-    if guess in plausible or len(plausible) != 1:
+    if guess in plausible or not plausible:
         return guess
-    scale = plausible[0]
+    # two units can both pass (rows of three 400 Hz sensors, 0.8 ms apart: 0.8 ms as ns, 0.8 s as
+    # us); the one nearer a phone sensor's usual period, 10 ms, is taken
+    scale = min(plausible, key=lambda s: abs(np.log10(step * s / _TYPICAL_STEP_S)))
     notes.append(f"time column {column!r} has no unit: read as {_CLOCK_UNITS[scale]} (median step "
                  f"{step * scale:.3g} s), not as {_CLOCK_UNITS[guess]} as its magnitude suggests "
                  f"(median step {step * guess:.3g} s); e.g. Android's sensor clock, ns since boot")
