@@ -417,3 +417,20 @@ def test_a_summary_is_strict_json_and_the_modules_are_attributes():
     code = "import pdrkit; print(pdrkit.metrics.turn_errors.__name__, pdrkit.gaps.stream_gaps.__name__)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["turn_errors", "stream_gaps"]
+
+
+def test_messages_name_what_is_wrong():
+    # Found by an API audit helper: location=(lon, lat) blamed 'lat_deg', pressure in hPa said only
+    # "0 usable samples", and step_count_error(12.7, 12) truncated to a 0 % error.
+    from pdrkit import PdrkitError
+    from pdrkit.floors import estimate_floors
+    from pdrkit.metrics import step_count_error
+
+    rec = pdrkit.read(corpus_path("seed/uni47steps_run2.mat"))
+    with pytest.raises(PdrkitError, match=r"^'location' must be \(lat_deg, lon_deg\) with the latitude in \[-90, 90\]"):
+        pdrkit.estimate_heading(rec, location=(144.96, -37.8))  # (lon, lat)
+    with pytest.raises(PdrkitError, match=r"0 usable samples, not enough for floors \(100 samples outside 50-110 kPa"):
+        estimate_floors(np.arange(100.0), np.full(100, 1013.0))  # hPa where Pa is documented
+    with pytest.raises(PdrkitError, match="'estimated' must be a whole number of steps"):
+        step_count_error(12.7, 12)
+    assert step_count_error(np.int64(12), 12.0)["error"] == 0

@@ -375,7 +375,8 @@ def estimate_floors(t_s, p_pa, *, step_t_s=None, settings: FloorSettings | None 
     s = settings or FloorSettings()
     t, p, notes = clean_pressure(t_s, p_pa, settings=s)
     if t.size < 2 or t[-1] - t[0] < GRID_S:
-        raise PdrkitError(f"pressure: {t.size} usable samples, not enough for floors")
+        why = "; ".join(n.removeprefix("pressure: ") for n in notes)
+        raise PdrkitError(f"pressure: {t.size} usable samples, not enough for floors" + (f" ({why}; 'p_pa' is in Pa)" if why else ""))
     tg, hg, in_gap = _grid_height(t, pressure_to_height(p, float(np.median(p[: max(1, min(p.size, 10))]))), s)
     v = _vertical_speed(hg, s)
     k_level = max(1, int(round(s.level_s / GRID_S)))

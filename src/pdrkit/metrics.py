@@ -305,6 +305,9 @@ def compare_with_gps(track: Track, gps: GpsFixes, origin=None, *, outside: str =
 
 def step_count_error(estimated: int, truth: int) -> dict:
     """``error`` = estimated - truth (steps), ``error_pct`` = 100 * error / truth, ``abs_error_pct``."""
+    for name, v in (("estimated", estimated), ("truth", truth)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer, float, np.floating)) or not float(v).is_integer():
+            raise PdrkitError(f"'{name}' must be a whole number of steps, got {v!r}")
     est, tru = int(estimated), int(truth)
     if tru <= 0:
         raise PdrkitError(f"'truth' step count must be > 0, got {truth!r}")

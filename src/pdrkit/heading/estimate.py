@@ -445,6 +445,9 @@ def _checked_arguments(settings, mag_calibration, declination_deg, location):
             lat, lon = (float(v) for v in location)
         except (TypeError, ValueError) as e:
             raise PdrkitError(f"'location' must be (lat_deg, lon_deg); got {location!r}") from e
+        if not (math.isfinite(lat) and -90.0 <= lat <= 90.0 and math.isfinite(lon) and -180.0 <= lon <= 360.0):
+            raise PdrkitError(f"'location' must be (lat_deg, lon_deg) with the latitude in [-90, 90] and the longitude "
+                              f"in [-180, 360]; got {location!r}")
         location = (lat, lon)
     return settings, declination_deg, location
 
