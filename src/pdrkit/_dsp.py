@@ -50,7 +50,7 @@ import numbers
 
 import numpy as np
 
-from .arrays import row_blocks
+from .arrays import is_finite_real, row_blocks
 from .errors import PdrkitError
 
 __all__ = [
@@ -1047,4 +1047,4 @@ def cumulative_trapezoid(y, t) -> np.ndarray:
 
 
 def _is_positive_finite(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+    return is_finite_real(v) and v > 0

@@ -1,11 +1,14 @@
 """Array helpers shared by every module: runs of True, moving means, per-column interpolation, input
-checks, symmetric banded solves.  A leaf module: it imports nothing from pdrkit but :mod:`pdrkit.errors`.
+checks, symmetric banded solves, JSON-ready values.  A leaf module: it imports nothing from pdrkit but :mod:`pdrkit.errors`.
 
 The three moving means differ only at the ends of the signal, and each caller depends on its own
 edge rule, so each is kept under a name that says it.
 """
 
 from __future__ import annotations
+
+import math
+import numbers
 
 import numpy as np
 
@@ -24,7 +27,32 @@ __all__ = [
     "as_en",
     "finite_rows",
     "solve_symmetric_banded",
+    "is_finite_real",
+    "json_values",
 ]
+
+
+def is_finite_real(v) -> bool:
+    """Whether ``v`` is a finite real number (Python's or numpy's; not a bool, a string or None)."""
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def json_values(x, digits: int | None = None):
+    """``x`` (dicts, lists, tuples, arrays, numbers) as JSON values: dicts with str keys, lists,
+    Python ints and floats, None for a float that is not finite (strict JSON has no NaN); floats
+    rounded to ``digits`` decimals when given.  Anything else is returned as it is."""
+    if isinstance(x, dict):
+        return {str(k): json_values(v, digits) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_values(v, digits) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_values(x.tolist(), digits)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return None if not math.isfinite(v) else (v if digits is None else round(v, digits))
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
 
 
 def true_runs(mask) -> tuple[np.ndarray, np.ndarray]:

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .arrays import true_runs
 from .errors import PdrkitError
 
 __all__ = [
@@ -237,7 +238,7 @@ def clean_pressure(t_s, p_pa, *, settings: FloorSettings | None = None):
         t, p = t[~spikes], p[~spikes]
     bursts, limit = _bursts(t, p, s)
     if bursts.any():
-        notes.append(f"pressure: {int(bursts.sum())} samples in {_runs(bursts)[0].size} burst(s) more than "
+        notes.append(f"pressure: {int(bursts.sum())} samples in {true_runs(bursts)[0].size} burst(s) more than "
                      f"{limit:.0f} Pa off the median of the {s.burst_window_s:g} s around them (faster than a lift "
                      "there and back: a barometer glitch) ignored")
         t, p = t[~bursts], p[~bursts]
@@ -297,12 +298,6 @@ def _moving_median(x: np.ndarray, half: int) -> np.ndarray:
     return np.median(np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1), axis=1)
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Starts and (exclusive) ends of the runs of True in a 1-D boolean array."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-
-
 #: Spacing of the grid the height is resampled onto, s (barometers: 1-100 Hz; floors need ~1 Hz).
 GRID_S = 0.1
 
@@ -342,7 +337,7 @@ def _candidate_runs(v: np.ndarray, in_gap: np.ndarray, s: FloorSettings) -> list
     pauses shorter than ``merge_gap_s``; runs touching a gap are dropped."""
     out = []
     for sign in (1, -1):
-        starts, ends = _runs(sign * v > s.min_speed_mps)
+        starts, ends = true_runs(sign * v > s.min_speed_mps)
         merged = []
         for a, b in zip(starts, ends):
             if merged and (a - merged[-1][1]) * GRID_S <= s.merge_gap_s and not np.any(-sign * v[merged[-1][1]:a] > s.min_speed_mps):

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import geo
 from .angles import circular_mean_numpy, interp_heading, unwrap, wrap_pi_lower
-from .arrays import as_en, moving_mean_edge_padded, true_runs
+from .arrays import as_en, is_finite_real, moving_mean_edge_padded, true_runs
 from .errors import PdrkitError
 from .path import Track
 from .recording import GpsFixes
@@ -306,7 +306,7 @@ def compare_with_gps(track: Track, gps: GpsFixes, origin=None, *, outside: str =
 def step_count_error(estimated: int, truth: int) -> dict:
     """``error`` = estimated - truth (steps), ``error_pct`` = 100 * error / truth, ``abs_error_pct``."""
     for name, v in (("estimated", estimated), ("truth", truth)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer, float, np.floating)) or not float(v).is_integer():
+        if not (is_finite_real(v) and float(v).is_integer()):
             raise PdrkitError(f"'{name}' must be a whole number of steps, got {v!r}")
     est, tru = int(estimated), int(truth)
     if tru <= 0:

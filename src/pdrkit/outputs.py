@@ -19,6 +19,7 @@ import numpy as np
 
 from ._fastcsv import format_rows, frame_to_csv, write_csv
 from .angles import degrees_0_360
+from .arrays import json_values
 from .errors import PdrkitError
 from .geo import local2geodetic
 from .heading import HEADING_SOURCES
@@ -432,7 +433,7 @@ def write_outputs(res, out_dir, *, figures: bool = True, report: bool = True) ->
         written.extend(figures_for(res, out))
     p = out / "summary.json"
     names = [Path(w).name for w in written] + [p.name] + (list(REPORT_NAMES) if figures and report else [])
-    p.write_text(json.dumps(_jsonable({**res.summary(), "outputs": names}), indent=2) + "\n")
+    p.write_text(json.dumps(json_values({**res.summary(), "outputs": names}, digits=6), indent=2) + "\n")
     written.append(p)
     if figures and report:
         from .report import write_report  # the one lazy pdrkit import: Bokeh only when a report is written
@@ -559,18 +560,3 @@ def write_steps_csv(res, path) -> Path:
             cols["up_m"], cols["floor"] = res.floors.at(s.t_s)
     frame_to_csv(pd.DataFrame(cols), path, float_format="%.4f")  # byte-identical to DataFrame.to_csv
     return path
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return None if not np.isfinite(v) else round(v, 6)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x

@@ -7,6 +7,7 @@ only :func:`run` assembles the :class:`RunResult`.
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, field, replace
 from typing import Mapping
@@ -19,6 +20,7 @@ from .gps_calibration import GpsCalibration, GpsCalibrationSettings, choose_leng
 from .heading import HEADING_SOURCES, HeadingEstimate, estimate_heading, heading_streams
 from .metrics import compare_tracks_with_gps, has_as_is_errors
 from .path import anchor_tracks, source_tracks
+from .arrays import json_values
 from .errors import PdrkitError
 from .recording import Recording
 from .sanity import notes as sanity_notes
@@ -113,26 +115,11 @@ class RunResult:
         if self.floors is not None:
             out["floors"] = self.floors.summary()
         out["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
-        return _finite_or_none(out)
-
-
-def _finite_or_none(x):
-    """``x`` with every float that is not finite replaced by None, in new dicts and lists."""
-    if isinstance(x, dict):
-        return {k: _finite_or_none(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite_or_none(v) for v in x]
-    if isinstance(x, tuple):
-        return tuple(_finite_or_none(v) for v in x)
-    if isinstance(x, np.ndarray):
-        return _finite_or_none(x.tolist())
-    if isinstance(x, (float, np.floating)) and not np.isfinite(x):
-        return None
-    return x
+        return json_values(out)
 
 
 #: What ``heading_options`` may hold: :func:`pdrkit.heading.estimate_heading`'s keywords.
-HEADING_OPTIONS = ("mag_calibration", "declination_deg", "location", "noise", "settings")
+HEADING_OPTIONS = tuple(inspect.signature(estimate_heading).parameters)[1:]
 
 
 def _check_run_arguments(rec, profile, heading_options, step_settings, gps_calibration) -> None:

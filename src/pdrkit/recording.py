@@ -137,7 +137,7 @@ class GpsFixes:
         to find that origin, so a fix logged before the first sensor sample has a negative time).
     lat_deg, lon_deg : ndarray, shape (n,)
         Latitude and longitude, deg, WGS84 as the phone reports them (a longitude given as 0..360 is
-        wrapped to -180..180 by :func:`build_recording`).
+        wrapped to -180..180 by :func:`build_recording`'s sanity pass, :func:`pdrkit.sanity.clean_gps`).
     alt_m : ndarray, shape (n,)
         Altitude, m, as the file gives it (ellipsoidal or above mean sea level, depending on the
         app and phone).
@@ -396,11 +396,6 @@ def build_recording(
         actions.extend(gps_actions)
         order = np.argsort(g["t"], kind="stable")
         g = {k: val[order] for k, val in g.items()}
-        lon = g["lon_deg"]
-        with np.errstate(invalid="ignore"):
-            east = (lon < -180.0) | (lon >= 180.0)  # 0..360 (sanity accepts it): to -180..180
-        if east.any():
-            g["lon_deg"] = np.where(east, (lon + 180.0) % 360.0 - 180.0, lon)
         ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"])
         ok &= ~((g["lat_deg"] == 0) & (g["lon_deg"] == 0))
         g = {k: val[ok] for k, val in g.items()}

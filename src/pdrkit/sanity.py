@@ -50,6 +50,8 @@ from typing import Mapping
 
 import numpy as np
 
+from .arrays import true_runs
+
 __all__ = ["PHYSICAL_RANGES", "REMOVING_KINDS", "ALL_KINDS", "SanitySettings", "SanityAction", "clean_stream", "clean_gps",
            "clean_times", "main_part_mask", "notes", "rows_dropped", "cut_lines", "unreadable_entries"]
 
@@ -267,7 +269,7 @@ _PERIOD_WINDOW = 64
 
 
 def _period(t: np.ndarray) -> float:
-    """The sample period of strictly increasing ``t``: the median over windows of
+    """The sample period of sorted ``t``: the median over windows of
     ``_PERIOD_WINDOW`` samples of their mean step (a burst of samples stamped together does not
     move it, as it moves the median step)."""
     m = min(_PERIOD_WINDOW, (t.size - 1) // 2)
@@ -285,18 +287,11 @@ def _burst_steps(d: np.ndarray, period: float) -> np.ndarray:
     """Which steps ``d`` (of sorted times) are inside a burst of a stream of period ``period``:
     under :func:`_burst_step`, in runs of at most ``_BURST_MAX_STEPS``."""
     short = d < _burst_step(period)
-    if not short.any():
-        return short
-    edges = np.diff(np.r_[0, short.view(np.int8), 0])
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    for a, b in zip(starts[ends - starts > _BURST_MAX_STEPS], ends[ends - starts > _BURST_MAX_STEPS]):
+    starts, ends = true_runs(short)
+    long = ends - starts > _BURST_MAX_STEPS
+    for a, b in zip(starts[long], ends[long]):
         short[a:b] = False
     return short
-
-
-def _batched(d: np.ndarray, period: float) -> bool:
-    """Whether steps ``d`` are batched delivery of a stream of period ``period`` (rule 6)."""
-    return period > 0 and np.count_nonzero(_burst_steps(d, period)) >= _BURST_SHARE * d.size
 
 
 def _spread_bursts(t: np.ndarray) -> tuple[np.ndarray, int, int, float]:
@@ -308,11 +303,11 @@ def _spread_bursts(t: np.ndarray) -> tuple[np.ndarray, int, int, float]:
     """
     if t.size < 8:
         return t, 0, 0, float("nan")
-    d = np.diff(t)
     period = _period(t)
-    if not _batched(d, period):
+    inside = _burst_steps(np.diff(t), period)  # none when the period is 0
+    if np.count_nonzero(inside) < _BURST_SHARE * inside.size:  # not batched delivery
         return t, 0, 0, float("nan")
-    starts = np.flatnonzero(np.r_[True, ~_burst_steps(d, period)])
+    starts = np.flatnonzero(np.r_[True, ~inside])
     lengths = np.diff(np.r_[starts, t.size])
     t0 = t[starts]
     span = np.minimum(np.r_[t0[1:], np.inf] - t0, lengths * period)
@@ -525,8 +520,8 @@ GPS_SPAN_MARGIN_S = 5.0
 def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = None) -> tuple[dict, tuple]:
     """GPS columns with rows of non-finite time or out-of-range fields dropped.
 
-    Latitude and longitude must be finite and in range; the other fields, when out of range, are
-    set to nan (the fix is kept).  With ``span`` (the sensors' first and last times, on the fixes'
+    Latitude and longitude must be finite and in range (a longitude given as 0..360 is wrapped to
+    -180..180); the other fields, when out of range, are set to nan (the fix is kept).  With ``span`` (the sensors' first and last times, on the fixes'
     clock), fixes more than :data:`GPS_SPAN_MARGIN_S` outside it are dropped: before, a cached fix
     from a minute earlier and 5 km away became the origin of every geo-referenced output.  Returns
     the cleaned columns and the actions.
@@ -545,6 +540,11 @@ def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = No
                                      f"{key} outside [{lo:g}, {hi:g}], fixes dropped"))
             ok &= ~bad
     g = {k: val[ok] for k, val in g.items()}
+    lon = g["lon_deg"]
+    with np.errstate(invalid="ignore"):
+        east = (lon < -180.0) | (lon >= 180.0)  # 0..360, which GPS_RANGES accepts
+    if east.any():
+        g["lon_deg"] = np.where(east, (lon + 180.0) % 360.0 - 180.0, lon)
     for key, (lo, hi) in GPS_RANGES.items():
         if key in ("lat_deg", "lon_deg") or key not in g:
             continue

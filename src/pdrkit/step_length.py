@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ._dsp import cumulative_trapezoid, resample_poly_up
-from .arrays import row_blocks
+from .arrays import is_finite_real, row_blocks
 from .errors import PdrkitError, read_json
 from .steps import StepDetection
 
@@ -160,7 +160,7 @@ class StepLengthProfile:
             v = getattr(self, name)
             if v is None and name in ("accel_ref_mps2", "duration_ref_s"):
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+            if not is_finite_real(v):
                 raise PdrkitError(f"'{name}' must be a finite number; got {v!r}")
         for name in ("fixed_length_m", "mean_step_m", "leg_length_m"):
             v = getattr(self, name)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._dsp import butter_sos_wn, find_peaks, hann_periodic, sosfiltfilt
-from .arrays import finite_rows, interp_columns, moving_mean_zero_padded
+from .arrays import finite_rows, interp_columns, is_finite_real, moving_mean_zero_padded
 from .errors import PdrkitError
 from .bounds import grid_length
 
@@ -130,7 +130,7 @@ class StepSettings:
                 if not ok:
                     raise PdrkitError(f"StepSettings: 'edge_gap_range' must be (low, high) with 0 < low < high; got {v!r}")
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not (np.isfinite(v) and v >= 0):
+            if not (is_finite_real(v) and v >= 0):
                 raise PdrkitError(f"StepSettings: {f.name!r} must be a finite number >= 0; got {v!r}")
         if not 0 < self.min_step_hz < self.max_step_hz:
             raise PdrkitError(f"StepSettings: 'min_step_hz' must be positive and under 'max_step_hz'; got "
