@@ -346,3 +346,39 @@ def test_reader_failure_is_a_recording_error(tmp_path):
         assert str(p) in str(e)
     else:
         assert len(rec.accelerometer or []) == 0 or rec.metadata["sanity"]
+
+
+def _fixes(n=8):
+    t = np.arange(float(n))
+    return {"t": t, "lat_deg": 50.0 + 1e-5 * t, "lon_deg": 8.0 + 2e-5 * t, "accuracy_m": np.full(n, 4.0)}
+
+
+def test_gps_fixes_out_of_order_are_sorted_and_noted():
+    g = _fixes()
+    order = np.array([0, 1, 5, 2, 3, 4, 6, 7])
+    out, acts = sanity.clean_gps({k: v[order] for k, v in g.items()})
+    assert all(np.array_equal(out[k], g[k]) for k in g)
+    (a,) = acts
+    assert a.kind == "out of order" and a.count == 4 and a.t_s == 2.0
+
+
+def test_gps_repeated_fixes_are_kept_once_and_noted():
+    g = _fixes()
+    idx = np.repeat(np.arange(8), 2)
+    out, acts = sanity.clean_gps({k: v[idx] for k, v in g.items()})
+    assert all(np.array_equal(out[k], g[k]) for k in g)
+    assert [(a.kind, a.count) for a in acts] == [("duplicate rows", 8)]
+    moved = {k: v[idx].copy() for k, v in g.items()}
+    moved["lat_deg"][1::2] += 1e-6  # same time, another position: a fix, not a repeat
+    out, acts = sanity.clean_gps(moved)
+    assert len(out["t"]) == 16 and acts == ()
+
+
+def test_gps_fixes_without_a_position_are_dropped_and_noted():
+    g = _fixes()
+    g["lat_deg"][2] = g["lon_deg"][2] = 0.0  # a receiver's "no fix yet"
+    g["lon_deg"][5] = np.nan
+    out, acts = sanity.clean_gps(g)
+    assert np.array_equal(out["t"], [0, 1, 3, 4, 6, 7])
+    assert [(a.kind, a.count, a.t_s) for a in acts] == [("no position", 1, 5.0), ("no position", 1, 2.0)]
+    assert "both 0" in acts[1].detail

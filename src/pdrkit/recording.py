@@ -394,11 +394,6 @@ def build_recording(
             span = (min(float(c.t[0]) for c in cleaned.values()), max(float(c.t[-1]) for c in cleaned.values()))
         g, gps_actions = clean_gps(gps, span=span)
         actions.extend(gps_actions)
-        order = np.argsort(g["t"], kind="stable")
-        g = {k: val[order] for k, val in g.items()}
-        ok = np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"])
-        ok &= ~((g["lat_deg"] == 0) & (g["lon_deg"] == 0))
-        g = {k: val[ok] for k, val in g.items()}
         if len(g["t"]):
             fixes = GpsFixes.from_columns(g.pop("t") - t0, g.pop("lat_deg"), g.pop("lon_deg"), **g)
     start = None

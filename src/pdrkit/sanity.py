@@ -140,7 +140,7 @@ class SanityAction:
     kind : str
         Samples removed: ``"non-finite time"``, ``"out of range"``, ``"duplicate rows"``,
         ``"outside the main part"``, ``"time spikes"``, ``"same-time samples"``, ``"samples
-        dropped"``, ``"rows dropped"``; samples changed: ``"clock jump back"``, ``"out of
+        dropped"``, ``"rows dropped"``, ``"no position"`` (GPS); samples changed: ``"clock jump back"``, ``"out of
         order"``, ``"repeated times"``, ``"batched samples"``; reported only: ``"gap"``/``"gaps"``; file level: ``"cut
         line"``, ``"damaged member"``.
     count : int
@@ -518,10 +518,12 @@ GPS_SPAN_MARGIN_S = 5.0
 
 
 def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = None) -> tuple[dict, tuple]:
-    """GPS columns with rows of non-finite time or out-of-range fields dropped.
+    """GPS columns with rows of non-finite time or out-of-range fields dropped, sorted by time.
 
-    Latitude and longitude must be finite and in range (a longitude given as 0..360 is wrapped to
-    -180..180); the other fields, when out of range, are set to nan (the fix is kept).  With ``span`` (the sensors' first and last times, on the fixes'
+    Latitude and longitude must be finite, in range and not both 0 (a receiver's "no fix yet"); a
+    longitude given as 0..360 is wrapped to -180..180; the other fields, when out of range, are set
+    to nan (the fix is kept).  Fixes out of time order are sorted and a fix repeated with every field
+    equal is kept once, each noted.  With ``span`` (the sensors' first and last times, on the fixes'
     clock), fixes more than :data:`GPS_SPAN_MARGIN_S` outside it are dropped: before, a cached fix
     from a minute earlier and 5 km away became the origin of every geo-referenced output.  Returns
     the cleaned columns and the actions.
@@ -539,7 +541,31 @@ def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = No
             acts.append(SanityAction("gps", "out of range", int(bad.sum()), _first(g["t"], bad),
                                      f"{key} outside [{lo:g}, {hi:g}], fixes dropped"))
             ok &= ~bad
+    nopos = ok & ~(np.isfinite(g["lat_deg"]) & np.isfinite(g["lon_deg"]))
+    if nopos.any():
+        acts.append(SanityAction("gps", "no position", int(nopos.sum()), _first(g["t"], nopos),
+                                 "latitude or longitude not a number, fixes dropped"))
+        ok &= ~nopos
+    null = ok & (g["lat_deg"] == 0) & (g["lon_deg"] == 0)
+    if null.any():  # what receivers and apps write before their first fix
+        acts.append(SanityAction("gps", "no position", int(null.sum()), _first(g["t"], null),
+                                 "latitude and longitude both 0 (no fix yet), fixes dropped"))
+        ok &= ~null
     g = {k: val[ok] for k, val in g.items()}
+    if len(g["t"]) > 1 and np.any(np.diff(g["t"]) < 0):
+        order = np.argsort(g["t"], kind="stable")
+        moved = order != np.arange(len(order))
+        acts.append(SanityAction("gps", "out of order", int(moved.sum()), float(g["t"][order][moved][0]),
+                                 "fixes sorted by time"))
+        g = {k: val[order] for k, val in g.items()}
+    if len(g["t"]) > 1:
+        cols = np.column_stack([g[k] for k in sorted(g)])
+        same = np.all((cols[1:] == cols[:-1]) | (np.isnan(cols[1:]) & np.isnan(cols[:-1])), axis=1)
+        if same.any():  # the same fix logged twice (an app that writes on every listener call)
+            dup = np.concatenate([[False], same])
+            acts.append(SanityAction("gps", "duplicate rows", int(dup.sum()), _first(g["t"], dup),
+                                     "fixes repeated with every field equal, repeats dropped"))
+            g = {k: val[~dup] for k, val in g.items()}
     lon = g["lon_deg"]
     with np.errstate(invalid="ignore"):
         east = (lon < -180.0) | (lon >= 180.0)  # 0..360, which GPS_RANGES accepts
