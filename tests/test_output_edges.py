@@ -195,3 +195,18 @@ def test_a_run_without_the_step_signals_has_the_same_numbers(tmp_path):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
     with pytest.raises(PdrkitError, match="keep_step_signals"):
         write_outputs(lean, tmp_path / "c", figures=True)
+
+
+def test_summary_json_origin_keeps_track_csv_precision(tmp_path):
+    # The origin converts every local track back to degrees; rounded to summary.json's usual 6
+    # decimals (1e-6 deg, up to 11 cm) it no longer reproduced track.csv's 8 (about 1 mm).
+    path = _generic_walk(tmp_path)
+    rec = pdrkit.read(path)
+    g = rec.gps
+    g.lat_deg[:] += 1.234e-7  # the simulator writes 6 decimals; a receiver gives more
+    g.lon_deg[:] += 5.678e-7
+    res = pdrkit.pipeline.run(rec)
+    pdrkit.outputs.write_outputs(res, tmp_path / "out", figures=False)
+    origin = json.loads((tmp_path / "out" / "summary.json").read_text())["origin"]
+    for key in ("lat_deg", "lon_deg"):
+        assert origin[key] == round(res.origin[key], 8) and origin[key] != round(res.origin[key], 6)

@@ -433,7 +433,10 @@ def write_outputs(res, out_dir, *, figures: bool = True, report: bool = True) ->
         written.extend(figures_for(res, out))
     p = out / "summary.json"
     names = [Path(w).name for w in written] + [p.name] + (list(REPORT_NAMES) if figures and report else [])
-    p.write_text(json.dumps(json_values({**res.summary(), "outputs": names}, digits=6), indent=2) + "\n")
+    values = json_values({**res.summary(), "outputs": names}, digits=6)
+    if res.origin:  # as track.csv: 1e-6 deg (the rest's rounding) is up to 11 cm
+        values["origin"] = json_values(res.origin, digits=_LATLON_DECIMALS)
+    p.write_text(json.dumps(values, indent=2) + "\n")
     written.append(p)
     if figures and report:
         from .report import write_report  # the one lazy pdrkit import: Bokeh only when a report is written
