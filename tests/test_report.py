@@ -127,6 +127,14 @@ def test_reference_positions_errors(ipin04_run):
     err = np.hypot(*(track.position_at(np.array(refs["t_s"])) - np.column_stack([e, n])).T)
     np.testing.assert_allclose(refs["error_m"], err, atol=0.01)  # 2-decimal rounding in the file
     assert sum(data["gps"]["coarse"]) == 7
+    # As is, the track starts at the first GPS fix (indoors, metres off); beside it, the errors of the
+    # track started at the first landmark, which is how `pdrkit evaluate` scores a loop.
+    shifted = np.column_stack([e, n]) - np.array([e[0], n[0]]) + track.position_at(np.array(refs["t_s"][:1]))[0]
+    anchored = np.hypot(*(track.position_at(np.array(refs["t_s"])) - shifted).T)
+    np.testing.assert_allclose(refs["anchored_error_m"], anchored, atol=0.02)
+    assert refs["anchored_error_m"][0] == pytest.approx(0.0, abs=0.01) and refs["error_m"][0] > 1.0
+    html = (out / "report.html").read_text()
+    assert f"{np.median(anchored):.1f} m with the track started at the first of them" in html
 
 
 def test_zero_step_run_has_its_pedometer_figure_and_the_gap(tmp_path):
@@ -226,3 +234,55 @@ def test_tyrex_motion_capture_is_a_reference_with_errors():
     assert refs.label == "mocap" and refs.frame == "aligned"
     # the texting walk circles a 4 m room: the aligned track stays within a metre or so of the capture
     assert float(np.median(refs.error_m)) < 1.5
+
+
+def _simulated(tmp_path, keep, *, gps=True):
+    """A 60 s simulated walk with only the streams in ``keep`` (and its GPS fixes when ``gps``)."""
+    from pdrkit import simulate as sim
+
+    rec = pdrkit.read(sim.write_simulation(sim.simulate_walk(sim.WalkSettings(duration_s=60.0, rate_hz=50.0)),
+                                           tmp_path / "walk"))
+    g = rec.gps
+    fixes = dict(t=g.t_s, lat_deg=g.lat_deg, lon_deg=g.lon_deg, alt_m=g.alt_m, accuracy_m=g.accuracy_m)
+    return build_recording({n: (rec.streams[n].t_s, rec.streams[n].values) for n in keep},
+                           gps=fixes if gps else None, source="synthetic", metadata={"orientation_reference": "magnetic"})
+
+
+def _report(res, out):
+    write_outputs(res, out)
+    return (out / "report.html").read_text(), json.loads((out / "report_data.json").read_text())
+
+
+def test_report_without_a_heading_draws_the_gps_and_says_why_there_is_no_track(tmp_path):
+    # Before, the page said "not geo-referenced (no GPS)" for a walk with GPS, and drew no fix.
+    res = pdrkit.run(_simulated(tmp_path, ["accelerometer"]))
+    assert res.heading is None and res.steps.count > 50 and not res.tracks
+    html, data = _report(res, tmp_path / "out")
+    assert "No track: no heading (the recording has neither a gyroscope nor a magnetometer). The GPS fixes" in html
+    assert "no GPS" not in html
+    assert len(data["gps"]["t_s"]) == len(res.recording.gps) and "GPS fixes, local east/north (m): no track" in html
+
+
+def test_report_of_a_relative_heading_does_not_call_its_axes_east_and_north(tmp_path):
+    res = pdrkit.run(_simulated(tmp_path, ["accelerometer", "gyroscope"], gps=False))
+    assert res.heading.reference == "relative"
+    html, _ = _report(res, tmp_path / "out")
+    assert "The heading is relative to the start (no north from a compass)" in html
+    assert "along the start direction (m)" in html and "not geo-referenced" not in html
+    res = pdrkit.run(_simulated(tmp_path, ["accelerometer", "gyroscope", "magnetometer"], gps=False))
+    assert res.heading.reference in ("true", "magnetic")
+    html, _ = _report(res, tmp_path / "north")
+    assert "not geo-referenced (no GPS)" in html and "along the start direction" not in html
+
+
+def test_report_distance_panel_shows_the_reported_distance(tmp_path):
+    # A GPS-calibrated run reports other lengths than every estimator's own: before, the panel showed
+    # only those (fieldwalk3: weinberg 126.2 m beside a reported 121.1 m).
+    res = pdrkit.run(pdrkit.read(corpus_path("seed/fieldwalk3.mat")))
+    assert res.distance_source == "gps-calibrated"
+    html, _ = _report(res, tmp_path / "out")
+    assert f"reported (gps-calibrated): {res.summary()['distance_m']:.1f} m" in html and "distance_reported" in html
+    res = pdrkit.run(pdrkit.read(corpus_path(WALK47)))
+    assert res.distance_source == "default"
+    html, _ = _report(res, tmp_path / "default")
+    assert "distance_reported" not in html  # the same lengths as weinberg's: not drawn twice

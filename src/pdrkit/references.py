@@ -41,6 +41,11 @@ class ReferencePositions:
         What they are (``"landmarks"``, ``"waypoints"``).
     frame : {"as is", "anchored", "aligned"}
         How they were placed (module docstring).
+    anchored_error_m : ndarray, shape (n,) or None
+        With ``frame == "as is"``: the errors once the references are shifted so the first lies where
+        the track is at its time (the track started at the first reference, as ``pdrkit evaluate``
+        scores it; the as-is errors also hold the geo-referenced start's own error, the first GPS
+        fix's).  None for the other frames, whose errors already are of that kind or aligned.
     """
 
     t_s: np.ndarray
@@ -49,6 +54,7 @@ class ReferencePositions:
     floor: np.ndarray
     label: str
     frame: str
+    anchored_error_m: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.size)
@@ -110,4 +116,6 @@ def reference_positions(rec, track: Track, *, origin: dict | None = None,
     elif frame == "anchored":
         en = en - en[0] + at[0]
     err = np.hypot(*(at - en).T)
-    return ReferencePositions(t_s=t, en_m=en, error_m=err, floor=floor, label=label, frame=frame)
+    anchored = np.hypot(*(at - (en - en[0] + at[0])).T) if frame == "as is" else None
+    return ReferencePositions(t_s=t, en_m=en, error_m=err, floor=floor, label=label, frame=frame,
+                              anchored_error_m=anchored)

@@ -62,6 +62,11 @@ def _paths_figure(res, out: Path, name: str) -> Path:
     refs = reference_positions(res.recording, res.tracks.get("fused", first), origin=res.origin,
                                heading_reference=getattr(res.heading, "reference", None))
     marks = None if refs is None else refs.en_m
-    label = "landmarks" if refs is None else f"{refs.label} ({refs.frame}; median error {np.median(refs.error_m):.1f} m)"
+    label = "landmarks" if refs is None else f"{refs.label} ({refs.frame}; median error {np.median(refs.error_m):.1f} m"
+    if refs is not None and refs.anchored_error_m is not None:
+        label += f", {np.median(refs.anchored_error_m):.1f} m with the track started at the first"
+    label += ")" if refs is not None else ""
+    relative = getattr(res.heading, "reference", None) == "relative"
     return plot_paths(res.tracks, out / "paths.png", gps_en=gps_en, gps_accuracy=gps_acc,
-                      landmarks_en=marks, landmark_label=label, title=f"Walked paths ({name})")
+                      landmarks_en=marks, landmark_label=label, title=f"Walked paths ({name})",
+                      relative_heading=relative)

@@ -49,6 +49,7 @@ def plot_paths(
     landmarks_en=None,
     landmark_label: str = "landmarks",
     title: str | None = None,
+    relative_heading: bool = False,
 ) -> Path:
     """Plot walked tracks (and GPS fixes, landmarks) on equal east/north axes in metres.
 
@@ -67,6 +68,9 @@ def plot_paths(
     landmark_label : str
         Legend label for the landmarks.
     title : str or None
+    relative_heading : bool
+        The tracks' heading is relative to the start (no north): the axes are named across and along
+        the start direction instead of east and north.
 
     Returns
     -------
@@ -133,8 +137,8 @@ def plot_paths(
                               label="end of each track"))
     ax.set_aspect("equal", adjustable="datalim")
     _limit_view(ax, tracks, gps, acc, marks)
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
+    ax.set_xlabel("across the start direction (m)" if relative_heading else "east (m)")
+    ax.set_ylabel("along the start direction (m): heading relative to the start" if relative_heading else "north (m)")
     ax.set_title(title or "Walked paths (dead reckoning) over GPS")
     ax.grid(True, alpha=0.3)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=9, frameon=False)

@@ -97,10 +97,10 @@ def _compass_rejected(h) -> list:
 
 def _gps(res, walk_en: np.ndarray) -> dict | None:
     gps = res.recording.gps
-    if gps is None or not len(gps) or not res.origin:
+    if gps is None or not len(gps):
         return None
-    o = res.origin
-    t, e, n, acc = geo.gps_local(gps, (o["lat_deg"], o["lon_deg"], o["alt_m"]))
+    o = res.origin  # without a track (no heading, no steps) the fixes are drawn about the first
+    t, e, n, acc = geo.gps_local(gps, (o["lat_deg"], o["lon_deg"], o["alt_m"]) if o else geo.gps_origin(gps))
     coarse = coarse_fixes(acc, walk_en)
     k = max(1, -(-t.size // MAX_DISPLAY_FIXES))
     keep = coarse.copy()
@@ -118,8 +118,11 @@ def _references(res) -> dict | None:
                               heading_reference=getattr(res.heading, "reference", None))
     if ref is None:
         return None
-    return {"label": ref.label, "frame": ref.frame, "t_s": _r(ref.t_s), "east_m": _r(ref.en_m[:, 0]),
-            "north_m": _r(ref.en_m[:, 1]), "error_m": _r(ref.error_m, 2), "floor": _r(ref.floor, 0)}
+    out = {"label": ref.label, "frame": ref.frame, "t_s": _r(ref.t_s), "east_m": _r(ref.en_m[:, 0]),
+           "north_m": _r(ref.en_m[:, 1]), "error_m": _r(ref.error_m, 2), "floor": _r(ref.floor, 0)}
+    if ref.anchored_error_m is not None:
+        out["anchored_error_m"] = _r(ref.anchored_error_m, 2)
+    return out
 
 
 def report_data(res) -> dict:

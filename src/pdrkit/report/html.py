@@ -140,10 +140,21 @@ def _draw_references(p, refs: dict | None, xy_ref, prefix: str = "") -> list:
     return [r]
 
 
+def _relative(files: RunFiles) -> bool:
+    return files.summary.get("heading_reference") == "relative"
+
+
 def _track_figures(files: RunFiles) -> tuple:
-    """The metric east/north figure (name ``en``) and, when geo-referenced, the map (name ``map``)."""
+    """The metric east/north figure (name ``en``) and, when geo-referenced, the map (name ``map``).
+    A heading relative to the start has no north: its frame's y axis is the start direction."""
     data = files.data or {}
-    p = figure(title="Walked track, local east/north (m)", x_axis_label="east (m)", y_axis_label="north (m)",
+    title, x_label, y_label = "Walked track, local east/north (m)", "east (m)", "north (m)"
+    if not files.tracks:
+        title = "GPS fixes, local east/north (m): no track"
+    elif _relative(files):
+        title = "Walked track (m), heading relative to the start: the start direction is up, not north"
+        x_label, y_label = "across the start direction (m)", "along the start direction (m)"
+    p = figure(title=title, x_axis_label=x_label, y_axis_label=y_label,
                match_aspect=True, width=950, height=620, tools=_TOOLS, name="en")
     keep = _draw_tracks(p, files, lambda df: (df["east_m"].to_numpy(float), df["north_m"].to_numpy(float)))
     keep += _draw_gps(p, data.get("gps"), lambda g: (_arr(g["east_m"]), _arr(g["north_m"])), 1.0)
@@ -274,6 +285,11 @@ def _distance_figure(files: RunFiles, x_range, gaps):
         d = np.concatenate([[0.0], np.cumsum(st[f"length_{m}_m"].to_numpy(float))])
         keep.append(p.line(t[every], d[every], color=_color(m, i), legend_label=f"{m}: {d[-1]:.1f} m",
                            name=f"distance_{m}"))
+    if "length_m" in st.columns and not any(st["length_m"].equals(st[f"length_{m}_m"]) for m in methods):
+        d = np.concatenate([[0.0], np.cumsum(st["length_m"].to_numpy(float))])  # calibrated: the reported distance
+        src = files.summary.get("distance_source") or "reported"
+        keep.append(p.line(t[every], d[every], color="black", line_width=2.5,
+                           legend_label=f"reported ({src}): {d[-1]:.1f} m", name="distance_reported"))
     integ = (files.data or {}).get("integrated")
     if integ:
         d = _arr(integ["m"])
@@ -293,6 +309,20 @@ def _floor_figure(files: RunFiles, x_range, gaps):
            legend_label="floor", name="floor")
     _legend_outside(p)
     return p
+
+
+def _no_map(files: RunFiles) -> str:
+    """Why the page shows no map, in words (the status line when no tile is tried)."""
+    s, gps = files.summary, (files.data or {}).get("gps")
+    if not files.tracks:
+        why = ("no steps were counted" if not s.get("steps") else
+               "no heading (the recording has neither a gyroscope nor a magnetometer)" if not s.get("heading_reference")
+               else "no track was computed")
+        return f"No track: {why}." + (" The GPS fixes are shown in metric east/north coordinates." if gps else "")
+    if _relative(files):
+        return ("The heading is relative to the start (no north from a compass): the track is shown in metric "
+                "coordinates with the start direction up, and is not placed on a map.")
+    return "The track is not geo-referenced (no GPS): it is shown in metric east/north coordinates."
 
 
 def _probe_url(files: RunFiles) -> str | None:
@@ -368,7 +398,7 @@ def render_report(files: RunFiles) -> str:
     x_range = Range1d(0.0, max(duration, 1e-3), bounds=(0.0, max(duration, 1e-3)))
     parts = []
     map_item = "null"
-    if files.tracks:
+    if files.tracks or data.get("gps"):
         p, m = _track_figures(files)
         parts.append(p)
         if m is not None:  # embedded by the page only once a tile has loaded: no cost offline
@@ -378,8 +408,7 @@ def render_report(files: RunFiles) -> str:
         if f is not None:
             parts.append(f)
     probe = _probe_url(files)
-    state, status = ("checking", "Checking whether map tiles can be loaded ...") if probe else (
-        "none", "The track is not geo-referenced (no GPS): it is shown in metric east/north coordinates.")
+    state, status = ("checking", "Checking whether map tiles can be loaded ...") if probe else ("none", _no_map(files))
     name = Path(str(files.summary.get("recording") or files.out_dir)).name
     root = column(*parts) if parts else column(Div(text="<p>Nothing to plot: no steps, no heading, no track.</p>"))
     return file_html(root, resources=INLINE, title=f"pdrkit report: {name}", template=_TEMPLATE, template_variables={

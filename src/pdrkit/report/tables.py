@@ -53,8 +53,29 @@ def _summary_rows(s: dict) -> list:
 
 
 def _reference_rows(refs: dict) -> list:
-    return [(i + 1, t, e, n, err, fl) for i, (t, e, n, err, fl) in
-            enumerate(zip(refs["t_s"], refs["east_m"], refs["north_m"], refs["error_m"], refs["floor"]))]
+    cols = [refs["t_s"], refs["east_m"], refs["north_m"], refs["error_m"]]
+    if refs.get("anchored_error_m") is not None:
+        cols.append(refs["anchored_error_m"])
+    return [(i + 1, *row) for i, row in enumerate(zip(*cols, refs["floor"]))]
+
+
+def _median(values) -> float:
+    return float(np.nanmedian([np.nan if v is None else v for v in values]))
+
+
+def _reference_section(refs: dict) -> list:
+    """The reference positions' heading and table.  As is (a geo-referenced track against latitude and
+    longitude), the errors hold the track's start, the first GPS fix, whose own error indoors can be
+    the larger part; the errors of the track started at the first reference are beside them."""
+    title = f"Reference positions: {escape(refs['label'])} ({escape(refs['frame'])}), median track error " \
+            f"{_median(refs['error_m']):.1f} m"
+    header = ["#", "t_s (s)", "east (m)", "north (m)", "track error (m)"]
+    anchored = refs.get("anchored_error_m")
+    if anchored is not None:
+        title += (f"; {_median(anchored):.1f} m with the track started at the first of them (as pdrkit evaluate "
+                  "scores it: as is, the track starts at the first GPS fix)")
+        header.append("started at #1 (m)")
+    return [f"<h2>{title}</h2>", table(_reference_rows(refs), (*header, "floor"), table_id="references")]
 
 
 def tables_html(files) -> str:
@@ -73,9 +94,5 @@ def tables_html(files) -> str:
                                           ("from (s)", "to (s)", "what"), table_id="gaps")]
     refs = data.get("references")
     if refs:
-        med = float(np.nanmedian([np.nan if v is None else v for v in refs["error_m"]]))
-        parts += [f"<h2>Reference positions: {escape(refs['label'])} ({escape(refs['frame'])}), median track error "
-                  f"{med:.1f} m</h2>",
-                  table(_reference_rows(refs), ("#", "t_s (s)", "east (m)", "north (m)", "track error (m)", "floor"),
-                        table_id="references")]
+        parts += _reference_section(refs)
     return "\n".join(parts)
