@@ -104,6 +104,22 @@ def rotation_deg(R) -> float:
 
     A track whose headings are all 10 degrees too small (anticlockwise of the truth) needs a
     +10 degree (clockwise) rotation to match.
+
+    Parameters
+    ----------
+    R : array_like, shape (2, 2)
+        Linear map of (east, north) coordinates, e.g. the ``R`` of :func:`rigid_align_2d`; a scale
+        in it does not change the result.
+
+    Returns
+    -------
+    float
+        Rotation angle in [-180, 180] degrees, positive clockwise.
+
+    Raises
+    ------
+    PdrkitError
+        ``R`` is not of shape (2, 2).
     """
     R = np.asarray(R, dtype=float)
     if R.shape != (2, 2):
@@ -115,6 +131,11 @@ def rotation_deg(R) -> float:
 def position_errors(est_xy, ref_xy) -> dict:
     """Statistics of the Euclidean distances ``|est_i - ref_i|``, metres.
 
+    Parameters
+    ----------
+    est_xy, ref_xy : array_like, shape (n, 2)
+        Estimated and reference (east, north) positions, metres, paired by row.
+
     Returns
     -------
     dict
@@ -122,6 +143,11 @@ def position_errors(est_xy, ref_xy) -> dict:
         percentile, linear interpolation between order statistics: numpy's default, Hyndman & Fan
         type 7), ``max_m``, and ``n`` (pairs used; pairs with a non-finite coordinate are skipped).
         All nan when ``n == 0``.
+
+    Raises
+    ------
+    PdrkitError
+        ``est_xy`` or ``ref_xy`` is not an (n, 2) array, or their shapes differ.
     """
     est, ref = _pair(est_xy, ref_xy)
     d = np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1])
@@ -144,6 +170,23 @@ def ate_m(est_xy, ref_xy) -> float:
     In 2-D this is the Euclidean RMSE divided by sqrt(2).  Alignment is the caller's choice
     (:func:`compare_with_track` reports it after the best rigid alignment).  Note TLIO's code uses
     the mean Euclidean error under the same name; that is ``mean_m`` here.
+
+    Parameters
+    ----------
+    est_xy, ref_xy : array_like, shape (n, 2)
+        Estimated and reference (east, north) positions, metres, paired by row; rows whose
+        difference is not finite are skipped.
+
+    Returns
+    -------
+    float
+        ``sqrt(mean((est - ref)**2))`` over both coordinates of the used rows, metres; nan when no
+        row is usable.
+
+    Raises
+    ------
+    PdrkitError
+        ``est_xy`` or ``ref_xy`` is not an (n, 2) array, or their shapes differ.
     """
     est, ref = _pair(est_xy, ref_xy)
     diff = est - ref
@@ -154,12 +197,22 @@ def ate_m(est_xy, ref_xy) -> float:
 def loop_closure(track: Track) -> dict:
     """Gap between the end and the start of a track, for walks that return to their start.
 
+    Parameters
+    ----------
+    track : Track
+        Positions in local (east, north) metres.
+
     Returns
     -------
     dict
         ``loop_closure_m`` (distance from the last to the first position, m) and
         ``loop_closure_pct`` (that distance as a percentage of the track's path length; nan for a
         track of zero length).
+
+    Raises
+    ------
+    PdrkitError
+        ``track`` is not a :class:`~pdrkit.path.Track`.
     """
     if not isinstance(track, Track):
         raise PdrkitError(f"'track' must be a Track, got {type(track).__name__}")
@@ -304,7 +357,25 @@ def compare_with_gps(track: Track, gps: GpsFixes, origin=None, *, outside: str =
 
 
 def step_count_error(estimated: int, truth: int) -> dict:
-    """``error`` = estimated - truth (steps), ``error_pct`` = 100 * error / truth, ``abs_error_pct``."""
+    """``error`` = estimated - truth (steps), ``error_pct`` = 100 * error / truth, ``abs_error_pct``.
+
+    Parameters
+    ----------
+    estimated : int
+        Estimated step count (any real number that is a whole number, e.g. ``12.0``).
+    truth : int
+        True step count, > 0.
+
+    Returns
+    -------
+    dict
+        ``error`` (int, steps), ``error_pct`` and ``abs_error_pct`` (float, percent of ``truth``).
+
+    Raises
+    ------
+    PdrkitError
+        A count that is not a finite whole number, or ``truth <= 0``.
+    """
     for name, v in (("estimated", estimated), ("truth", truth)):
         if not (is_finite_real(v) and float(v).is_integer()):
             raise PdrkitError(f"'{name}' must be a whole number of steps, got {v!r}")
@@ -316,7 +387,25 @@ def step_count_error(estimated: int, truth: int) -> dict:
 
 
 def distance_error(estimated_m: float, truth_m: float) -> dict:
-    """``error_m`` = estimated - truth (m), ``error_pct`` = 100 * error / truth, ``abs_error_pct``."""
+    """``error_m`` = estimated - truth (m), ``error_pct`` = 100 * error / truth, ``abs_error_pct``.
+
+    Parameters
+    ----------
+    estimated_m : float
+        Estimated distance, m (not checked: a nan gives nan errors).
+    truth_m : float
+        True distance, m, finite and > 0.
+
+    Returns
+    -------
+    dict
+        ``error_m`` (m), ``error_pct`` and ``abs_error_pct`` (percent of ``truth_m``), floats.
+
+    Raises
+    ------
+    PdrkitError
+        ``truth_m`` is not a finite number > 0.
+    """
     est, tru = float(estimated_m), float(truth_m)
     if not (np.isfinite(tru) and tru > 0):
         raise PdrkitError(f"'truth_m' must be > 0 m, got {truth_m!r}")
@@ -453,6 +542,15 @@ def turn_errors(est_deg, truth_deg, *, gap_penalty_deg: float = 90.0) -> dict:
     ``gap_penalty_deg``.  The error of a matched pair is ``est - truth`` without wrapping (a turn is a
     rotation: +180 and -180 differ).
 
+    Parameters
+    ----------
+    est_deg : array_like, shape (m,)
+        Estimated turn angles in order, degrees, positive clockwise (e.g. :attr:`Turns.angle_deg`).
+    truth_deg : array_like, shape (n,)
+        True turn angles in order, degrees, positive clockwise.
+    gap_penalty_deg : float
+        Cost of leaving one turn unmatched, degrees, > 0.
+
     Returns
     -------
     dict
@@ -460,6 +558,11 @@ def turn_errors(est_deg, truth_deg, *, gap_penalty_deg: float = 90.0) -> dict:
         ``n_extra`` (estimated turns without a match), ``errors_deg`` (list, per matched pair in
         order), ``mean_abs_deg``, ``rmse_deg``, ``max_abs_deg`` (nan without matches), ``bias_deg``
         (mean signed error).
+
+    Raises
+    ------
+    PdrkitError
+        A turn angle that is not finite, or ``gap_penalty_deg`` not > 0.
     """
     est = np.asarray(est_deg, dtype=float).reshape(-1)
     tru = np.asarray(truth_deg, dtype=float).reshape(-1)
@@ -524,12 +627,33 @@ def leg_heading_errors(heading_t_s, heading_rad, gps: GpsFixes, *, legs=None, **
     pass a true heading (a magnetic heading carries the declination; a relative heading carries its
     arbitrary offset, which ``debiased_*`` removes).
 
+    Parameters
+    ----------
+    heading_t_s : array_like, shape (n,)
+        Times of the heading series, s, non-decreasing, on the GPS fixes' clock.
+    heading_rad : array_like, shape (n,)
+        Heading, radians clockwise from (true) north, any wrapping; non-finite samples are ignored.
+    gps : GpsFixes
+        The fixes; their times ``t_s`` select the heading samples of each leg.
+    legs : list of GpsLeg or None
+        Legs to score; default ``gps_course_legs(gps, **leg_options)``.
+    **leg_options
+        Keyword arguments of :func:`pdrkit.geo.gps_course_legs` (``min_speed_mps``,
+        ``max_deviation_rad``, ``min_leg_s``, ``trim_s``, ``max_gap_s``); used only when ``legs`` is None.
+
     Returns
     -------
     dict
         ``n_legs``, ``errors_deg`` (list, per leg), ``mean_abs_deg``, ``max_abs_deg``, ``bias_deg``
         (circular mean of the errors), ``debiased_mean_abs_deg`` and ``debiased_max_abs_deg`` (after
         subtracting the bias); nan without legs.
+
+    Raises
+    ------
+    PdrkitError
+        From :func:`pdrkit.geo.gps_course_legs` (``gps`` not a GpsFixes or without fixes, a bad leg
+        option), or, when there are legs, from :func:`pdrkit.angles.interp_heading` (``heading_t_s``
+        and ``heading_rad`` of different lengths, no finite heading, times not non-decreasing).
     """
     if legs is None:
         legs = geo.gps_course_legs(gps, **leg_options)
