@@ -177,11 +177,39 @@ class StepLengthProfile:
         return {"schema": "pdrkit-profile/1", **d}
 
     def save(self, path) -> None:
+        """Write the profile as JSON (:meth:`to_json`, indented), for :func:`load_profile`.
+
+        Parameters
+        ----------
+        path : str or path-like
+            File to write; an existing file is overwritten.
+
+        Returns
+        -------
+        None
+        """
         Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
 
 
 def load_profile(path) -> StepLengthProfile:
-    """Read a profile written by ``pdrkit calibrate`` (unknown keys are an error)."""
+    """Read a profile written by ``pdrkit calibrate`` (unknown keys are an error).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A JSON file with ``"schema": "pdrkit-profile/1"`` (:meth:`StepLengthProfile.save`); keys it
+        leaves out take the defaults of :class:`StepLengthProfile`.
+
+    Returns
+    -------
+    StepLengthProfile
+
+    Raises
+    ------
+    PdrkitError
+        The file is missing, unreadable or not valid JSON; it is not a pdrkit profile (no such
+        schema); it has unknown keys; or a value is invalid (as :class:`StepLengthProfile` checks).
+    """
     p = Path(path)
     d = read_json(p, "profile")
     if not isinstance(d, dict) or d.get("schema") != "pdrkit-profile/1":
@@ -257,7 +285,27 @@ def peak_to_trough(steps: StepDetection, *, rate_hz: float = INTERPOLATION_RATE_
 
 def step_features(steps: StepDetection) -> StepFeatures:
     """Duration, peak-to-trough amplitude (:func:`peak_to_trough`, refined between samples) and mean
-    absolute band-passed magnitude of each step."""
+    absolute band-passed magnitude of each step.
+
+    The mean absolute magnitude is taken over a window of one step duration centred on the step's
+    toe strike.
+
+    Parameters
+    ----------
+    steps : StepDetection
+        Detected steps (:func:`pdrkit.detect_steps`) with their signals (``signal_mps2``).
+
+    Returns
+    -------
+    StepFeatures
+        ``duration_s`` (s), ``amplitude_mps2`` and ``mean_abs_mps2`` (m/s^2), each shape (n_steps,);
+        empty arrays when there are no steps.
+
+    Raises
+    ------
+    PdrkitError
+        ``steps`` has steps but holds no signals (``pdrkit.run(..., keep_step_signals=False)``).
+    """
     n = steps.count
     if n == 0:
         z = np.zeros(0)
@@ -335,6 +383,17 @@ def pendulum_heights(steps: StepDetection) -> np.ndarray:
     over each step, the ``duration_s`` up to its toe strike (from just after the previous one), with the mean
     acceleration and the mean velocity of the step removed (a step starts and ends at the same
     height and speed); ``h`` is the range of the resulting displacement.
+
+    Parameters
+    ----------
+    steps : StepDetection
+        Detected steps (:func:`pdrkit.detect_steps`) with their signals: ``signal_mps2`` (m/s^2, on
+        the uniform grid of ``rate_hz``), ``toe_idx`` and ``duration_s``.
+
+    Returns
+    -------
+    ndarray, shape (n_steps,)
+        Excursion ``h`` of each step, m (>= 0); empty when there are no steps.
     """
     n = steps.count
     if n == 0:

@@ -214,6 +214,21 @@ def dominant_step_frequency(x, rate_hz: float, *, settings: StepSettings = StepS
     of the rate), refined by a parabola through the log-power of its neighbouring bins.  The caller
     passes the envelope-normalised magnitude over its active part, so a loud stretch of handling
     does not outweigh a long gentle walk.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+        The signal, uniformly sampled at ``rate_hz``, any unit (its mean is removed); finite.
+    rate_hz : float
+        Sampling rate of ``x``, Hz.
+    settings : StepSettings
+        Only ``min_step_hz`` and ``max_step_hz`` are used.
+
+    Returns
+    -------
+    float
+        The frequency, Hz; nan when ``x`` is shorter than 2 s (``2 * rate_hz`` samples) or no
+        spectral bin lies in the band.
     """
     x = np.asarray(x, float)
     if x.size < int(2 * rate_hz):
