@@ -102,6 +102,28 @@ def local2geodetic(east_m, north_m, up_m, lat0, lon0, alt0):
     """Local east/north/up metres about an origin to WGS-84 latitude/longitude (degrees) and height (m).
 
     ``up_m`` may be None (0: on the origin's tangent plane).  Inverse of :func:`geodetic2local`.
+
+    Parameters
+    ----------
+    east_m, north_m : array_like, same shape (e.g. (n,))
+        Local east and north coordinates, metres.
+    up_m : array_like broadcastable to that shape, scalar or None
+        Local up coordinate, metres; None means 0.
+    lat0, lon0 : float
+        Origin, degrees.
+    alt0 : float or None
+        Origin height, metres (None or nan means 0).
+
+    Returns
+    -------
+    lat_deg, lon_deg, alt_m : ndarray, the shape of ``east_m``
+        WGS-84 latitude and longitude, degrees, and ellipsoidal height, metres.
+
+    Raises
+    ------
+    PdrkitError
+        ``lat0`` outside [-90, 90] or not finite, ``lon0`` not finite, or ``east_m`` and ``north_m``
+        of different shapes.
     """
     import pymap3d
 
@@ -124,7 +146,22 @@ def _check_gps(gps) -> GpsFixes:
 
 
 def gps_origin(gps: GpsFixes) -> tuple[float, float, float]:
-    """The first fix as a local origin ``(lat0_deg, lon0_deg, alt0_m)``; a missing altitude gives 0 m."""
+    """The first fix as a local origin ``(lat0_deg, lon0_deg, alt0_m)``; a missing altitude gives 0 m.
+
+    Parameters
+    ----------
+    gps : GpsFixes
+
+    Returns
+    -------
+    lat0_deg, lon0_deg, alt0_m : float
+        The first fix's latitude and longitude, degrees, and height, metres (0 when not finite).
+
+    Raises
+    ------
+    PdrkitError
+        ``gps`` is not a :class:`~pdrkit.recording.GpsFixes` or has no fixes.
+    """
     gps = _check_gps(gps)
     alt0 = float(gps.alt_m[0])
     return float(gps.lat_deg[0]), float(gps.lon_deg[0]), alt0 if np.isfinite(alt0) else 0.0

@@ -55,7 +55,24 @@ class GeomagneticField:
 
 
 def decimal_year(when) -> float:
-    """Decimal year of a ``datetime``/``date`` (or a number, returned as is)."""
+    """Decimal year of a ``datetime``/``date`` (or a number, returned as is).
+
+    Parameters
+    ----------
+    when : datetime.datetime, datetime.date, int or float
+        A datetime counts the fraction of its year in seconds, in its own time zone; a date is
+        taken at 00:00.
+
+    Returns
+    -------
+    float
+        E.g. 2024.5 for about the start of July 2024.
+
+    Raises
+    ------
+    PdrkitError
+        ``when`` is none of these types.
+    """
     if isinstance(when, (int, float)):
         return float(when)
     if isinstance(when, _dt.datetime):

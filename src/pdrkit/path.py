@@ -82,6 +82,16 @@ class Track:
         """Positions at times ``t_s`` (shape (m,)) by linear interpolation, (m, 2) metres.
 
         Times before the start hold the start position, times after the last step hold the end.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (m,) or scalar
+            Query times, s, on the track's clock (flattened to 1-D).
+
+        Returns
+        -------
+        ndarray, shape (m, 2)
+            (east, north) positions, metres; a one-row track gives its start position at every time.
         """
         t = np.asarray(t_s, dtype=float).reshape(-1)
         if len(self) == 1:
