@@ -120,7 +120,23 @@ class MagneticCalibration:
         The product is three multiply-adds per row in elementwise arithmetic, not a BLAS matrix
         product, so a row's result does not depend on how many rows are given at once nor on the
         CPU's BLAS kernel (on an AMD machine, OpenBLAS gave a few rows of a small block values one
-        unit in the last place away from the same rows in a large one)."""
+        unit in the last place away from the same rows in a large one).
+
+        Parameters
+        ----------
+        mag_uT : array_like, shape (n, 3) or (3,)
+            Raw magnetic field samples, device frame, uT.
+
+        Returns
+        -------
+        ndarray, the shape of ``mag_uT``
+            Corrected field, uT.
+
+        Raises
+        ------
+        PdrkitError
+            The last axis of ``mag_uT`` is not of length 3.
+        """
         m = np.asarray(mag_uT, dtype=float)
         if m.shape[-1:] != (3,):
             raise PdrkitError(f"'mag_uT' must have shape (n, 3) or (3,); got {m.shape}")
@@ -142,7 +158,20 @@ class MagneticCalibration:
 
     @classmethod
     def identity(cls, field_strength_uT: float = float("nan"), notes=()) -> "MagneticCalibration":
-        """No correction (``A = I``, ``b = 0``)."""
+        """No correction (``A = I``, ``b = 0``).
+
+        Parameters
+        ----------
+        field_strength_uT : float
+            Field strength to record, uT; default nan (unknown).
+        notes : iterable of str
+            Why there is no correction.
+
+        Returns
+        -------
+        MagneticCalibration
+            With ``fit == "none"`` (so :attr:`is_identity`), residual and coverage nan.
+        """
         return cls(np.eye(3), np.zeros(3), field_strength_uT, "none", tuple(notes))
 
     def to_dict(self) -> dict:
@@ -163,7 +192,24 @@ class MagneticCalibration:
 
     @classmethod
     def from_dict(cls, d: dict) -> "MagneticCalibration":
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`.
+
+        Parameters
+        ----------
+        d : dict
+            ``"A"`` (3 x 3 nested lists) and ``"b_uT"`` (3 numbers, uT) are required;
+            ``"field_strength_uT"`` (uT), ``"residual"`` and ``"coverage"`` may be missing or None
+            (nan), ``"fit"`` defaults to ``"sym"`` and ``"notes"`` to none.
+
+        Returns
+        -------
+        MagneticCalibration
+
+        Raises
+        ------
+        PdrkitError
+            A required key is missing or a value has the wrong type or shape.
+        """
         try:
             return cls(
                 A=np.asarray(d["A"], dtype=float),

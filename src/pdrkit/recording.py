@@ -112,11 +112,38 @@ class Stream:
         return float(self.t_s[-1] - self.t_s[0]) if len(self) else 0.0
 
     def shifted(self, offset_s: float) -> "Stream":
-        """A copy with ``offset_s`` (s) subtracted from every time."""
+        """A copy with ``offset_s`` (s) subtracted from every time.
+
+        Parameters
+        ----------
+        offset_s : float
+            Time to subtract, s (e.g. a clock offset), finite.
+
+        Returns
+        -------
+        Stream
+            Same name, values and unit; ``t_s - offset_s``.
+
+        Raises
+        ------
+        PdrkitError
+            ``offset_s`` makes the times non-finite (nan or infinite).
+        """
         return dataclasses.replace(self, t_s=self.t_s - offset_s)
 
     def sliced(self, t0_s: float, t1_s: float) -> "Stream":
-        """A copy holding the samples with ``t0_s <= t_s <= t1_s`` (s, both ends included)."""
+        """A copy holding the samples with ``t0_s <= t_s <= t1_s`` (s, both ends included).
+
+        Parameters
+        ----------
+        t0_s, t1_s : float
+            Start and end of the kept span, s, on the stream's clock.
+
+        Returns
+        -------
+        Stream
+            Same name and unit, the samples in the span (possibly none); times are not shifted.
+        """
         m = (self.t_s >= t0_s) & (self.t_s <= t1_s)
         return dataclasses.replace(self, t_s=self.t_s[m], values=self.values[m])
 
@@ -176,7 +203,28 @@ class GpsFixes:
     @classmethod
     def from_columns(cls, t_s, lat_deg, lon_deg, **optional) -> "GpsFixes":
         """Fixes from columns; ``alt_m``, ``speed_mps``, ``course_deg``, ``accuracy_m`` are
-        optional keywords (absent or None: all nan), in the units of the attributes."""
+        optional keywords (absent or None: all nan), in the units of the attributes.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (n,)
+            Fix times, s.
+        lat_deg, lon_deg : array_like, shape (n,)
+            Latitude and longitude, degrees.
+        **optional : array_like, shape (n,), or None
+            ``alt_m`` (m), ``speed_mps`` (m/s), ``course_deg`` (degrees clockwise from true north),
+            ``accuracy_m`` (m); any other keyword is ignored.
+
+        Returns
+        -------
+        GpsFixes
+            The columns as given: not sorted or cleaned (:func:`build_recording` does that).
+
+        Raises
+        ------
+        ValueError
+            A column does not have n values.
+        """
         n = len(np.asarray(t_s))
         nan = np.full(n, np.nan)
         kw = {k: optional.get(k, nan) for k in ("alt_m", "speed_mps", "course_deg", "accuracy_m")}
@@ -184,7 +232,18 @@ class GpsFixes:
         return cls(t_s=t_s, lat_deg=lat_deg, lon_deg=lon_deg, **kw)
 
     def shifted(self, offset_s: float) -> "GpsFixes":
-        """A copy with ``offset_s`` (s) subtracted from every fix time."""
+        """A copy with ``offset_s`` (s) subtracted from every fix time.
+
+        Parameters
+        ----------
+        offset_s : float
+            Time to subtract, s.
+
+        Returns
+        -------
+        GpsFixes
+            The same fixes with ``t_s - offset_s``.
+        """
         return dataclasses.replace(self, t_s=self.t_s - offset_s)
 
 
@@ -235,7 +294,17 @@ class Recording:
         return self.streams[name]
 
     def get(self, name: str) -> Stream | None:
-        """The stream called ``name``, or None when it is absent or empty."""
+        """The stream called ``name``, or None when it is absent or empty.
+
+        Parameters
+        ----------
+        name : str
+            Stream name, e.g. ``"accelerometer"`` (see :data:`STREAM_UNITS`).
+
+        Returns
+        -------
+        Stream or None
+        """
         s = self.streams.get(name)
         return s if s is not None and len(s) else None
 
