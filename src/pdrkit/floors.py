@@ -162,14 +162,42 @@ class FloorEstimate:
     settings: FloorSettings = field(default_factory=FloorSettings)
 
     def at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
-        """``(up_m, floor)`` at times ``t_s`` (shape (m,)); times outside hold the end values."""
+        """``(up_m, floor)`` at times ``t_s`` (shape (m,)); times outside hold the end values.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (m,) or scalar
+            Query times, s since the recording's first sample (flattened to 1-D).
+
+        Returns
+        -------
+        up_m : ndarray, shape (m,)
+            Height above the start, m, linearly interpolated on the grid.
+        floor : ndarray of int, shape (m,)
+            Floor at the last grid time at or before each query (at the first for earlier queries).
+        """
         t = np.asarray(t_s, dtype=float).reshape(-1)
         up = np.interp(t, self.t_s, self.up_m)
         idx = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, self.t_s.size - 1)
         return up, self.floor[idx].astype(int)
 
     def with_known_floor(self, t_s: float, floor: int) -> "FloorEstimate":
-        """The same estimate made absolute: the floor at time ``t_s`` is ``floor``."""
+        """The same estimate made absolute: the floor at time ``t_s`` is ``floor``.
+
+        Parameters
+        ----------
+        t_s : float
+            Time at which the floor is known, s since the recording's first sample (outside the
+            grid, the floor at the nearer end is used).
+        floor : int
+            The absolute floor there (rounded to a whole number).
+
+        Returns
+        -------
+        FloorEstimate
+            A new estimate, ``reference`` ``"absolute"``, with ``floor`` and ``start_floor`` shifted
+            to match; heights, changes, notes and settings unchanged.
+        """
         _, rel = self.at([t_s])
         start = int(round(floor)) - (int(rel[0]) - self.start_floor)
         return FloorEstimate(self.t_s, self.up_m, self.floor - self.start_floor + start, self.changes,
@@ -192,6 +220,18 @@ def pressure_to_height(p_pa, p0_pa: float | None = None) -> np.ndarray:
     """Height above the level of pressure ``p0_pa`` (default: the first sample), m.
 
     ``-H ln(p / p0)`` with :data:`SCALE_HEIGHT_M`; ``p_pa`` shape (n,), Pa.
+
+    Parameters
+    ----------
+    p_pa : array_like, shape (n,)
+        Pressure, Pa (flattened to 1-D).
+    p0_pa : float or None
+        Reference pressure, Pa; default the first sample (101 325 Pa when there is none).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Height above the reference level, m (positive where the pressure is lower).
     """
     p = np.asarray(p_pa, dtype=float).reshape(-1)
     if p0_pa is None:
@@ -421,7 +461,19 @@ def _profiles(hg: np.ndarray, spans, changes):
 def known_floor(rec) -> tuple[float, int] | None:
     """``(t_s, floor)`` where the recording itself gives the floor: ``metadata["start_floor"]`` (at
     ``t_s = 0``) or the first reference landmark with a finite floor (GetSensorData ``POSI``: the
-    competition gives the start position); None otherwise."""
+    competition gives the start position); None otherwise.
+
+    Parameters
+    ----------
+    rec : Recording
+        Its ``metadata`` and ``reference`` are read; a ``metadata["start_floor"]`` wins over the
+        landmarks.
+
+    Returns
+    -------
+    (float, int) or None
+        Time, s since the recording's first sample, and floor (rounded to a whole number).
+    """
     f = rec.metadata.get("start_floor") if isinstance(rec.metadata, dict) else None
     if f is not None and np.isfinite(f):
         return 0.0, int(round(f))
@@ -439,6 +491,24 @@ def floors_of_recording(rec, *, step_t_s=None, settings: FloorSettings | None = 
 
     None (with a note saying why) when there is no barometer or too little of it; absolute floors
     when :func:`known_floor` finds one.  Never raises on bad pressure data.
+
+    The known floor is used only when its time lies within the barometer's span (give or take
+    ``settings.max_gap_s``); otherwise the floors stay relative, with a note.
+
+    Parameters
+    ----------
+    rec : Recording
+    step_t_s : array_like, shape (k,), optional
+        Times of detected steps, s, as in :func:`estimate_floors` (stairs or lift).
+    settings : FloorSettings, optional
+
+    Returns
+    -------
+    estimate : FloorEstimate or None
+        None when there is no (non-empty) ``pressure`` stream or :func:`estimate_floors` could not
+        use it.
+    notes : list of str
+        The estimate's notes and what was decided; empty when there is no ``pressure`` stream.
     """
     stream = rec.get("pressure")
     if stream is None or len(stream) == 0:

@@ -514,6 +514,25 @@ def write_simulation(walk: SimulatedWalk, out_dir, *, name: str = "walk.csv") ->
     """Write the walk as a generic CSV (see :mod:`pdrkit.io.generic_csv`) with a truth sidecar.
 
     Returns the recording's path; its truth is ``<path>.truth.json`` (schema ``pdr-truth/1``).
+
+    The truth holds the step count, distance (m), turns (degrees), step times (s) and about 50
+    waypoints of the true path (latitude and longitude about the settings' origin, and local east and
+    north metres).
+
+    Parameters
+    ----------
+    walk : SimulatedWalk
+        A walk from :func:`simulate_walk`.
+    out_dir : str or path-like
+        Directory to write into; created (with its parents) when missing.  Existing files of the same
+        names are overwritten.
+    name : str
+        File name of the recording inside ``out_dir``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir / name``.
     """
     import pymap3d
 
