@@ -281,6 +281,19 @@ def window_medians(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     The windows are laid out as rows padded with ``inf``, sorted, and the middle element (odd
     counts) or the mean of the two middle ones (even counts) is taken: the values ``np.median``
     gives, bit for bit.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Values (finite: an ``inf`` would be taken for padding).
+    lo, hi : ndarray of int, shape (n,)
+        Window bounds into ``x``, ``0 <= lo[i] < hi[i] <= n`` (e.g. samples within a time of each
+        sample); one window per element of ``x``.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The median of each window.
     """
     out = np.empty(x.size)
     for s0 in range(0, x.size, _MEDIAN_CHUNK):
@@ -437,12 +450,26 @@ def gps_displacement(fixes: ScreenedFixes, t0_s: float, t1_s: float, *, smoothin
     """GPS displacement between two times: the distance between the smoothed positions (the
     accuracy-weighted moving mean of :func:`gps_path_length`) at ``t0_s`` and at ``t1_s``.
 
+    Parameters
+    ----------
+    fixes : ScreenedFixes
+        Screened fixes (:func:`screen_fixes`), local metres.
+    t0_s, t1_s : float
+        Start and end, s on the recording's clock, ``t1_s > t0_s``.
+    smoothing_s : float
+        Width of the moving mean centred on each end, s.
+
     Returns
     -------
     length_m : float
         Straight-line distance, m; nan when either end has no fix within ``smoothing_s / 2``.
     accuracy_m : float
-        Mean reported accuracy of the fixes around the two ends, m.
+        Mean reported accuracy of the fixes around the two ends, m (nan with ``length_m``).
+
+    Raises
+    ------
+    PdrkitError
+        ``t0_s`` or ``t1_s`` not finite, or ``t1_s <= t0_s``.
     """
     if not (np.isfinite(t0_s) and np.isfinite(t1_s) and t1_s > t0_s):
         raise PdrkitError(f"'t1_s' must be after 't0_s'; got {t0_s!r} and {t1_s!r}")
@@ -776,7 +803,34 @@ def fit_walker_gain(step_t_s, model_lengths_m, gps: GpsFixes, settings: GpsCalib
                     step_heading_rad=None, t_range_s: tuple | None = None) -> GpsCalibration:
     """The gain :func:`choose_lengths` uses: fitted on displacements when the steps' headings are
     given (unbiased at corners, but a heading's shape errors scatter them), on path lengths when
-    that gives no trusted gain or there is no heading.  Arguments as in :func:`fit_gps_gain`."""
+    that gives no trusted gain or there is no heading.  Arguments as in :func:`fit_gps_gain`.
+
+    Parameters
+    ----------
+    step_t_s : array_like, shape (n,)
+        Step times, s.
+    model_lengths_m : array_like, shape (n,)
+        The default model's length of each step, m.
+    gps : GpsFixes
+        The recording's fixes.
+    settings : GpsCalibrationSettings, optional
+    step_heading_rad : array_like, shape (n,), optional
+        Heading of each step, rad (any north); None fits on path lengths only.
+    t_range_s : (float, float), optional
+        Use only steps and fixes in this time range, s.
+
+    Returns
+    -------
+    GpsCalibration
+        The displacement fit when it is trusted; else the path-length fit when that is trusted or
+        there was no heading; else the (untrusted) displacement fit.
+
+    Raises
+    ------
+    PdrkitError
+        ``step_t_s`` and ``model_lengths_m`` differ in length, or ``step_heading_rad`` does not hold
+        n finite headings.
+    """
     cal = None
     if step_heading_rad is not None:
         cal = fit_gps_gain(step_t_s, model_lengths_m, gps, settings, t_range_s=t_range_s,
