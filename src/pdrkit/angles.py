@@ -36,6 +36,16 @@ def wrap_pi(angle_rad):
 
     The result is exactly inside the interval (the rounding of the floor division is corrected), so
     it is the wrap to use inside filters, where the innovation must never be off by 2 pi.
+
+    Parameters
+    ----------
+    angle_rad : float or array_like
+        Angles, radians.
+
+    Returns
+    -------
+    float or ndarray
+        A float for a scalar (0-d) input, else an ndarray of the input's shape; radians in (-pi, pi].
     """
     a = np.asarray(angle_rad, dtype=float)
     out = np.floor((math.pi - a) * (1.0 / TWO_PI))
@@ -62,12 +72,33 @@ def wrap_pi_modulo(angle_rad) -> np.ndarray:
     The readers' wrap of orientation azimuths.  It can differ from :func:`wrap_pi` in the last bit
     (the two round differently), so the two are kept apart: merging them would change the readers'
     output bits.
+
+    Parameters
+    ----------
+    angle_rad : float or array_like
+        Angles, radians.
+
+    Returns
+    -------
+    ndarray
+        The input's shape (a numpy float for a scalar), radians in (-pi, pi].
     """
     return -((-np.asarray(angle_rad, dtype=float) + np.pi) % (2 * np.pi) - np.pi)
 
 
 def wrap_pi_lower(angle_rad) -> np.ndarray:
-    """Angles wrapped to [-pi, pi) (the lower end included), ``(a + pi) mod 2 pi - pi``; array out."""
+    """Angles wrapped to [-pi, pi) (the lower end included), ``(a + pi) mod 2 pi - pi``; array out.
+
+    Parameters
+    ----------
+    angle_rad : float or array_like
+        Angles, radians.
+
+    Returns
+    -------
+    ndarray
+        The input's shape (a numpy float for a scalar), radians in [-pi, pi).
+    """
     return (np.asarray(angle_rad, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
@@ -79,6 +110,17 @@ def unwrap(p) -> np.ndarray:
     Otherwise :func:`numpy.unwrap`'s operations run a block of samples at a time (its running sum
     of corrections carried from block to block, so the same bits): a block's temporaries instead
     of five series-long ones.
+
+    Parameters
+    ----------
+    p : array_like, shape (n,)
+        Angles, radians (e.g. a wrapped heading series).  Any other number of dimensions goes to
+        ``np.unwrap`` as it is (along the last axis; a scalar is an error there).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The unwrapped angles, radians: steps between neighbours are at most pi.
     """
     p = np.asarray(p, dtype=float)
     if p.ndim != 1 or p.size < 2:
@@ -107,7 +149,18 @@ def unwrap(p) -> np.ndarray:
 
 
 def circular_mean(angles_rad) -> float:
-    """Circular mean of the finite angles, rad in (-pi, pi] (nan for an empty input)."""
+    """Circular mean of the finite angles, rad in (-pi, pi] (nan for an empty input).
+
+    Parameters
+    ----------
+    angles_rad : array_like, any shape
+        Angles, radians; non-finite ones are left out.
+
+    Returns
+    -------
+    float
+        ``atan2(mean(sin), mean(cos))``, radians; nan when no angle is finite.
+    """
     a = np.asarray(angles_rad, dtype=float)
     a = a[np.isfinite(a)]
     if a.size == 0:
@@ -121,6 +174,16 @@ def circular_mean_numpy(angles_rad) -> float:
 
     Kept apart from :func:`circular_mean`: numpy's ``arctan2`` and ``math.atan2`` round differently
     in the last bit for a few percent of inputs, so merging the two would change output bits.
+
+    Parameters
+    ----------
+    angles_rad : array_like, any shape
+        Angles, radians.
+
+    Returns
+    -------
+    float
+        Radians.
     """
     a = np.asarray(angles_rad, dtype=float)
     return float(np.arctan2(np.mean(np.sin(a)), np.mean(np.cos(a))))
@@ -128,7 +191,20 @@ def circular_mean_numpy(angles_rad) -> float:
 
 def circular_mean_std(angles_rad) -> tuple[float, float]:
     """Circular mean (rad in (-pi, pi]) and circular standard deviation ``sqrt(-2 ln R)`` (rad; inf
-    when the mean resultant length R is 0) of the angles (all of them: a nan gives nan)."""
+    when the mean resultant length R is 0) of the angles (all of them: a nan gives nan).
+
+    Parameters
+    ----------
+    angles_rad : array_like, any shape
+        Angles, radians.
+
+    Returns
+    -------
+    mean_rad : float
+        Circular mean, radians.
+    std_rad : float
+        Circular standard deviation, radians (near 0 when the angles agree).
+    """
     a = np.asarray(angles_rad, dtype=float)
     c, s = np.mean(np.cos(a)), np.mean(np.sin(a))
     r = min(float(np.hypot(c, s)), 1.0)
@@ -174,6 +250,17 @@ def interp_heading(t_s, heading_t_s, heading_rad) -> np.ndarray:
 
 
 def degrees_0_360(angle_rad) -> np.ndarray:
-    """Angles in degrees in [0, 360) (a value that rounds to 360 becomes 0)."""
+    """Angles in degrees in [0, 360) (a value that rounds to 360 becomes 0).
+
+    Parameters
+    ----------
+    angle_rad : float or array_like
+        Angles, radians (e.g. a heading clockwise from north).
+
+    Returns
+    -------
+    ndarray
+        The input's shape (0-d for a scalar), degrees.
+    """
     d = np.mod(np.degrees(angle_rad), 360.0)
     return np.where(d >= 360.0, 0.0, d)
