@@ -90,6 +90,31 @@ def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
     Axis by axis (resampled, filtered, interpolated to every set of times), so that only one axis
     of the resampled and filtered signal is in memory at a time; the filter is run in the chunks of
     the three axes together (``chunk_rows=3``), which gives the same bits as filtering them at once.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (m,)
+        Accelerometer times, s, non-decreasing.
+    acc_mps2 : array_like, shape (m, 3)
+        Specific force including gravity, m/s^2, device axes.  With fewer than two samples the
+        direction is their mean.
+    t_outs : sequence of array_like, shape (n_k,) each
+        The sets of output times, s.  Sets equal to an earlier one get that set's array (the same
+        object), not a copy.
+    cutoff_hz : float
+        Low-pass cutoff, Hz; no filter when it is not below half the sampling rate, or the grid has
+        15 points or fewer.
+
+    Returns
+    -------
+    list of ndarray, shape (n_k, 3)
+        Upward unit vectors, device axes, one array per set of ``t_outs`` in order.
+
+    Raises
+    ------
+    PdrkitError
+        The uniform grid would be far longer than the samples (times with huge gaps;
+        :func:`pdrkit.bounds.grid_length`).
     """
     t = np.asarray(t_s, dtype=float)
     a = np.asarray(acc_mps2, dtype=float)

@@ -73,7 +73,26 @@ def steady_segments(t_s, heading_rad, *, max_rate_radps: float = math.radians(20
 def still_mask(t_s: np.ndarray, gyro: np.ndarray, threshold: float, min_duration_s: float) -> np.ndarray:
     """Samples inside periods of at least ``min_duration_s`` seconds where the gyroscope's magnitude
     (rad/s, ``gyro`` of shape (n, 3) at times ``t_s``, or an :class:`pdrkit.arrays.InterpolatedColumns`)
-    stays below ``threshold`` rad/s."""
+    stays below ``threshold`` rad/s.
+
+    A period lasts from its first to its last sample's time.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times, s, non-decreasing.
+    gyro : ndarray, shape (n, 3), or InterpolatedColumns
+        Angular rate, device axes, rad/s (bias not removed: a still phone reads its bias).
+    threshold : float
+        Largest magnitude of a still sample, rad/s (``HeadingSettings.still_rate_radps``).
+    min_duration_s : float
+        Shortest still period, s (``HeadingSettings.still_min_duration_s``).
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+        True for the samples inside still periods.
+    """
     below = np.empty(len(gyro), dtype=bool)
     for rows in row_blocks(len(gyro)):  # a block of rows at a time (memory of long recordings)
         below[rows] = np.linalg.norm(gyro[rows], axis=1) < threshold
@@ -85,7 +104,24 @@ def still_mask(t_s: np.ndarray, gyro: np.ndarray, threshold: float, min_duration
 
 def gyro_bias(gyro, settings, noise_obj, log) -> np.ndarray:
     """The gyroscope's bias, rad/s (3,): its mean while still (``settings.still_rate_radps`` for
-    ``settings.still_min_duration_s``), else the still (noise) recording's, else zero; said in ``log``."""
+    ``settings.still_min_duration_s``), else the still (noise) recording's, else zero; said in ``log``.
+
+    Parameters
+    ----------
+    gyro : Stream
+        The gyroscope, rad/s, device axes, (n, 3).
+    settings : HeadingSettings
+        ``still_rate_radps`` (rad/s) and ``still_min_duration_s`` (s) define still (:func:`still_mask`).
+    noise_obj : NoiseProfile or None
+        Its ``gyro_bias_radps`` (rad/s, (3,), or None) is the fallback.
+    log : HeadingLog
+        Receives one note saying which bias was used (:meth:`HeadingLog.note`).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The bias, rad/s, device axes.
+    """
     still = still_mask(gyro.t_s, gyro.values, settings.still_rate_radps, settings.still_min_duration_s)
     if still.any():
         bias = gyro.values[still].mean(axis=0)
@@ -210,7 +246,20 @@ def gyro_gaps(t_s, max_step_s: float = UPRIGHT_MAX_STEP_S) -> np.ndarray:
     """Intervals of ``t_s`` (n,) that are gaps, a boolean mask of shape (n - 1,): longer than
     ``UPRIGHT_GAP_INTERVALS`` times the mean of the ``GAP_WINDOW`` intervals on each side (so a
     gyroscope that slows down is not all gaps, nor one that delivers its samples in bursts), or than
-    ``max_step_s`` (the swing axis' azimuth: ``UPRIGHT_MAX_STEP_S``; ``inf`` for the local test alone)."""
+    ``max_step_s`` (the swing axis' azimuth: ``UPRIGHT_MAX_STEP_S``; ``inf`` for the local test alone).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Sample times, s, non-decreasing.  Near the ends the window is padded with the end intervals.
+    max_step_s : float
+        Any interval longer than this is a gap, s.
+
+    Returns
+    -------
+    ndarray of bool, shape (n - 1,)
+        True where the interval ``t_s[i + 1] - t_s[i]`` is a gap; empty for fewer than two times.
+    """
     dt = np.diff(np.asarray(t_s, float))
     if dt.size == 0:
         return np.zeros(0, dtype=bool)
@@ -349,7 +398,20 @@ def gyro_heading_upright(gyro, bias_radps, up, t_s, acc, max_upright_rad: float)
 
 
 def heading_rate(t_s, heading_rad) -> np.ndarray:
-    """Rate of a heading series over each grid interval, rad/s (n,); element 0 is 0."""
+    """Rate of a heading series over each grid interval, rad/s (n,); element 0 is 0.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Times, s, strictly increasing (a uniform grid), n >= 1.
+    heading_rad : array_like, shape (n,)
+        Continuous (unwrapped) heading, rad.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        ``rate[i] = (heading[i] - heading[i - 1]) / (t[i] - t[i - 1])``, rad/s, ``rate[0] = 0``.
+    """
     rate = np.empty(t_s.shape[0])
     rate[0] = 0.0
     rate[1:] = np.diff(heading_rad) / np.diff(t_s)
@@ -358,7 +420,24 @@ def heading_rate(t_s, heading_rad) -> np.ndarray:
 
 def turning(yaw_rate_radps, window_samples: float, max_rate_radps: float) -> np.ndarray:
     """Samples where the yaw rate, averaged over ``window_samples`` (so the sway of each step does not
-    count), exceeds ``max_rate_radps`` in magnitude."""
+    count), exceeds ``max_rate_radps`` in magnitude.
+
+    The average is a centred moving mean that shrinks near the ends
+    (:func:`pdrkit.arrays.moving_mean_shrinking`).
+
+    Parameters
+    ----------
+    yaw_rate_radps : ndarray, shape (n,)
+        Yaw rate on a uniform grid, rad/s (:func:`heading_rate`).
+    window_samples : float
+        Averaging window, samples (rounded; 1 or less: no averaging).
+    max_rate_radps : float
+        Threshold on the averaged rate's magnitude, rad/s.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
     m = moving_mean_shrinking(yaw_rate_radps, window_samples)
     m = np.abs(m, out=m) if m is not yaw_rate_radps else np.abs(m)  # (in place when it is a fresh array)
     return m > max_rate_radps

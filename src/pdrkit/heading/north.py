@@ -61,7 +61,29 @@ def declination(rec, declination_deg, location, log):
 
 def orientation_azimuth(rec, ori, t, decl):
     """The phone's orientation azimuth on the grid ``t``, unwrapped, referred to true north when the
-    declination is known: (rad, "true" or "magnetic")."""
+    declination is known: (rad, "true" or "magnetic").
+
+    Parameters
+    ----------
+    rec : Recording
+        Its ``metadata["orientation_reference"]`` (default ``"magnetic"``) says which north the
+        azimuth is referred to.
+    ori : Stream
+        The ``orientation`` stream; column 0 is the azimuth, rad clockwise from north.
+    t : ndarray, shape (m,)
+        Grid times, s.
+    decl : float or None
+        Declination, degrees east (:func:`declination`); added to a magnetic azimuth when given.
+
+    Returns
+    -------
+    azimuth_rad : ndarray, shape (m,)
+        Unwrapped azimuth on ``t`` (linear interpolation), rad; times outside the stream hold its
+        end values.
+    reference : str
+        ``"true"`` when the declination was added (or the phone already refers to true north), else
+        the stream's own reference.
+    """
     az = np.interp(t, ori.t_s, unwrap(ori.values[:, 0]))
     ori_ref = rec.metadata.get("orientation_reference", "magnetic")
     if ori_ref == "magnetic" and decl is not None:
@@ -72,7 +94,23 @@ def orientation_azimuth(rec, ori, t, decl):
 def orientation_heading(ori_az, reference, log):
     """The orientation heading of the estimate (:func:`orientation_azimuth`'s result, or None), with a
     note where its north is not the other headings'.  (A "true" estimate always has the
-    declination, so the azimuth is then referred to true north; a "magnetic" one never has it.)"""
+    declination, so the azimuth is then referred to true north; a "magnetic" one never has it.)
+
+    Parameters
+    ----------
+    ori_az : (ndarray, str) or None
+        :func:`orientation_azimuth`'s ``(azimuth_rad, reference)``; None without an orientation
+        stream (then a skip is logged).
+    reference : {"true", "magnetic", "relative"}
+        The estimate's heading reference.
+    log : HeadingLog
+        Receives the note or the skip.
+
+    Returns
+    -------
+    ndarray, shape (m,), or None
+        The azimuth, rad, as given.
+    """
     if ori_az is None:
         log.skip("orientation heading: no orientation stream")
         return None
