@@ -263,7 +263,24 @@ class HeadingEstimate:
     compass_rejections: dict | None = None
 
     def series(self, which: str = "fused") -> np.ndarray:
-        """The unwrapped heading array named ``which`` (fused, magnetometer, gyroscope, orientation)."""
+        """The unwrapped heading array named ``which`` (fused, magnetometer, gyroscope, orientation).
+
+        Parameters
+        ----------
+        which : {"fused", "magnetometer", "gyroscope", "orientation"}
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ``<which>_rad``: rad clockwise from north, unwrapped, on ``t_s`` (the attribute itself,
+            not a copy).
+
+        Raises
+        ------
+        PdrkitError
+            ``which`` is not one of these names, or that heading is not available (the message
+            gives its ``skipped`` reason).
+        """
         if which not in _WHICH:
             raise PdrkitError(f"'which' must be one of {', '.join(_WHICH)}; got {which!r}")
         arr = getattr(self, f"{which}_rad")
@@ -276,6 +293,23 @@ class HeadingEstimate:
         """Heading at arbitrary times by circular (unwrapped-linear) interpolation, rad in [0, 2 pi).
 
         Times outside the grid get the first/last value.  Scalar in, float out; array in, array out.
+
+        Parameters
+        ----------
+        t_s : float or array_like
+            Times, seconds since the recording's first sample, finite.
+        which : {"fused", "magnetometer", "gyroscope", "orientation"}
+            The heading to interpolate (:meth:`series`).
+
+        Returns
+        -------
+        float or ndarray
+            Heading, rad clockwise from north in [0, 2 pi); an array of the shape of ``t_s``.
+
+        Raises
+        ------
+        PdrkitError
+            ``which`` unknown or not available, or ``t_s`` has non-finite values.
         """
         arr = self.series(which)
         t = np.asarray(t_s, dtype=float)
@@ -326,7 +360,17 @@ class HeadingEstimate:
 
 def heading_streams(rec):
     """(gyroscope, magnetometer) streams of ``rec`` that a heading can use: each None when absent
-    or with fewer than 2 samples."""
+    or with fewer than 2 samples.
+
+    Parameters
+    ----------
+    rec : Recording
+
+    Returns
+    -------
+    (Stream or None, Stream or None)
+        The gyroscope (rad/s) and the magnetometer (uT) streams.
+    """
     return tuple(s if s is not None and len(s) >= 2 else None for s in (rec.gyroscope, rec.magnetometer))
 
 

@@ -97,7 +97,20 @@ class HeadingKalmanSettings:
         object.__setattr__(self, "initial_variance_rad2", float(p0))
 
     def steady_state(self, dt_s: float) -> tuple[float, float]:
-        """Steady-state gain and posterior variance (rad^2) for updates every ``dt_s`` seconds."""
+        """Steady-state gain and posterior variance (rad^2) for updates every ``dt_s`` seconds.
+
+        Parameters
+        ----------
+        dt_s : float
+            Time between compass updates, s (``Q = q * dt_s``).
+
+        Returns
+        -------
+        gain : float
+            Kalman gain K (dimensionless, in [0, 1)); 0 when q = 0.
+        variance_rad2 : float
+            Posterior heading variance after an update, rad^2 (``K * R``); 0 when q = 0.
+        """
         Q, R = self.process_noise_rad2ps * float(dt_s), self.compass_variance_rad2
         if Q == 0:
             return 0.0, 0.0
@@ -105,7 +118,19 @@ class HeadingKalmanSettings:
         return p1 / R, p1
 
     def time_constant_s(self, dt_s: float) -> float:
-        """Time constant of the compass correction at steady state, seconds (inf if q = 0)."""
+        """Time constant of the compass correction at steady state, seconds (inf if q = 0).
+
+        Parameters
+        ----------
+        dt_s : float
+            Time between compass updates, s.
+
+        Returns
+        -------
+        float
+            ``-dt_s / ln(1 - K)`` with K the steady-state gain (:meth:`steady_state`), s: the time
+            over which a heading error decays by a factor e.
+        """
         k, _ = self.steady_state(dt_s)
         return math.inf if k <= 0 else -float(dt_s) / math.log1p(-k) if k < 1 else 0.0
 

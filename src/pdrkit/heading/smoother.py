@@ -128,11 +128,45 @@ class HeadingBiasFilter:
 
     def predict(self, dt_s: float, gyro_delta_rad: float, *, still: bool = False) -> None:
         """Propagate over ``dt_s`` seconds in which the gyroscope turned by ``gyro_delta_rad``
-        (``still``: the phone was still, so the heading gained no process noise)."""
+        (``still``: the phone was still, so the heading gained no process noise).
+
+        The heading moves by ``gyro_delta_rad - bias_radps * dt_s``; its variance grows by the
+        settings' heading noise (per second and per radian turned) and the bias random walk.
+
+        Parameters
+        ----------
+        dt_s : float
+            Time since the last instant, s.
+        gyro_delta_rad : float
+            Integrated gyroscope heading change over ``dt_s``, rad clockwise.
+        still : bool
+            The phone was still over ``dt_s``: no heading process noise (the bias still walks).
+
+        Returns
+        -------
+        None
+            The state (``heading_rad``, ``bias_radps``, ``covariance``) is updated in place.
+        """
         self._x, self._p = _predict(self._x, self._p, float(dt_s), float(gyro_delta_rad), self.settings, still)
 
     def update(self, z_rad: float, var_rad2: float) -> None:
-        """Fuse one absolute heading ``z_rad`` of variance ``var_rad2`` (inf or NaN heading: ignored)."""
+        """Fuse one absolute heading ``z_rad`` of variance ``var_rad2`` (inf or NaN heading: ignored).
+
+        The innovation ``z_rad - heading_rad`` is wrapped to one turn, so ``z_rad`` may have any
+        wrapping; the update also corrects the bias through their covariance.
+
+        Parameters
+        ----------
+        z_rad : float
+            Absolute heading, rad clockwise from north (e.g. the compass); not finite: ignored.
+        var_rad2 : float
+            Its variance, rad^2; not finite: the measurement is ignored.
+
+        Returns
+        -------
+        None
+            The state is updated in place.
+        """
         self._x, self._p = _update(self._x, self._p, float(z_rad), float(var_rad2))
 
     def still(self) -> None:
@@ -391,10 +425,32 @@ def bin_measurements(t_s, z_rad, var_rad2, reference_rad, t_nodes_s, *, correlat
     ``correlation_s / dt`` when the samples' errors are correlated over ``correlation_s`` seconds
     (``dt`` the fine spacing): one independent heading per ``correlation_s``.
 
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Fine-grid times, s, increasing.
+    z_rad : array_like, shape (n,)
+        Heading samples, rad clockwise from north, any wrapping; nan where there is none.
+    var_rad2 : array_like, shape (n,)
+        Their variances, rad^2; a sample with a non-finite or non-positive variance is left out.
+    reference_rad : array_like, shape (n,)
+        The fine reference heading, rad, unwrapped.
+    t_nodes_s : array_like, shape (m,)
+        Node times, s, increasing; samples after the last node go to the last node.
+    correlation_s : float
+        Correlation time of the samples' errors, s, >= 0 (0: independent samples).
+
     Returns
     -------
     z_nodes_rad, var_nodes_rad2 : arrays (m,)
-        NaN / inf where a node has no sample.
+        NaN / inf where a node has no sample.  ``z_nodes_rad`` is unwrapped like the reference
+        (the reference interpolated at the node plus the wrapped mean difference), rad;
+        ``var_nodes_rad2`` is ``max(correlation_s / dt, 1) / sum(1 / var)``, rad^2.
+
+    Raises
+    ------
+    PdrkitError
+        ``correlation_s`` is not a finite number >= 0.
     """
     t = np.asarray(t_s, dtype=float)
     z = np.asarray(z_rad, dtype=float)
