@@ -114,7 +114,25 @@ def _moving_mean(x: np.ndarray, w: int) -> np.ndarray:
 
 
 def straight_segments(t_s, heading_rad, *, settings: BuildingDirectionSettings | None = None) -> np.ndarray:
-    """[start, stop) index pairs (m, 2) of the straight stretches of an unwrapped heading."""
+    """[start, stop) index pairs (m, 2) of the straight stretches of an unwrapped heading.
+
+    A sample is straight while the heading rate (``np.gradient``), averaged over
+    ``settings.smoothing_s``, stays below ``settings.max_rate_radps``; runs lasting at least
+    ``settings.min_duration_s`` (first to last sample) are kept.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Times, s, increasing, about uniformly spaced (the window is in samples of the median spacing).
+    heading_rad : array_like, shape (n,)
+        Heading, rad clockwise from north, unwrapped.
+    settings : BuildingDirectionSettings, optional
+
+    Returns
+    -------
+    ndarray of int, shape (m, 2)
+        Index pairs into ``t_s``, in time order; empty (0, 2) with fewer than 3 samples.
+    """
     s = settings if settings is not None else BuildingDirectionSettings()
     t = np.asarray(t_s, dtype=float)
     h = np.asarray(heading_rad, dtype=float)
@@ -157,6 +175,17 @@ def building_directions(t_s, heading_rad, *, settings: BuildingDirectionSettings
 
 def direction_prior(t_s, heading_rad, directions: BuildingDirections, *, settings: BuildingDirectionSettings | None = None):
     """Pseudo-measurements pulling straight stretches toward the nearest grid direction.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (n,)
+        Times, s, increasing: those :func:`building_directions` was given.
+    heading_rad : array_like, shape (n,)
+        The heading :func:`building_directions` was given (unwrapped, rad clockwise from north).
+    directions : BuildingDirections
+        Its result; its ``segments`` index ``t_s``.  A stretch whose mean heading is more than
+        ``settings.capture_rad`` from the nearest grid direction is left out.
+    settings : BuildingDirectionSettings, optional
 
     Returns
     -------

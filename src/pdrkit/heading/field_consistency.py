@@ -47,7 +47,18 @@ class FieldConsistency:
     window_s: float
 
     def valid(self, gate_rad: float) -> np.ndarray:
-        """Samples whose deviation is at most ``gate_rad`` (bool, (n,))."""
+        """Samples whose deviation is at most ``gate_rad`` (bool, (n,)).
+
+        Parameters
+        ----------
+        gate_rad : float
+            Largest accepted deviation, rad (``inf`` accepts every sample with a finite deviation;
+            a nan deviation is never accepted).
+
+        Returns
+        -------
+        ndarray of bool, shape (n,)
+        """
         return self.deviation_rad <= gate_rad
 
 
@@ -124,7 +135,23 @@ def _attitude_from_rotvecs(rv: np.ndarray, *, first: bool = False) -> np.ndarray
 
 
 def rotate_by_quaternions(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate each row of ``v`` (n, 3) by the matching unit quaternion of ``q`` (n, 4)."""
+    """Rotate each row of ``v`` (n, 3) by the matching unit quaternion of ``q`` (n, 4).
+
+    ``v' = q v q*``, computed as ``v + 2 w (u x v) + u x (2 u x v)`` with ``q = [w, u]``.
+
+    Parameters
+    ----------
+    q : ndarray, shape (n, 4)
+        Unit quaternions ``[w, x, y, z]`` (e.g. :func:`gyro_attitude_quaternions`: device frame of
+        sample k to that of sample 0); not normalised here.
+    v : ndarray, shape (n, 3)
+        Vectors, any unit (e.g. the magnetic field, uT).
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        The rotated vectors, in ``v``'s unit.
+    """
     qw = q[:, :1]
     qv = q[:, 1:]
     t = 2.0 * np.cross(qv, v)

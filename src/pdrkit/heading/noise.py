@@ -71,7 +71,20 @@ class HeadingNoise:
         return float(self.yaw_rate_variance_rad2ps2 / self.gyro_rate_hz)
 
     def kalman_settings(self, base: HeadingKalmanSettings | None = None) -> HeadingKalmanSettings:
-        """Settings with q and R from this measurement (``base``'s values where not measured)."""
+        """Settings with q and R from this measurement (``base``'s values where not measured).
+
+        Parameters
+        ----------
+        base : HeadingKalmanSettings, optional
+            Values for what was not measured (q not finite, R not finite and positive) and the
+            initial variance; default ``HeadingKalmanSettings()``.
+
+        Returns
+        -------
+        HeadingKalmanSettings
+            ``process_noise_rad2ps`` = :attr:`process_noise_rad2ps` (rad^2/s),
+            ``compass_variance_rad2`` = :attr:`compass_variance_rad2` (rad^2).
+        """
         base = base if base is not None else HeadingKalmanSettings()
         q = self.process_noise_rad2ps
         r = self.compass_variance_rad2
@@ -107,6 +120,28 @@ class HeadingNoise:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "") -> "HeadingNoise":
+        """A noise measurement from :meth:`to_dict`'s output (``pdrkit noise --json``).
+
+        Missing or None values are nan (arrays: None).  A dict with ``Q_process_noise_rad2ps`` but
+        no ``yaw_rate_variance_rad2ps2`` keeps that q (as the variance, at a rate of 1 Hz).
+
+        Parameters
+        ----------
+        d : dict
+            Needs ``R_compass_variance_rad2`` or ``Q_process_noise_rad2ps``; the other keys of
+            :meth:`to_dict` are optional.
+        source : str
+            Where ``d`` came from (for the error message, and ``source`` when ``d`` has none).
+
+        Returns
+        -------
+        HeadingNoise
+
+        Raises
+        ------
+        PdrkitError
+            ``d`` has neither Q nor R.
+        """
         def arr(k):
             v = d.get(k)
             return None if v is None else np.asarray(v, dtype=float)
@@ -203,7 +238,27 @@ def estimate_noise(rec) -> HeadingNoise:
 
 
 def load_noise(noise) -> HeadingNoise:
-    """A :class:`HeadingNoise` from itself, a Recording, a ``pdrkit noise --json`` file or a recording path."""
+    """A :class:`HeadingNoise` from itself, a Recording, a ``pdrkit noise --json`` file or a recording path.
+
+    Parameters
+    ----------
+    noise : HeadingNoise, Recording, dict, str or path-like
+        A HeadingNoise is returned as is; a Recording is measured (:func:`estimate_noise`); a dict
+        is :meth:`HeadingNoise.from_dict`'s; a path to an existing ``.json`` file is read as noise
+        JSON, any other path is read as a still recording (:func:`pdrkit.read`) and measured.
+
+    Returns
+    -------
+    HeadingNoise
+
+    Raises
+    ------
+    PdrkitError
+        ``noise`` is of none of these types, the JSON file cannot be read or is not a noise file,
+        or the recording cannot be read.
+    RecordingError
+        The recording is not usable for noise (:func:`estimate_noise`).
+    """
     if isinstance(noise, HeadingNoise):
         return noise
     if isinstance(noise, Recording):
