@@ -490,7 +490,21 @@ def _gaps(name: str, t: np.ndarray, gap_s: float, d: np.ndarray, dt: float) -> l
 
 
 def main_part_mask(t, settings: SanitySettings | None = None) -> np.ndarray:
-    """Which of the times ``t`` (any order) are finite and in the main part (rule 4)."""
+    """Which of the times ``t`` (any order) are finite and in the main part (rule 4).
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Times, s, any clock and order (flattened to 1-D).
+    settings : SanitySettings, optional
+        ``split_gap_s`` (s) cuts the sorted times into parts.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+        True for finite times inside the part holding the most samples; with fewer than two finite
+        times, every finite one.
+    """
     s = settings or SanitySettings()
     t = np.asarray(t, dtype=float).reshape(-1)
     ok = np.isfinite(t)
@@ -502,7 +516,21 @@ def main_part_mask(t, settings: SanitySettings | None = None) -> np.ndarray:
 
 
 def clean_times(t, settings: SanitySettings | None = None) -> np.ndarray:
-    """Finite times of the main part (rule 4) of an auxiliary time list (e.g. for the origin)."""
+    """Finite times of the main part (rule 4) of an auxiliary time list (e.g. for the origin).
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Times, s, any clock and order (flattened to 1-D).
+    settings : SanitySettings, optional
+        ``split_gap_s`` (s) cuts the sorted times into parts.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        The kept times in their input order (not sorted); with fewer than two finite times, the
+        finite ones.
+    """
     s = settings or SanitySettings()
     t = np.asarray(t, dtype=float).reshape(-1)
     t = t[np.isfinite(t)]
@@ -527,6 +555,24 @@ def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = No
     clock), fixes more than :data:`GPS_SPAN_MARGIN_S` outside it are dropped: before, a cached fix
     from a minute earlier and 5 km away became the origin of every geo-referenced output.  Returns
     the cleaned columns and the actions.
+
+    Fix times more than 1 h from the others (rule 4 with a 3600 s split) are dropped too.
+
+    Parameters
+    ----------
+    g : mapping of str to array_like, shape (n,) each
+        ``"t"`` (fix times, s, on the file's clock), ``"lat_deg"``, ``"lon_deg"`` (degrees) and any
+        of ``"alt_m"`` (m), ``"accuracy_m"`` (m), ``"speed_mps"`` (m/s), ``"course_deg"`` (degrees)
+        (checked against :data:`GPS_RANGES`); other columns are filtered and sorted with the rows.
+    span : (float, float) or None
+        The sensors' first and last times, s, on the same clock as ``"t"``.
+
+    Returns
+    -------
+    columns : dict of str to ndarray, shape (m,) each
+        The same keys, float, the kept fixes sorted by time.
+    actions : tuple of SanityAction
+        What was found and done (stream ``"gps"``), times on the file's clock.
     """
     g = {k: np.asarray(val, dtype=float).reshape(-1) for k, val in g.items()}
     acts = []
@@ -599,18 +645,50 @@ def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = No
 
 
 def shift_actions(actions, offset_s: float) -> tuple:
-    """The actions with their times moved from the file clock to ``t_s`` (``offset_s`` subtracted)."""
+    """The actions with their times moved from the file clock to ``t_s`` (``offset_s`` subtracted).
+
+    Parameters
+    ----------
+    actions : iterable of SanityAction
+    offset_s : float
+        File-clock time of ``t_s == 0``, s (``Recording.metadata["clock_offset_s"]``).
+
+    Returns
+    -------
+    tuple of SanityAction
+        New actions; nan times stay nan.
+    """
     return tuple(replace(a, t_s=a.t_s - offset_s) for a in actions)
 
 
 def notes(rec) -> list[str]:
-    """The rendered sanity actions of a recording (``metadata["sanity"]``), one note each."""
+    """The rendered sanity actions of a recording (``metadata["sanity"]``), one note each.
+
+    Parameters
+    ----------
+    rec : Recording
+
+    Returns
+    -------
+    list of str
+        :meth:`SanityAction.render` of each action, in order; empty for an undamaged file.
+    """
     return [a.render() for a in rec.metadata.get("sanity", ())]
 
 
 def reader_notes(rec) -> list[str]:
     """What the reader noted while translating the file (``metadata["notes"]``: rows it dropped,
-    tables it left out, clocks it shifted, conventions it assumed), one note each."""
+    tables it left out, clocks it shifted, conventions it assumed), one note each.
+
+    Parameters
+    ----------
+    rec : Recording
+
+    Returns
+    -------
+    list of str
+        The notes as strings, in order; empty when there are none.
+    """
     return [str(n) for n in rec.metadata.get("notes") or ()]
 
 
@@ -629,6 +707,21 @@ def cut_line(path, strict: bool = True) -> SanityAction | None:
     the last field of each of the 20 lines before (phyphox never ends its files with a newline,
     so there a missing newline alone is not damage).  A cut exactly at a line end cannot be
     detected.
+
+    Only the last 8192 bytes are read.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A text data file.
+    strict : bool
+        A missing final newline alone is a cut.
+
+    Returns
+    -------
+    SanityAction or None
+        Stream ``"file"``, kind ``"cut line"``, count 1; None also when the file cannot be read
+        (the reader then says why).
     """
     p = Path(path)
     try:
@@ -656,7 +749,23 @@ def cut_line(path, strict: bool = True) -> SanityAction | None:
 
 
 def cut_lines(path, strict: bool = True) -> tuple:
-    """:func:`cut_line` over a recording file or every text data file under a folder."""
+    """:func:`cut_line` over a recording file or every text data file under a folder.
+
+    Text data files are ``.csv``, ``.txt``, ``.tsv`` and ``.log`` files whose names do not start
+    with ``readme``, ``description`` or ``metadata``.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A recording file, or a folder searched recursively.
+    strict : bool
+        As in :func:`cut_line`.
+
+    Returns
+    -------
+    tuple of SanityAction
+        One ``cut line`` action per cut file, in sorted path order.
+    """
     p = Path(path)
     files = [p] if p.is_file() else sorted(x for x in p.rglob("*") if x.is_file())
     out = []
@@ -669,13 +778,40 @@ def cut_lines(path, strict: bool = True) -> tuple:
 
 
 def rows_dropped(stream: str, count: int, why: str) -> SanityAction:
-    """The action a reader records for rows it could not use (``why``: e.g. "unreadable time")."""
+    """The action a reader records for rows it could not use (``why``: e.g. "unreadable time").
+
+    Parameters
+    ----------
+    stream : str
+        Stream name (e.g. ``"accelerometer"``).
+    count : int
+        Rows dropped.
+    why : str
+        The action's ``detail``.
+
+    Returns
+    -------
+    SanityAction
+        Kind ``"rows dropped"``, time unknown (nan).
+    """
     return SanityAction(stream, "rows dropped", int(count), float("nan"), why)
 
 
 def unreadable_entries(path) -> tuple:
     """``unreadable file`` actions for the entries of a recording folder that look like data files
-    but cannot be read: broken symbolic links, and folders named like ``*.csv``/``*.txt``."""
+    but cannot be read: broken symbolic links, and folders named like ``*.csv``/``*.txt``.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The recording's path; searched recursively when it is a folder.
+
+    Returns
+    -------
+    tuple of SanityAction
+        Stream ``"file"``, kind ``"unreadable file"``, in sorted path order; empty when ``path``
+        is not a folder.
+    """
     p = Path(path)
     if not p.is_dir():
         return ()
