@@ -33,14 +33,36 @@ __all__ = [
 
 
 def is_finite_real(v) -> bool:
-    """Whether ``v`` is a finite real number (Python's or numpy's; not a bool, a string or None)."""
+    """Whether ``v`` is a finite real number (Python's or numpy's; not a bool, a string or None).
+
+    Parameters
+    ----------
+    v : object
+
+    Returns
+    -------
+    bool
+    """
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def json_values(x, digits: int | None = None):
     """``x`` (dicts, lists, tuples, arrays, numbers) as JSON values: dicts with str keys, lists,
     Python ints and floats, None for a float that is not finite (strict JSON has no NaN); floats
-    rounded to ``digits`` decimals when given.  Anything else is returned as it is."""
+    rounded to ``digits`` decimals when given.  Anything else is returned as it is.
+
+    Parameters
+    ----------
+    x : object
+        Nested dicts, lists, tuples, ndarrays and numbers (walked recursively).
+    digits : int or None
+        Decimals to round floats to; None: not rounded.
+
+    Returns
+    -------
+    object
+        The JSON-ready value (tuples become lists, numpy integers Python ints).
+    """
     if isinstance(x, dict):
         return {str(k): json_values(v, digits) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -56,7 +78,17 @@ def json_values(x, digits: int | None = None):
 
 
 def true_runs(mask) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end (exclusive) indices of the runs of True in a 1-D boolean mask."""
+    """Start and end (exclusive) indices of the runs of True in a 1-D boolean mask.
+
+    Parameters
+    ----------
+    mask : array_like of bool, shape (n,)
+
+    Returns
+    -------
+    starts, ends : ndarray of int, shape (k,)
+        One pair per run, in order.
+    """
     edge = np.zeros(1, dtype=np.int8)  # int8 throughout: a byte a sample, not int64's eight
     d = np.diff(np.concatenate([edge, np.asarray(mask, dtype=bool).view(np.int8), edge]))
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
@@ -64,14 +96,40 @@ def true_runs(mask) -> tuple[np.ndarray, np.ndarray]:
 
 def long_true_runs(t_s, mask, min_duration_s: float) -> list[tuple[int, int]]:
     """``(start, end)`` index pairs (end exclusive) of the runs of True that last at least
-    ``min_duration_s`` seconds, from their first to their last sample's time ``t_s``."""
+    ``min_duration_s`` seconds, from their first to their last sample's time ``t_s``.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n,)
+        Sample times, s, non-decreasing.
+    mask : array_like of bool, shape (n,)
+    min_duration_s : float
+        Shortest run kept, s (a single sample lasts 0 s).
+
+    Returns
+    -------
+    list of (int, int)
+        In time order.
+    """
     starts, ends = true_runs(mask)
     return [(s, e) for s, e in zip(starts, ends) if t_s[e - 1] - t_s[s] >= min_duration_s]
 
 
 def moving_mean_shrinking(x: np.ndarray, window_samples: float) -> np.ndarray:
     """Centred mean over ``round(window_samples)`` samples; near the ends, the mean of the samples
-    that exist (the window shrinks).  A window of one sample or less returns ``x`` itself."""
+    that exist (the window shrinks).  A window of one sample or less returns ``x`` itself.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+    window_samples : float
+        Window length, samples (rounded to a whole number).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        A new array, or ``x`` itself (not a copy) for a window of one sample or less.
+    """
     w = int(round(window_samples))
     if w <= 1:
         return x
@@ -88,7 +146,17 @@ def moving_mean_shrinking(x: np.ndarray, window_samples: float) -> np.ndarray:
 
 def finite_rows(a) -> np.ndarray:
     """Which rows of ``a`` (shape (n, k)) hold only finite values: ``np.all(np.isfinite(a), axis=1)``,
-    one column at a time (a reduction over 3 columns per row is about 15 times slower)."""
+    one column at a time (a reduction over 3 columns per row is about 15 times slower).
+
+    Parameters
+    ----------
+    a : array_like, shape (n, k)
+        Any other shape is reduced over all axes but the first (a 1-D array: its elements).
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
     fin = np.isfinite(np.asarray(a, dtype=float))
     if fin.ndim != 2 or fin.shape[1] == 0:
         return np.all(fin, axis=1) if fin.ndim == 2 else np.all(fin.reshape(fin.shape[0], -1), axis=1)
@@ -100,7 +168,19 @@ def finite_rows(a) -> np.ndarray:
 
 def moving_mean_zero_padded(x, w: int) -> np.ndarray:
     """Mean over ``w`` samples centred as ``np.convolve(x, np.ones(w) / w, mode="same")`` (zeros
-    beyond the ends), by cumulative sums: O(n) whatever the window."""
+    beyond the ends), by cumulative sums: O(n) whatever the window.
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+    w : int
+        Window length, samples, >= 1.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Each window's sum divided by ``w`` (so the ends are pulled towards 0).
+    """
     x = np.asarray(x, float)
     n = x.shape[0]
     c = np.zeros(n + 1)
@@ -122,7 +202,19 @@ def moving_mean_zero_padded(x, w: int) -> np.ndarray:
 
 def moving_mean_edge_padded(x: np.ndarray, w: int) -> np.ndarray:
     """Centred moving average of ``w`` samples, edges padded with the end values.  A window of one
-    sample or less returns ``x`` itself."""
+    sample or less returns ``x`` itself.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        n >= 1 when ``w > 1``.
+    w : int
+        Window length, samples.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
     if w <= 1:
         return x
     pad = w // 2
@@ -140,6 +232,30 @@ def interp_columns(t_out, t, values, *, left=None, right=None, subtract=None, tr
     A block of output rows at a time (:class:`InterpolatedColumns`): only the samples around those
     times are transformed and interpolated, so no (m, k) temporary is made, and the values are those
     of interpolating the whole transformed array (``t`` increasing, as :func:`numpy.interp` needs).
+
+    Parameters
+    ----------
+    t_out : array_like, shape (n,)
+        Output times.
+    t : array_like, shape (m,)
+        Sample times, increasing, same unit as ``t_out``.
+    values : array_like, shape (m, k)
+        Samples, one column per component.
+    left, right : float, optional
+        Values before ``t[0]`` and after ``t[-1]``; default the end values.
+    subtract : array_like, shape (k,), optional
+        Subtracted from every row (after ``transform``), e.g. a bias.
+    transform : callable, optional
+        Row-wise function of an (r, k) block returning an (r, k) block.
+
+    Returns
+    -------
+    ndarray, shape (n, k)
+
+    Raises
+    ------
+    PdrkitError
+        ``subtract`` does not have one value per column.
     """
     lazy = InterpolatedColumns(t_out, t, values, left=left, right=right, subtract=subtract, transform=transform)
     if lazy.fallback is not None:
@@ -207,7 +323,25 @@ class InterpolatedColumns:
 
 def as_vector(name: str, value, *, allow_scalar_for: int | None = None) -> np.ndarray:
     """``value`` as a 1-D float array; a scalar becomes ``allow_scalar_for`` copies when that is
-    given.  Raises PdrkitError naming ``name`` otherwise."""
+    given.  Raises PdrkitError naming ``name`` otherwise.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message.
+    value : array_like
+    allow_scalar_for : int or None
+        Length of the array a scalar becomes; None: a scalar is an error.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+
+    Raises
+    ------
+    PdrkitError
+        ``value`` is not 1-D (nor an allowed scalar).
+    """
     a = np.asarray(value, dtype=float)
     if a.ndim == 0 and allow_scalar_for is not None:
         return np.full(allow_scalar_for, float(a))
@@ -218,7 +352,23 @@ def as_vector(name: str, value, *, allow_scalar_for: int | None = None) -> np.nd
 
 def as_en(name: str, value) -> np.ndarray:
     """``value`` as an (n, 2) float array of (east, north) metres; raises PdrkitError naming
-    ``name`` otherwise."""
+    ``name`` otherwise.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message.
+    value : array_like, shape (n, 2)
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+
+    Raises
+    ------
+    PdrkitError
+        ``value`` is not of shape (n, 2).
+    """
     a = np.asarray(value, dtype=float)
     if a.ndim != 2 or a.shape[1] != 2:
         raise PdrkitError(f"'{name}' must be an (n, 2) array of (east, north) metres, got shape {a.shape}")
@@ -231,7 +381,19 @@ ROW_BLOCK = 65536
 
 
 def row_blocks(n: int, block: int = ROW_BLOCK):
-    """Slices ``[0, block), [block, 2 block), ...`` covering ``range(n)`` (none for n = 0)."""
+    """Slices ``[0, block), [block, 2 block), ...`` covering ``range(n)`` (none for n = 0).
+
+    Parameters
+    ----------
+    n : int
+        Rows to cover.
+    block : int
+        Rows per slice (the last may be shorter), > 0.
+
+    Returns
+    -------
+    list of slice
+    """
     return [slice(r, min(r + block, n)) for r in range(0, n, block)]
 
 

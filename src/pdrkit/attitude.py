@@ -392,6 +392,21 @@ def heading_rate(gyro_radps, up, *, max_upright_rad: float = math.radians(70.0))
 
     ``-(w_x u_x + w_z u_z) / (u_x^2 + u_z^2)``; where ``|u_y| > sin(max_upright_rad)`` (y axis near
     vertical) the rate about the vertical, ``-w . u``.  Shapes (n, 3) in, (n,) out.
+
+    Parameters
+    ----------
+    gyro_radps : array_like, shape (n, 3)
+        Angular rate, device axes, rad/s (bias removed).
+    up : array_like, shape (n, 3)
+        Upward unit vectors, device axes (e.g. the low-passed accelerometer direction).
+    max_upright_rad : float
+        Angle of the y axis above or below the horizontal beyond which the rate about the vertical
+        is used, rad.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Heading rate, rad/s, positive clockwise (seen from above).
     """
     w = np.asarray(gyro_radps, float)
     u = np.asarray(up, float)
