@@ -169,7 +169,21 @@ class CorpusEntry:
 
 def corpus_root(corpus_dir) -> Path:
     """``corpus_dir`` as a Path, or a :class:`PdrkitError` naming it when it is not a folder (a file
-    given for a corpus is said to be one)."""
+    given for a corpus is said to be one).
+
+    Parameters
+    ----------
+    corpus_dir : str or path-like
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    PdrkitError
+        ``corpus_dir`` is a file, or does not exist.
+    """
     root = Path(corpus_dir)
     if not root.is_dir():
         raise PdrkitError(f"{root}: " + ("a file, not a corpus folder (one recording: 'pdrkit run')" if root.exists()
@@ -184,6 +198,21 @@ def find_recordings(corpus_dir) -> list[CorpusEntry]:
 
     Entries are sorted by relative path.  A sidecar whose recording is missing is still listed (its
     evaluation reports the missing file).
+
+    Parameters
+    ----------
+    corpus_dir : str or path-like
+        The corpus folder, searched recursively.
+
+    Returns
+    -------
+    list of CorpusEntry
+        Possibly empty (:func:`no_recordings_error` is the error for that).
+
+    Raises
+    ------
+    PdrkitError
+        ``corpus_dir`` is not a folder (:func:`corpus_root`).
     """
     root = corpus_root(corpus_dir)
 
@@ -201,7 +230,18 @@ def find_recordings(corpus_dir) -> list[CorpusEntry]:
 
 
 def no_recordings_error(corpus_dir) -> PdrkitError:
-    """The error of a corpus folder where :func:`find_recordings` finds nothing."""
+    """The error of a corpus folder where :func:`find_recordings` finds nothing.
+
+    Parameters
+    ----------
+    corpus_dir : str or path-like
+        Named in the message.
+
+    Returns
+    -------
+    PdrkitError
+        The error, not raised.
+    """
     return PdrkitError(f"{corpus_dir}: no recording with a {TRUTH_SUFFIX} sidecar, nor one that carries its own "
                        "reference (a RoNIN sequence, an OxIOD syn/ sequence), below this folder")
 
@@ -213,6 +253,17 @@ def implied_truth(path) -> dict | None:
     with its Vicon file: :data:`OXIOD_TRUTH` with ``placement`` and ``activity`` from its mode
     folder (``<mode>/data<k>/syn/``, :data:`OXIOD_MODES`; empty and ``walk`` for the others).
     Anything else: None.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The recording.
+
+    Returns
+    -------
+    dict or None
+        A new truth dict (schema ``pdr-truth/1``, ``format``, ``reference``; for OxIOD also
+        ``placement`` and ``activity``).
     """
     p = Path(path)
     if ronin.sniff(p):
@@ -225,7 +276,22 @@ def implied_truth(path) -> dict | None:
 
 
 def entry_truth(entry: CorpusEntry) -> dict:
-    """The entry's sidecar (:func:`load_truth`), or :func:`implied_truth`'s when it has none."""
+    """The entry's sidecar (:func:`load_truth`), or :func:`implied_truth`'s when it has none.
+
+    Parameters
+    ----------
+    entry : CorpusEntry
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    PdrkitError
+        The sidecar cannot be read or is not a JSON object, or there is no sidecar and the
+        recording carries no reference.
+    """
     if entry.truth_path is not None:
         return load_truth(entry.truth_path)
     truth = implied_truth(entry.recording)
@@ -235,7 +301,25 @@ def entry_truth(entry: CorpusEntry) -> dict:
 
 
 def load_truth(path) -> dict:
-    """Read a truth sidecar (any schema errors become :class:`PdrkitError` naming the file)."""
+    """Read a truth sidecar (any schema errors become :class:`PdrkitError` naming the file).
+
+    Only the file's JSON and that it is an object are checked here; its keys are read by the
+    callers.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``<name>.truth.json`` file.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    PdrkitError
+        The file is missing, unreadable or not valid JSON, or not a JSON object.
+    """
     p = Path(path)
     d = read_json(p, "truth sidecar")
     if not isinstance(d, dict):
@@ -276,7 +360,20 @@ class Waypoints:
 def on_recording_clock(wp: Waypoints | None, rec) -> Waypoints | None:
     """Sidecar waypoints with their times moved onto the recording's ``t_s``: a reader whose
     ``t_s = 0`` is not the sidecars' time base (GetSensorData and IPIN 2019 logs: 0.02-0.13 s)
-    says where that base is in ``metadata["truth_base_offset_s"]``."""
+    says where that base is in ``metadata["truth_base_offset_s"]``.
+
+    Parameters
+    ----------
+    wp : Waypoints or None
+        Waypoints with times on the sidecar's time base, s.
+    rec : Recording
+        A missing, zero, non-numeric or non-finite offset leaves ``wp`` as it is.
+
+    Returns
+    -------
+    Waypoints or None
+        ``wp`` itself, or new waypoints with ``t_s + offset`` (s).
+    """
     try:
         off = float(rec.metadata.get("truth_base_offset_s", 0.0) or 0.0)
     except (TypeError, ValueError):
@@ -291,6 +388,23 @@ def truth_waypoints(truth: dict) -> Waypoints | None:
 
     Every waypoint must carry the same kind of position; lat/lon is preferred when present (an
     IPIN 2019 truth has both lat/lon and its author's x/y).  Waypoints without ``t_s`` are dropped.
+
+    Parameters
+    ----------
+    truth : dict
+        A truth sidecar; its ``waypoints`` is a list of dicts with ``t_s`` (s) and either ``lat``
+        and ``lon`` (degrees), or ``utm_east_m``, ``utm_north_m`` and ``utm_zone``, or ``x_m`` and
+        ``y_m`` (a map frame, metres); ``floor`` optional.
+
+    Returns
+    -------
+    Waypoints or None
+        Sorted by time; ``frame`` ``"geodetic"``, ``"utm"`` or ``"map"``.
+
+    Raises
+    ------
+    PdrkitError
+        The waypoints mix position kinds or lack positions, or span several UTM zones.
     """
     wps = [w for w in truth.get("waypoints") or [] if isinstance(w, dict) and w.get("t_s") is not None]
     if not wps:
@@ -329,6 +443,18 @@ def reference_waypoints(rec, key: str = "tango") -> Waypoints:
     table in a frame that is not north-aligned: RoNIN's Tango track, ``"tango"``, or OxIOD's Vicon
     track, ``"mocap"``, once a second), as map-frame waypoints about the first one.
 
+    Parameters
+    ----------
+    rec : Recording
+    key : str
+        The ``rec.reference`` table: ``"tango"`` or ``"mocap"``.
+
+    Returns
+    -------
+    Waypoints
+        Finite rows sorted by time, ``frame`` ``"map"``, positions in metres about the first,
+        floors nan.
+
     Raises
     ------
     PdrkitError
@@ -351,7 +477,20 @@ def reference_waypoints(rec, key: str = "tango") -> Waypoints:
 def mocap_path_length_m(ref: MocapReference, *, cutoff_hz: float = 0.7) -> float:
     """Walked distance from a capture trajectory: the horizontal path length after a zero-phase
     low-pass at ``cutoff_hz`` (below the step frequency, so the phone's sway within each step is
-    not counted as walking)."""
+    not counted as walking).
+
+    Parameters
+    ----------
+    ref : MocapReference
+        ``t_s`` (s, about uniform: the filter uses the median spacing) and ``en_m`` (n, 2), metres.
+    cutoff_hz : float
+        Low-pass cutoff (2nd-order Butterworth, forward and backward), Hz.
+
+    Returns
+    -------
+    float
+        Path length of the filtered horizontal track, m.
+    """
     dt = float(np.median(np.diff(ref.t_s)))
     sos = _dsp.butter_sos_wn(2, cutoff_hz * 2 * dt)
     xy = _dsp.sosfiltfilt(sos, ref.en_m, axis=0)
@@ -783,6 +922,18 @@ def evaluate_entry(args):
 
     The row's error names the recording by its relative path; a sidecar that cannot be read is an
     error row too.  Picklable by reference, for worker processes and Dask workers.
+
+    Parameters
+    ----------
+    args : (CorpusEntry, StepLengthProfile or None, dict or None)
+        The entry, the step-length profile, and the heading options passed to
+        :func:`pdrkit.pipeline.run`, as :func:`evaluate_recording` takes them.
+
+    Returns
+    -------
+    Evaluation
+        Its ``row`` has ``status`` ``"error"`` and the message in ``error`` when the truth or the
+        recording could not be used.
     """
     entry, profile, heading_options = args
     try:
@@ -879,7 +1030,20 @@ def exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
     """A worker process's initializer: a daemon thread ends the worker once ``parent_pid`` is no
     longer its parent (killed: ``kill``, a job scheduler's time limit), instead of running on,
     orphaned, through the recording it holds (a pool's workers outlive a parent killed by a signal
-    it cannot catch)."""
+    it cannot catch).
+
+    Parameters
+    ----------
+    parent_pid : int
+        The pool's process id (``os.getpid()`` in the parent).
+    period_s : float
+        How often the thread checks, s.
+
+    Returns
+    -------
+    None
+        The thread is started; the worker exits with status 1 when its parent changes.
+    """
     import threading
 
     def watch():
@@ -894,7 +1058,18 @@ def exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
 def local_pool(jobs: int):
     """The local worker processes of ``pdrkit evaluate`` and ``pdrkit batch``: ``jobs`` spawned
     processes (a forked one would inherit the parent's threads and locks), each ending when its
-    parent goes (:func:`exit_with_parent`)."""
+    parent goes (:func:`exit_with_parent`).
+
+    Parameters
+    ----------
+    jobs : int
+        Number of worker processes, >= 1.
+
+    Returns
+    -------
+    concurrent.futures.ProcessPoolExecutor
+        Not yet entered (use it in a ``with`` block).
+    """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -927,7 +1102,21 @@ def _crash_row(entry, message):
 
 
 def results_frame(evaluations):
-    """The rows as a pandas DataFrame with the :func:`columns` first, then any extra columns."""
+    """The rows as a pandas DataFrame with the :func:`columns` first, then any extra columns.
+
+    The extra columns (the phone's step counters) come after the pedometer's columns, the
+    per-heading-source position columns (``aligned_p75_*``, ``pos_p75_*``) before ``notes``, last.
+
+    Parameters
+    ----------
+    evaluations : iterable of Evaluation or dict
+        Evaluations, or their ``row`` dicts.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per evaluation, in order; a column a row does not have is nan there.
+    """
     import pandas as pd
 
     rows = [e.row if isinstance(e, Evaluation) else e for e in evaluations]
@@ -941,7 +1130,27 @@ def results_frame(evaluations):
 
 
 def write_results(evaluations, out_dir, *, command: str = "") -> tuple[Path, Path]:
-    """Write ``results.csv`` and ``summary.md`` into ``out_dir``; returns their paths."""
+    """Write ``results.csv`` and ``summary.md`` into ``out_dir``; returns their paths.
+
+    Parameters
+    ----------
+    evaluations : iterable of Evaluation or dict
+        As :func:`results_frame` takes them.
+    out_dir : str or path-like
+        Created (with its parents) when missing; existing files are overwritten.
+    command : str
+        The command line, quoted at the top of ``summary.md`` (:func:`summary_markdown`).
+
+    Returns
+    -------
+    (pathlib.Path, pathlib.Path)
+        ``results.csv`` (floats with 4 decimals) and ``summary.md``.
+
+    Raises
+    ------
+    PdrkitError
+        ``out_dir`` cannot be created.
+    """
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -1113,7 +1322,18 @@ ROUTE_COLUMNS = ("pos_p75_m", "aligned_p75_m", "aligned_p75_gyroscope_m", "pos_p
 
 
 def route_of(path) -> str | None:
-    """Route (trial number, e.g. ``"04"``) of an IPIN 2023 loop's file name, or None."""
+    """Route (trial number, e.g. ``"04"``) of an IPIN 2023 loop's file name, or None.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Only its last component is searched for ``Trial<NN>_repetition<MM>``.
+
+    Returns
+    -------
+    str or None
+        The digits after ``Trial``, as written.
+    """
     m = ROUTE_PATTERN.search(Path(str(path)).name)
     return None if m is None else m.group(1)
 
@@ -1246,7 +1466,20 @@ def cross_validate_step_length(walks, *, methods=None) -> list[dict]:
 
 
 def cv_markdown(cv_rows) -> str:
-    """Markdown tables of :func:`cross_validate_step_length` results."""
+    """Markdown tables of :func:`cross_validate_step_length` results.
+
+    Parameters
+    ----------
+    cv_rows : list of dict
+        :func:`cross_validate_step_length`'s rows (``walk``, ``source``, ``method``, ``scheme``,
+        ``error_pct``...).
+
+    Returns
+    -------
+    str
+        A table of median / worst absolute distance error (percent) per scheme and method, and one
+        of the leave-one-source-out median per held-out source; a one-line text without rows.
+    """
     import pandas as pd
 
     if not cv_rows:
@@ -1286,7 +1519,20 @@ def cv_markdown(cv_rows) -> str:
 
 
 def write_cv(cv_rows, out_dir) -> list[Path]:
-    """Write ``step_length_cv.csv`` and ``step_length_cv.md``."""
+    """Write ``step_length_cv.csv`` and ``step_length_cv.md``.
+
+    Parameters
+    ----------
+    cv_rows : list of dict
+        :func:`cross_validate_step_length`'s rows.
+    out_dir : str or path-like
+        Created (with its parents) when missing; existing files are overwritten.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The CSV (floats with 4 decimals) and the markdown (:func:`cv_markdown`).
+    """
     import pandas as pd
 
     out = Path(out_dir)
@@ -1299,7 +1545,26 @@ def write_cv(cv_rows, out_dir) -> list[Path]:
 
 def update_doc_block(doc_path, name: str, body: str) -> Path:
     """Replace the text between ``<!-- name:begin -->`` and ``<!-- name:end -->`` in a markdown file
-    (appending the block when the markers are absent)."""
+    (appending the block when the markers are absent).
+
+    The begin marker written is ``<!-- name:begin (generated; do not edit by hand) -->``; any text
+    after ``:begin`` in an existing marker is accepted.  A missing file is created, starting with
+    ``# Accuracy``.
+
+    Parameters
+    ----------
+    doc_path : str or path-like
+        The markdown file, rewritten in place.
+    name : str
+        The block's name in its markers.
+    body : str
+        The block's new text (trailing whitespace removed).
+
+    Returns
+    -------
+    pathlib.Path
+        ``doc_path``.
+    """
     import re
 
     p = Path(doc_path)
