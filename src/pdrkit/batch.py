@@ -183,6 +183,14 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
     sequences are not run.  ``exclude`` (a folder, e.g. the batch's output folder when it lies
     inside the corpus) is not searched.
 
+    Parameters
+    ----------
+    corpus_dir : str or path-like
+        The corpus folder, searched recursively (folders whose names start with ``.`` or ``__``
+        are skipped).
+    exclude : str or path-like, optional
+        A folder not to search.
+
     Returns
     -------
     entries : list of BatchEntry
@@ -190,6 +198,11 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
     unclaimed : list of str
         Relative paths of the other data files (no reader recognises them, or they are a
         recording's motion-capture reference), sorted.
+
+    Raises
+    ------
+    PdrkitError
+        ``corpus_dir`` is not a folder (:func:`pdrkit.evaluation.corpus_root`).
     """
     root = evaluation.corpus_root(corpus_dir)
     entries, unclaimed = [], []
@@ -243,7 +256,23 @@ def find_batch_recordings(corpus_dir, *, exclude=None) -> tuple[list[BatchEntry]
 
 
 def input_signature(entry: BatchEntry) -> dict:
-    """Size, latest modification time (ns) and file count of the recording and its sidecar."""
+    """Size, latest modification time (ns) and file count of the recording and its sidecar.
+
+    Parameters
+    ----------
+    entry : BatchEntry
+        A recording file, or a folder (every file below it counts).
+
+    Returns
+    -------
+    dict
+        ``size`` (bytes), ``mtime_ns`` (0 without files) and ``files`` (count).
+
+    Raises
+    ------
+    OSError
+        A file cannot be examined (e.g. the sidecar is missing).
+    """
     files = [entry.recording] if entry.recording.is_file() else sorted(
         x for x in entry.recording.rglob("*") if x.is_file())
     if entry.truth_path is not None:
@@ -273,7 +302,26 @@ def _done_row(out_dir: Path, entry: BatchEntry, settings: BatchSettings) -> dict
 
 
 def plan_batch(entries, out_dir, settings: BatchSettings) -> tuple[list[int], dict[int, dict]]:
-    """Split ``entries`` into those to run (indices) and those already done (index -> stored row)."""
+    """Split ``entries`` into those to run (indices) and those already done (index -> stored row).
+
+    An entry is done when its ``batch.json`` state below ``out_dir`` is readable, was written with
+    the same input signature (:func:`input_signature`) and settings (:meth:`BatchSettings.key`),
+    and every output file it lists exists.
+
+    Parameters
+    ----------
+    entries : list of BatchEntry
+    out_dir : str or path-like
+        The batch's output folder.
+    settings : BatchSettings
+
+    Returns
+    -------
+    todo : list of int
+        Indices into ``entries`` to run, in order.
+    done : dict of int to dict
+        The stored results-table row of each entry that is done.
+    """
     todo, done = [], {}
     for i, e in enumerate(entries):
         row = _done_row(Path(out_dir), e, settings)
@@ -321,6 +369,11 @@ def process_task(task: BatchTask) -> tuple[dict, dict | None]:
 
     Never raises for a bad recording: the row's ``status`` is ``"error"`` and ``error`` holds the
     one-line message, naming the recording by its relative path.
+
+    Parameters
+    ----------
+    task : BatchTask
+        The recording, its truth, the settings and, when shipped, its bytes.
 
     Returns
     -------
@@ -483,6 +536,16 @@ def _run_local(tasks: list, jobs: int, bar):
 def connect(scheduler: str):
     """A ``distributed.Client`` on the scheduler at ``scheduler`` (``tcp://HOST:PORT``).
 
+    Parameters
+    ----------
+    scheduler : str
+        The scheduler's address.
+
+    Returns
+    -------
+    distributed.Client
+        Not set as Dask's default client; close it when done.
+
     Raises
     ------
     PdrkitError
@@ -513,6 +576,19 @@ def wait_for_workers(scheduler: str, n_workers: int, timeout_s: float) -> None:
     """Wait until a scheduler just started at ``scheduler`` answers and has ``n_workers`` workers
     (connections refused while it starts are retried every 0.5 s).
 
+    Parameters
+    ----------
+    scheduler : str
+        The scheduler's address (``tcp://HOST:PORT``).
+    n_workers : int
+        Workers to wait for.
+    timeout_s : float
+        Overall time limit, s.
+
+    Returns
+    -------
+    None
+
     Raises
     ------
     OSError or TimeoutError
@@ -538,6 +614,27 @@ def map_on_dask(fn, items: list, scheduler: str, *, keys: list | None = None):
     Each item is one Dask task (``pure=False``); Dask reschedules the tasks of a lost worker
     (``distributed.scheduler.allowed-failures`` times) and a task that still fails is yielded as
     its error message, never raised.
+
+    Parameters
+    ----------
+    fn : callable
+        Called as ``fn(item)`` on a worker; it and the items must be picklable.
+    items : list
+    scheduler : str
+        The scheduler's address (``tcp://HOST:PORT``, :func:`connect`).
+    keys : list of str, optional
+        One name per item for the Dask task keys (made unique with the process id and time).
+
+    Yields
+    ------
+    (int, object)
+        The item's index and ``fn``'s result, or a ``"cluster task failed: ..."`` message, in the
+        order the tasks finish.
+
+    Raises
+    ------
+    PdrkitError
+        The scheduler cannot be reached (:func:`connect`), when the iteration starts.
     """
     from distributed import as_completed
 
@@ -607,6 +704,22 @@ def write_table(rows: list, out_dir) -> tuple:
     """Write ``results.parquet`` (pyarrow) and ``results.csv``; returns the paths written.
 
     Without pyarrow only the CSV is written.
+
+    Columns: :func:`batch_columns`, then the evaluation's metric columns that some row has, then the
+    rest sorted; keys starting with ``_`` are left out, and None or nan in text columns is written
+    as an empty string.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The results-table rows, in order.
+    out_dir : str or path-like
+        Created (with its parents) when missing; existing tables are overwritten.
+
+    Returns
+    -------
+    tuple of pathlib.Path
+        ``results.parquet`` (with pyarrow) and ``results.csv``.
     """
     import pandas as pd
 
@@ -641,6 +754,28 @@ def evaluate_corpus_on_dask(corpus_dir, scheduler: str, *, profile=None, heading
     """:func:`pdrkit.evaluation.evaluate_corpus` with the recordings run on a Dask cluster.
 
     Returns the same rows in the same order (workers read the recordings from the same paths).
+
+    Parameters
+    ----------
+    corpus_dir : str or path-like
+    scheduler : str
+        The Dask scheduler's address (``tcp://HOST:PORT``).
+    profile : StepLengthProfile, optional
+    heading_options : dict, optional
+        As in :func:`pdrkit.evaluation.evaluate_corpus`.
+    progress : bool
+        A progress bar on stderr.
+
+    Returns
+    -------
+    list of Evaluation
+        In the order of :func:`pdrkit.evaluation.find_recordings`; a task the cluster could not run
+        is an error row.
+
+    Raises
+    ------
+    PdrkitError
+        ``corpus_dir`` is not a folder or holds no recording, or the scheduler cannot be reached.
     """
     entries = evaluation.find_recordings(corpus_dir)
     if not entries:
