@@ -41,7 +41,23 @@ _SOURCES = ("fused", "gyroscope", "orientation")
 
 
 def route_of(path) -> str:
-    """Route (trial number, e.g. ``"04"``) of an IPIN 2023 loop file name."""
+    """Route (trial number, e.g. ``"04"``) of an IPIN 2023 loop file name.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The loop's file; its name must hold ``Trial<NN>_repetition<MM>``.
+
+    Returns
+    -------
+    str
+        The trial number, as written (:func:`pdrkit.evaluation.route_of`).
+
+    Raises
+    ------
+    PdrkitError
+        The name holds no such pattern.
+    """
     route = evaluation_route_of(path)
     if route is None:
         raise PdrkitError(f"{path}: not an IPIN 2023 'Trial<NN>_repetition<MM>' file name")
@@ -131,7 +147,34 @@ def _p75(res, heading, series, wp):
 
 
 def score_loop(path, rec, res, wp, candidates: dict) -> list:
-    """LoopScore of every candidate on one loop (``res``: a pipeline run giving the steps)."""
+    """LoopScore of every candidate on one loop (``res``: a pipeline run giving the steps).
+
+    The heading is estimated once per candidate (the magnetometer self-calibration of the first is
+    reused by the others); the tracks start at the first waypoint, with the steps after it.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The loop's path (its name gives the route, :func:`route_of`).
+    rec : Recording
+        The loop's recording.
+    res : RunResult
+        :func:`pdrkit.run` of ``rec``: its steps and default-method step lengths are used.
+    wp : Waypoints
+        The landmarks, on the recording's clock
+        (:func:`pdrkit.evaluation.on_recording_clock`).
+    candidates : dict of str to HeadingSettings
+
+    Returns
+    -------
+    list of LoopScore
+        One per candidate, in the order of ``candidates``; errors in metres.
+
+    Raises
+    ------
+    PdrkitError
+        ``path`` is not an IPIN 2023 loop name.
+    """
     rows = []
     cal = None  # the magnetometer self-calibration does not depend on the candidate: fit it once
     for name, settings in candidates.items():
@@ -145,12 +188,49 @@ def score_loop(path, rec, res, wp, candidates: dict) -> list:
 
 
 def dev_loops(corpus_dir) -> list:
-    """CorpusEntry of every IPIN 2023 dev loop below ``corpus_dir``."""
+    """CorpusEntry of every IPIN 2023 dev loop below ``corpus_dir``.
+
+    Parameters
+    ----------
+    corpus_dir : str or path-like
+        The corpus root; the loops are the recordings under :data:`DEV_FOLDER`.
+
+    Returns
+    -------
+    list of CorpusEntry
+        Sorted by relative path; possibly empty.
+
+    Raises
+    ------
+    PdrkitError
+        ``corpus_dir`` is not a folder.
+    """
     return [e for e in find_recordings(corpus_dir) if e.rel.startswith(DEV_FOLDER + "/")]
 
 
 def score_corpus(corpus_dir, candidates: dict | None = None, *, progress=None) -> list:
-    """LoopScore rows for every dev loop and candidate."""
+    """LoopScore rows for every dev loop and candidate.
+
+    Parameters
+    ----------
+    corpus_dir : str or path-like
+        The corpus root.
+    candidates : dict of str to HeadingSettings, optional
+        Default :func:`candidate_settings`.
+    progress : callable, optional
+        Called with a ``"<i>/<n> <loop>"`` line after each loop.
+
+    Returns
+    -------
+    list of LoopScore
+        Loop by loop, the candidates in order.
+
+    Raises
+    ------
+    PdrkitError
+        No dev loop below ``corpus_dir`` (or it is not a folder), or a loop or its truth cannot be
+        read.
+    """
     candidates = candidate_settings() if candidates is None else candidates
     rows = []
     loops = dev_loops(corpus_dir)
@@ -184,7 +264,18 @@ DEFAULT_FAMILY_EXCLUDES = (" bd", " ori")
 
 
 def in_default_family(name: str) -> bool:
-    """Whether candidate ``name`` belongs to the grid the default settings are chosen from."""
+    """Whether candidate ``name`` belongs to the grid the default settings are chosen from.
+
+    Parameters
+    ----------
+    name : str
+        A candidate name of :func:`candidate_settings`.
+
+    Returns
+    -------
+    bool
+        False when it holds one of :data:`DEFAULT_FAMILY_EXCLUDES`.
+    """
     return not any(x in name for x in DEFAULT_FAMILY_EXCLUDES)
 
 
@@ -195,6 +286,22 @@ def cross_validate(rows, *, keep=None):
     and aligned errors) on the other routes is chosen; the held-out frame has one row per loop scored
     with its route's choice.  ``keep``: predicate on candidate names (default: all; the filter is
     always kept).
+
+    Parameters
+    ----------
+    rows : list of LoopScore
+        :func:`score_corpus`'s rows.
+    keep : callable, optional
+        ``keep(name) -> bool``.
+
+    Returns
+    -------
+    held : pandas.DataFrame
+        The LoopScore columns plus ``chosen`` (the candidate chosen on the other routes).
+    per_route : pandas.DataFrame
+        Per route: ``loops``, ``chosen`` and the medians of the held-out errors, metres.
+    insample : pandas.Series
+        Objective of every kept candidate on all loops, metres, ascending.
     """
     df = pd.DataFrame([r.__dict__ for r in rows])
     if keep is not None:
@@ -230,7 +337,20 @@ def _held_line(held, label: str) -> str:
 
 def cv_markdown(rows, *, command: str = "") -> str:
     """The per-route table (grid of the default), the overall held-out medians for that grid and the
-    full grid, and the in-sample ranking, as markdown."""
+    full grid, and the in-sample ranking, as markdown.
+
+    Parameters
+    ----------
+    rows : list of LoopScore
+        :func:`score_corpus`'s rows (with the ``"filter"`` candidate, the causal filter baseline).
+    command : str
+        The command line, quoted at the top when given.
+
+    Returns
+    -------
+    str
+        Markdown text ending with a newline.
+    """
     df = pd.DataFrame([r.__dict__ for r in rows])
     held, per_route, insample = cross_validate(rows, keep=in_default_family)
     held_all, _, _ = cross_validate(rows)
