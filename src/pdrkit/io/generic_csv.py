@@ -134,6 +134,19 @@ def _first_line(path: Path) -> str:
 
 
 def sniff(path: Path) -> bool:
+    """True when ``path`` is a ``.csv``/``.txt``/``.tsv`` file whose first line names a time
+    column and at least one sensor column (reads one line).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if not path.is_file() or path.suffix.lower() not in (".csv", ".txt", ".tsv"):
         return False
     line = _first_line(path)
@@ -155,6 +168,25 @@ CHUNK_ROWS = 1 << 16
 
 
 def read(path: Path) -> Recording:
+    """Read a generic CSV (header rules in the module docstring).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
+    """
     sep = _separator(_first_line(path))
     cols = _read_blocks(path, sep)
     if cols is None:

@@ -44,7 +44,18 @@ _MAX_OFFSET_IQR_S = 0.5
 
 
 def sniff(path: Path) -> bool:
-    """True when ``path`` looks like a GetSensorData logfile (cheap: reads at most a few kB)."""
+    """True when ``path`` looks like a GetSensorData logfile (cheap: reads at most a few kB).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if not path.is_file():
         return False
     head = head_text(path, 16384)
@@ -56,6 +67,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     import pandas as pd
 

@@ -22,7 +22,18 @@ _FILES = {"acc.csv": ("accelerometer", 3), "gyr.csv": ("gyroscope", 3), "mag.csv
 
 
 def sniff(path: Path) -> bool:
-    """True when ``path`` looks like an HCU Hamburg recording folder (cheap: reads at most a few kB)."""
+    """True when ``path`` looks like an HCU Hamburg recording folder (cheap: reads at most a few kB).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if not path.is_dir():
         return False
     for name in ("acc.csv", "gyr.csv"):
@@ -49,6 +60,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     import pandas as pd
 

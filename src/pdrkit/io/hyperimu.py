@@ -29,7 +29,18 @@ NAME = "hyperimu"
 
 
 def sniff(path: Path) -> bool:
-    """True when ``path`` looks like a HyperIMU CSV file or a folder of them (cheap: reads at most a few kB)."""
+    """True when ``path`` looks like a HyperIMU CSV file or a folder of them (cheap: reads at most a few kB).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_dir():
         return any(_is_himu(p) for p in path.glob("*.csv"))
     return _is_himu(path)
@@ -47,6 +58,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     if path.is_dir():
         files = sorted(p for p in path.glob("*.csv") if _is_himu(p))

@@ -34,7 +34,18 @@ _MAT_MAGIC = b"MATLAB 5.0 MAT-file"
 
 
 def sniff(path: Path) -> bool:
-    """True for a ``.mat``, a CSV export of a timetable, or a folder of such CSVs (reads a few kB)."""
+    """True for a ``.mat``, a CSV export of a timetable, or a folder of such CSVs (reads a few kB).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_dir():
         csvs = [p for p in path.glob("*.csv") if p.is_file()]
         return bool(csvs) and all(_is_timetable_csv(p) for p in csvs)
@@ -68,6 +79,23 @@ def read(path: Path) -> Recording:
     ``gyroscope`` (rad/s), ``magnetometer`` (uT) and ``orientation`` (rad) come from whichever
     timetables are present, GPS from ``Position``; ``metadata["notes"]`` names what was absent or
     ignored; no sensor timetable at all is a RecordingError.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     notes: list[str] = []
     if path.is_dir():

@@ -41,7 +41,19 @@ def _looks_like_t_ns(token: str) -> bool:
 
 
 def sniff(path: Path) -> bool:
-    """True when ``path`` looks like an Oxford step-counter CSV file or optimisation folder (cheap: reads at most a few kB)."""
+    """True when ``path`` looks like an Oxford step-counter CSV file or optimisation folder (cheap:
+    reads at most a few kB).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_dir():
         acc = path / "accelerometer.csv"
         if not acc.is_file():
@@ -61,6 +73,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     import pandas as pd
 

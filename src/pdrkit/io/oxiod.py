@@ -142,7 +142,18 @@ def _nexus_iphone_layout(imu: Path) -> bool:
 
 def is_synchronised_sequence(path: Path) -> bool:
     """Whether ``path`` is a ``syn/imu<j>.csv`` with its Vicon file beside it: a sequence whose IMU
-    and Vicon rows are synchronised, which carries its own reference (cheap: reads a few kB)."""
+    and Vicon rows are synchronised, which carries its own reference (cheap: reads a few kB).
+
+    A Nexus 5 file in the iPhone's 16-column layout is not one (the reader refuses it).
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    bool
+    """
     path = Path(path)
     return (path.parent.name.lower() == "syn" and _IMU_NAME.match(path.name) is not None and path.is_file()
             and _vicon_path(path) is not None and _is_imu_file(path) and not _nexus_iphone_layout(path))
@@ -150,7 +161,19 @@ def is_synchronised_sequence(path: Path) -> bool:
 
 def companions(path: Path) -> list[Path]:
     """The files :func:`read` takes from beside an ``imu<j>.csv`` (its Vicon file), for copying a
-    sequence elsewhere whole; none for anything else."""
+    sequence elsewhere whole; none for anything else.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A recording file.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The Vicon file beside it when ``path`` is an existing ``imu<j>.csv`` that has one,
+        else empty.
+    """
     path = Path(path)
     if not (path.is_file() and _IMU_NAME.match(path.name)):
         return []
@@ -159,13 +182,34 @@ def companions(path: Path) -> list[Path]:
 
 
 def synchronised_sequences(root: Path) -> list[Path]:
-    """Every :func:`is_synchronised_sequence` file below ``root``, sorted."""
+    """Every :func:`is_synchronised_sequence` file below ``root``, sorted.
+
+    Parameters
+    ----------
+    root : str or path-like
+        A folder, searched recursively.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
     return sorted(p for p in Path(root).rglob("*.csv") if _IMU_NAME.match(p.name) and is_synchronised_sequence(p))
 
 
 def sniff(path: Path) -> bool:
     """True when ``path`` is an OxIOD ``imu<j>.csv`` or a folder of them (``data<k>`` with
-    ``syn/``/``raw/``, or one of those); cheap: reads at most a few kB."""
+    ``syn/``/``raw/``, or one of those); cheap: reads at most a few kB.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_dir():
         return _sequence_folder(path) is not None
     return _is_imu_file(path)
@@ -286,6 +330,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     notes: list[str] = []
     imu = path

@@ -56,7 +56,19 @@ _AXIS = re.compile(r"(?:^|[\s_])([xyz])(?:[\s_(]|$)")
 
 
 def sniff(path: Path) -> bool:
-    """True when ``path`` looks like a phyphox export (folder, CSV file or Excel workbook) (cheap: reads at most a few kB)."""
+    """True when ``path`` looks like a phyphox export (folder, CSV file or Excel workbook) (cheap:
+    reads at most a few kB).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_file():
         suffix = path.suffix.lower()
         if suffix in _EXCEL:
@@ -81,6 +93,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     candidates = _exports(path)
     if not candidates:

@@ -82,7 +82,18 @@ def _data_file(path: Path) -> Path:
 def sniff(path: Path) -> bool:
     """True for a folder holding ``data.hdf5`` or for an HDF5 file named ``*.hdf5``/``*.h5`` (reads
     8 bytes); a file named ``data.hdf5`` is claimed whatever it holds, so that a damaged one is
-    reported as such."""
+    reported as such.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_dir():
         return (path / DATA_FILE).is_file()
     if not path.is_file():
@@ -227,6 +238,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     hdf = _data_file(path)
     h5py = _h5py()

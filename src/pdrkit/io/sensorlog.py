@@ -118,7 +118,18 @@ _BOOT = {
 
 def sniff(path: Path) -> bool:
     """True when ``path`` is a SensorLog CSV (a header naming its timestamp columns) or JSON export,
-    or a folder holding one (cheap: reads at most a few kB per file)."""
+    or a folder holding one (cheap: reads at most a few kB per file).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_dir():
         return any(_is_sensorlog(p) for p in sorted(path.iterdir()))
     return _is_sensorlog(path)
@@ -145,6 +156,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     if not path.is_dir():
         return _read_file(path)

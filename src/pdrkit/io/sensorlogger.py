@@ -69,7 +69,19 @@ _GPS_CLOCK_MISMATCH_S = 600.0
 
 
 def sniff(path: Path) -> bool:
-    """True when ``path`` looks like a Sensor Logger export folder or JSON export (cheap: reads at most a few kB)."""
+    """True when ``path`` looks like a Sensor Logger export folder or JSON export (cheap: reads at
+    most a few kB).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A file or folder (:func:`pdrkit.io.read` extracts a zip first).
+
+    Returns
+    -------
+    bool
+        Whether this reader claims ``path``.
+    """
     if path.is_file():
         if path.suffix.lower() == ".csv":
             lines = first_lines(path, 1)
@@ -102,6 +114,23 @@ def read(path: Path) -> Recording:
 
     The reader protocol of :mod:`pdrkit.io` (path as :func:`sniff` accepted it; a Recording;
     RecordingError naming the file); the translation is in the module docstring.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file or folder :func:`sniff` accepted.
+
+    Returns
+    -------
+    Recording
+        Built by :func:`pdrkit.recording.build_recording`: package units, Android device axes,
+        ``t_s`` in s since the first sample of any sensor; ``format`` is this module's ``NAME``.
+
+    Raises
+    ------
+    RecordingError
+        Damaged or unusable input (unreadable file, missing tables or columns, no sensor data);
+        the message is ``"<path>: <problem>"``.
     """
     notes: list[str] = []
     if path.is_file():
