@@ -45,7 +45,27 @@ def build_report(out_dir, *, path=None) -> Path:
 
 def write_report(res, out_dir) -> list[Path]:
     """Write ``report_data.json`` and ``report.html`` for a run whose other outputs are already in
-    ``out_dir`` (:func:`pdrkit.outputs.write_outputs` calls it last); returns both paths."""
+    ``out_dir`` (:func:`pdrkit.outputs.write_outputs` calls it last); returns both paths.
+
+    ``report_data.json`` is added to the ``outputs`` list of the folder's ``summary.json``.
+
+    Parameters
+    ----------
+    res : RunResult
+        The run (:func:`pdrkit.run`).
+    out_dir : str or path-like
+        The run's output folder, holding its ``summary.json`` and CSV files.
+
+    Returns
+    -------
+    list of pathlib.Path
+        ``report_data.json`` and ``report.html``.
+
+    Raises
+    ------
+    PdrkitError
+        The folder's run files cannot be read (:func:`pdrkit.report.files.load_run`).
+    """
     data = write_report_data(res, out_dir)
     list_outputs(out_dir, [data.name])
     return [data, build_report(out_dir)]

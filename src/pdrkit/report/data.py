@@ -155,14 +155,41 @@ def report_data(res) -> dict:
 
 
 def write_report_data(res, out_dir) -> Path:
-    """Write ``report_data.json`` into ``out_dir``; returns its path."""
+    """Write ``report_data.json`` into ``out_dir``; returns its path.
+
+    Parameters
+    ----------
+    res : RunResult
+        The run (:func:`report_data` makes the content).
+    out_dir : str or path-like
+        An existing folder; an existing file is overwritten.
+
+    Returns
+    -------
+    pathlib.Path
+    """
     p = Path(out_dir) / REPORT_DATA
     p.write_text(json.dumps(report_data(res), allow_nan=False, separators=(",", ":")), encoding="utf-8")
     return p
 
 
 def read_report_data(out_dir) -> dict | None:
-    """``report_data.json`` of a run folder, or None when the run did not write one."""
+    """``report_data.json`` of a run folder, or None when the run did not write one.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The run's output folder.
+
+    Returns
+    -------
+    dict or None
+
+    Raises
+    ------
+    PdrkitError
+        The file is not valid JSON, or not a JSON object of this module's schema.
+    """
     p = Path(out_dir) / REPORT_DATA
     if not p.is_file():
         return None

@@ -48,6 +48,16 @@ def _csv(path: Path) -> pd.DataFrame:
 def load_run(out_dir) -> RunFiles:
     """Read a ``pdrkit run`` output folder.
 
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The folder: ``summary.json`` is required; ``steps.csv``, ``track.csv``,
+        ``track_<source>.csv`` and ``report_data.json`` are read when present.
+
+    Returns
+    -------
+    RunFiles
+
     Raises
     ------
     PdrkitError
@@ -82,7 +92,20 @@ def list_outputs(out_dir, names) -> None:
     """Add ``names`` to the ``outputs`` list of the run's ``summary.json`` in ``out_dir``
     (:func:`pdrkit.outputs.write_outputs`), for files written into a run folder after it (the
     report), so that a later run into the folder removes them when it does not write them.  A
-    folder without such a summary is left alone."""
+    folder without such a summary is left alone.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The run's output folder.
+    names : iterable of str
+        File names (relative to ``out_dir``); those already listed are not added again.
+
+    Returns
+    -------
+    None
+        ``summary.json`` is rewritten only when a name was added.
+    """
     p = Path(out_dir) / "summary.json"
     try:
         summary = json.loads(p.read_text())

@@ -173,7 +173,17 @@ def track_figure(files: RunFiles):
     """The report's track figure in local east/north metres (a Bokeh ``figure`` named ``en``):
     every track of ``files`` (lines ``track_<source>``), the fused track's step markers (``steps``,
     hover: step, time, length, heading), GPS fixes and reference positions.  The live page draws
-    each session's live track with it (:mod:`pdrkit.live.page`)."""
+    each session's live track with it (:mod:`pdrkit.live.page`).
+
+    Parameters
+    ----------
+    files : RunFiles
+        A run folder's files (:func:`pdrkit.report.files.load_run`).
+
+    Returns
+    -------
+    bokeh.plotting.figure
+    """
     return _track_figures(files)[0]
 
 

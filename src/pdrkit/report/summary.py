@@ -29,7 +29,20 @@ _STYLE = """<style>
 
 
 def report_dir_for(out_dir, rel_path: str) -> Path:
-    """Where ``pdrkit evaluate`` keeps the run outputs (and report) of the recording at ``rel_path``."""
+    """Where ``pdrkit evaluate`` keeps the run outputs (and report) of the recording at ``rel_path``.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The evaluation's output folder.
+    rel_path : str
+        The recording's path relative to the corpus folder (``/``-separated).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir / REPORTS_DIR / rel_path`` (not created here).
+    """
     return Path(out_dir) / REPORTS_DIR / rel_path
 
 

@@ -21,7 +21,25 @@ def _cell(v) -> str:
 
 
 def table(rows, header=None, *, table_id: str = "", raw_cells: bool = False) -> str:
-    """An HTML table of ``rows`` (sequences of values), cells escaped unless ``raw_cells``."""
+    """An HTML table of ``rows`` (sequences of values), cells escaped unless ``raw_cells``.
+
+    Parameters
+    ----------
+    rows : iterable of sequence
+        One sequence of cell values per row: None is a dash, floats are written with up to 3
+        decimals, a dict as ``key: value`` pairs.
+    header : sequence of str, optional
+        Column headings (``th`` cells).
+    table_id : str
+        The table's ``id`` attribute (none when empty).
+    raw_cells : bool
+        Insert the cells as they are (HTML), not formatted and escaped.
+
+    Returns
+    -------
+    str
+        The ``<table>`` element.
+    """
     out = [f'<table id="{escape(table_id)}">' if table_id else "<table>"]
     if header:
         out.append("<tr>" + "".join(f"<th>{escape(str(h))}</th>" for h in header) + "</tr>")
@@ -58,7 +76,19 @@ def _reference_rows(refs: dict) -> list:
 
 
 def tables_html(files) -> str:
-    """The tables section of the report for a :class:`~pdrkit.report.files.RunFiles`."""
+    """The tables section of the report for a :class:`~pdrkit.report.files.RunFiles`.
+
+    Parameters
+    ----------
+    files : RunFiles
+        A run folder's files (:func:`pdrkit.report.files.load_run`).
+
+    Returns
+    -------
+    str
+        HTML: headings and tables (summary, streams, skipped, notes, data gaps, reference
+        positions when there are any, ...).
+    """
     s = files.summary
     data = files.data or {}
     parts = ["<h2>Summary</h2>", table(_summary_rows(s), table_id="summary")]
