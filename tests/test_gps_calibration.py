@@ -354,3 +354,30 @@ def test_steps_beyond_the_heading_span_are_said_and_the_gps_fit_uses_path_length
     later = int(np.count_nonzero(b.steps.t_s > b.heading.t_s[-1] + 0.5))
     assert later > 50 and f"{later} after it of the {b.steps.count} steps" in note
     assert b.gps_calibration is not None and b.gps_calibration.measure == "path"
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_walk_that_keeps_turning_is_calibrated_on_a_path_smoothed_alike(seed):
+    # A simulated walk turning every 4 s (found by a simulator sweep helper): its 20 s stretches' chords
+    # are too short to trust, and the fallback compared the smoothed GPS path, which cuts every
+    # corner, with the summed step lengths, which do not: 24-27 % short, trusted.  Now the fallback
+    # smooths the dead-reckoned track exactly as the GPS path (the same fixes' times, weights and
+    # vertices), so both cut each corner alike.
+    walk = simulate_walk(duration_s=150.0, rate_hz=50.0, step_length_m=0.85, leg_s=4.0, seed=seed,
+                         weinberg_k=StepLengthProfile().weinberg_k * WALKER_GAIN)
+    st = detect_steps(walk.t_s, walk.acc_mps2)
+    L = step_lengths(st)
+    heading = np.interp(st.t_s, walk.t_s, np.unwrap(walk.heading_rad))
+    choice = choose_lengths(st.t_s, L, _fixes(walk), profile_calibrated=False, step_heading_rad=heading)
+    assert choice.source == "gps-calibrated" and choice.calibration.measure == "track-path"
+    assert choice.lengths_m.sum() == pytest.approx(walk.distance_m, rel=SIM_TOL)
+    plain = fit_gps_gain(st.t_s, L, _fixes(walk))  # what the fallback was: the corners cut on one side only
+    assert plain.measure == "path" and plain.gain * L.sum() < 0.85 * walk.distance_m
+    assert "path, against the dead-reckoned track's smoothed alike" in choice.note
+
+
+def test_measure_is_checked():
+    with pytest.raises(PdrkitError, match="'measure' must be"):
+        fit_gps_gain(np.arange(5.0), np.ones(5), None, measure="track-path")  # needs the headings
+    with pytest.raises(PdrkitError, match="'measure' must be"):
+        fit_gps_gain(np.arange(5.0), np.ones(5), None, step_heading_rad=np.zeros(5), measure="chord")

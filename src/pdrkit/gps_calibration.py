@@ -47,6 +47,7 @@ Units: metres, seconds; the gain is dimensionless.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -225,11 +226,11 @@ class GpsCalibration:
         Median reported accuracy of the fixes used, m (nan without any).
     fixes : ScreenedFixes or None
         The screened fixes (None when the recording had none).
-    measure : {"path", "displacement"}
-        What was compared per stretch: the GPS path length with the summed step lengths (no
-        heading), or the GPS displacement with the dead-reckoned displacement (with the steps'
-        headings: a corner cuts both chords alike, while the smoothed GPS path cuts it and the
-        summed steps do not).
+    measure : {"displacement", "track-path", "path"}
+        What was compared per stretch (:data:`MEASURES`): the GPS displacement with the
+        dead-reckoned displacement, the smoothed GPS path with the dead-reckoned track's path smoothed
+        alike (both with the steps' headings: a corner cuts both sides alike), or the GPS path with
+        the summed step lengths (no heading; the smoothed GPS path cuts corners, the steps do not).
     chi2_dof : float
         The stretches' scatter about ``gain`` against the stated accuracy (chi-square per
         degree of freedom; about 1 or less when the accuracy is honest); nan with one stretch.
@@ -261,7 +262,7 @@ class GpsCalibration:
         """One line for ``notes``: the gain, its uncertainty and the stretches, or why it was not used."""
         if self.trusted:
             return (f"distance: GPS-calibrated, gain {self.gain:.3f} +- {self.gain_sd:.3f} on the default model "
-                    f"from {self.n_stretches} walking stretches ({self.gps_distance_m:.0f} m of GPS {self.measure}, "
+                    f"from {self.n_stretches} walking stretches ({self.gps_distance_m:.0f} m of GPS {_MEASURE_WORDS[self.measure]}, "
                     f"median accuracy {self.median_accuracy_m:.1f} m; {self.n_stretches_rejected} stretches left out)")
         return f"distance: not GPS-calibrated: {self.reason}"
 
@@ -485,20 +486,57 @@ SIGMA_PER_ACCURACY = 1.0 / np.sqrt(-2.0 * np.log(0.32))
 _T0, _T1, _GPS, _MODEL, _ACC, _ACC0, _ACC1, _U0E, _U0N, _U1E, _U1N, _FIRST, _LAST = range(13)
 
 
-def _stretch_rows(t, L, heading, fixes, stretches, s: GpsCalibrationSettings) -> np.ndarray:
+#: What a stretch's GPS distance is compared with (``GpsCalibration.measure``): ``"displacement"``,
+#: the GPS chord with the dead-reckoned chord (needs the steps' headings); ``"track-path"``, the
+#: smoothed GPS path with the dead-reckoned track's path smoothed exactly alike (needs the headings;
+#: both cut a corner alike, where the summed step lengths do not: on a simulated walk turning every
+#: 4 s the plain path's gain was 22-29 % low); ``"path"``, the smoothed GPS path with the summed step
+#: lengths (no heading).
+MEASURES = ("displacement", "track-path", "path")
+_MEASURE_WORDS = {"displacement": "displacement", "path": "path",
+                  "track-path": "path, against the dead-reckoned track's smoothed alike"}
+
+#: A step's motion takes at most this long before its time, s: after a pause the dead-reckoned
+#: position holds still until then (:func:`_track_at_fixes`).
+_STEP_MOTION_S = 1.0
+
+
+def _track_at_fixes(t, ce, cn, fixes: ScreenedFixes) -> ScreenedFixes:
+    """The dead-reckoned positions (``ce``, ``cn``: cumulative east and north, a leading 0, after each
+    step at times ``t``) at the fixes' times, as fixes with the fixes' own accuracies: smoothed by
+    :func:`_gps_polyline`, the track's path cuts each corner as the GPS path does.  Between steps the
+    position moves linearly; before a step that follows a pause (or the first) it holds still until
+    ``_STEP_MOTION_S`` before the step."""
+    gap = np.diff(t, prepend=-np.inf)
+    hold = gap > _STEP_MOTION_S  # these steps start moving _STEP_MOTION_S before their time
+    kt = np.concatenate([t[hold] - _STEP_MOTION_S, t])
+    ke = np.concatenate([ce[:-1][hold], ce[1:]])
+    kn = np.concatenate([cn[:-1][hold], cn[1:]])
+    order = np.argsort(kt, kind="stable")
+    kt, ke, kn = kt[order], ke[order], kn[order]
+    return dataclasses.replace(fixes, east_m=np.interp(fixes.t_s, kt, ke), north_m=np.interp(fixes.t_s, kt, kn))
+
+
+def _stretch_rows(t, L, heading, fixes, stretches, s: GpsCalibrationSettings, measure: str) -> np.ndarray:
     """Per stretch: start, end (s), GPS distance, model distance (m), mean accuracy, accuracy at the
     start and end vertex (m), unit direction of the GPS path leaving the start and reaching the end
-    (east, north), first and last step index.  Path lengths, or displacements (chords) when the
-    steps' headings are given."""
+    (east, north), first and last step index.  ``measure`` (:data:`MEASURES`): chords, or path lengths:
+    the model's the summed step lengths (``"path"``, no headings), or the dead-reckoned track's path
+    smoothed exactly as the GPS path is (``"track-path"``: the same fixes' times, weights and vertices)."""
     rows = []
     cum = np.concatenate([[0.0], np.cumsum(L)])
     if heading is not None:
         ce = np.concatenate([[0.0], np.cumsum(L * np.sin(heading))])
         cn = np.concatenate([[0.0], np.cumsum(L * np.cos(heading))])
+        track = _track_at_fixes(t, ce, cn, fixes) if measure == "track-path" else None
     for a, b in stretches:
-        if heading is None:
+        if measure != "displacement":
             vt = _vertex_times(t[a], t[b], s.smoothing_s)
-            d_model = cum[b + 1] - cum[a + 1]
+            if measure == "path":
+                d_model = cum[b + 1] - cum[a + 1]
+            else:
+                line = _gps_polyline(track, vt, s.smoothing_s)
+                d_model = np.nan if line is None else line[0]
         else:
             vt = np.array([t[a], t[b]])
             d_model = float(np.hypot(ce[b + 1] - ce[a + 1], cn[b + 1] - cn[a + 1]))
@@ -645,7 +683,7 @@ def _median_longitude(lon: np.ndarray) -> float:
 
 
 def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsCalibrationSettings | None = None,
-                 *, t_range_s: tuple | None = None, step_heading_rad=None) -> GpsCalibration:
+                 *, t_range_s: tuple | None = None, step_heading_rad=None, measure: str | None = None) -> GpsCalibration:
     """Fit the walker's gain on the model's step lengths from the GPS over walking stretches.
 
     Parameters
@@ -663,6 +701,9 @@ def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsC
     step_heading_rad : array_like, shape (n,), optional
         Heading of each step, rad (any north: only the shape of the track counts).  Given, each
         stretch compares displacements (chords) instead of path lengths (``measure``).
+    measure : {"displacement", "track-path", "path"}, optional
+        What each stretch compares (:data:`MEASURES`); default ``"displacement"`` with
+        ``step_heading_rad``, else ``"path"`` (which ignores any headings).
 
     Returns
     -------
@@ -690,7 +731,13 @@ def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsC
         t, L = t[m], L[m]
         h = None if h is None else h[m]
     none = np.zeros(0)
-    measure = "path" if h is None else "displacement"
+    if measure is None:
+        measure = "path" if h is None else "displacement"
+    elif measure not in MEASURES or (measure != "path" and h is None):
+        raise PdrkitError(f"'measure' must be 'path', or 'displacement' or 'track-path' with 'step_heading_rad'; "
+                          f"got {measure!r}")
+    if measure == "path":
+        h = None
 
     def fail(reason, fixes=None, rejected=0, gain=float("nan"), sd=float("nan"), st=None, g=none, mm=none, acc=float("nan")):
         return GpsCalibration(gain, sd, False, reason, np.zeros((0, 2)) if st is None else st, g, mm, rejected, acc, fixes,
@@ -702,7 +749,7 @@ def fit_gps_gain(step_t_s, model_lengths_m, gps: GpsFixes | None, settings: GpsC
     if len(fixes) < 2:
         return fail(f"{len(fixes)} of {fixes.n_input} GPS fixes usable ({_dropped_text(fixes)})", fixes)
     st = walking_stretches(t, stretch_s=s.stretch_s, max_step_gap_s=s.max_step_gap_s)
-    rows = _stretch_rows(t, L, h, fixes, st, s)
+    rows = _stretch_rows(t, L, h, fixes, st, s, measure)
     usable = np.isfinite(rows[:, _GPS]) & (rows[:, _MODEL] > 0)
     usable &= rows[:, _GPS] <= s.max_speed_mps * (rows[:, _T1] - rows[:, _T0])
     rows_u = rows[usable]
@@ -802,8 +849,11 @@ class LengthChoice:
 def fit_walker_gain(step_t_s, model_lengths_m, gps: GpsFixes, settings: GpsCalibrationSettings | None = None, *,
                     step_heading_rad=None, t_range_s: tuple | None = None) -> GpsCalibration:
     """The gain :func:`choose_lengths` uses: fitted on displacements when the steps' headings are
-    given (unbiased at corners, but a heading's shape errors scatter them), on path lengths when
-    that gives no trusted gain or there is no heading.  Arguments as in :func:`fit_gps_gain`.
+    given (unbiased at corners, but a heading's shape errors scatter them); when that gives no
+    trusted gain, on the GPS path against the dead-reckoned track's path smoothed alike (``measure``
+    ``"track-path"``: a long chord is not needed, and a corner cuts both); then, or without a heading,
+    on the GPS path against the summed step lengths (short where the walk turns: a simulated walk
+    turning every 4 s came out 22-29 % short that way).  Arguments as in :func:`fit_gps_gain`.
 
     Parameters
     ----------
@@ -822,8 +872,8 @@ def fit_walker_gain(step_t_s, model_lengths_m, gps: GpsFixes, settings: GpsCalib
     Returns
     -------
     GpsCalibration
-        The displacement fit when it is trusted; else the path-length fit when that is trusted or
-        there was no heading; else the (untrusted) displacement fit.
+        The first trusted of the displacement, track-path and path fits (the path fit alone without
+        a heading); else the (untrusted) displacement fit, or path fit without a heading.
 
     Raises
     ------
@@ -835,6 +885,10 @@ def fit_walker_gain(step_t_s, model_lengths_m, gps: GpsFixes, settings: GpsCalib
     if step_heading_rad is not None:
         cal = fit_gps_gain(step_t_s, model_lengths_m, gps, settings, t_range_s=t_range_s,
                            step_heading_rad=step_heading_rad)
+    if cal is not None and not cal.trusted:
+        track_cal = fit_gps_gain(step_t_s, model_lengths_m, gps, settings, t_range_s=t_range_s,
+                                 step_heading_rad=step_heading_rad, measure="track-path")
+        cal = track_cal if track_cal.trusted else cal
     if cal is None or not cal.trusted:
         path_cal = fit_gps_gain(step_t_s, model_lengths_m, gps, settings, t_range_s=t_range_s)
         cal = path_cal if cal is None or path_cal.trusted else cal
