@@ -145,6 +145,35 @@ class TestRing:
         assert cal.fit == "none"
         np.testing.assert_array_equal(cal.b, 0.0)
 
+    def test_a_large_hard_iron_offset_does_not_refuse_a_covered_ring(self):
+        # Uncalibrated phone magnetometers carry offsets of 100-300 uT.  The ring's radius was judged
+        # against the raw magnitude, offset included: a full ring with a 120 uT offset was "not enough
+        # directions" (found by a simulator sweep helper), while the same ring with 100 uT calibrated.
+        F = float(np.hypot(21.7, 55.9))
+        for b in ((60.0, 80.0, 0.0), (72.0, 96.0, 0.0), (150.0, -200.0, 90.0)):
+            raw, up, psi = _ring(b=b)
+            cal = calibrate_magnetometer(raw, up=up, expected_field_uT=F)
+            assert cal.fit == "plane", cal.notes
+            np.testing.assert_allclose(cal.b, b, atol=0.5)
+
+    def test_a_phone_that_hardly_turned_is_still_refused_and_says_why(self):
+        arc, up, _ = _ring(turns=0.2, b=(150.0, -200.0, 90.0))
+        cal = calibrate_magnetometer(arc, up=up, expected_field_uT=float(np.hypot(21.7, 55.9)))
+        assert cal.fit == "none" and any("in-plane coverage" in n for n in cal.notes)
+
+    def test_the_model_vertical_field_picks_the_offset_along_the_vertical(self):
+        # An offset along the vertical larger than (and opposite to) the vertical field: of the two
+        # offsets that give the expected magnitude the smaller is the wrong one (the dip came out
+        # flipped, +68.7 for Melbourne's -68.7 deg); the model's upward component (+55.9 uT) decides.
+        F = float(np.hypot(21.7, 55.9))
+        raw, up, _ = _ring(b=(12.0, -7.0, -80.0), tilt_deg=0.0)
+        cal = calibrate_magnetometer(raw, up=up, expected_field_uT=F, expected_up_uT=55.9)
+        np.testing.assert_allclose(cal.b, [12.0, -7.0, -80.0], atol=0.5)
+        flipped = calibrate_magnetometer(raw, up=up, expected_field_uT=F)  # without it: the smaller root
+        assert flipped.b[2] == pytest.approx(-80.0 + 2 * 55.9, abs=0.5)
+        south = calibrate_magnetometer(raw, up=up, expected_field_uT=F, expected_up_uT=-55.9)  # a field pointing down
+        assert south.b[2] == pytest.approx(-80.0 + 2 * 55.9, abs=0.5)
+
     def test_explicit_sym_on_a_ring_says_it_fell_back(self):
         raw, _, _ = _ring()
         cal = calibrate_magnetometer(raw, fit="sym")
@@ -177,6 +206,11 @@ class TestValidation:
     def test_fit_name(self):
         with pytest.raises(PdrkitError, match="'fit' must be one of"):
             calibrate_magnetometer(np.random.default_rng(0).normal(size=(50, 3)), fit="full")
+
+    def test_expected_up(self):
+        with pytest.raises(PdrkitError, match="'expected_up_uT'"):
+            calibrate_magnetometer(np.random.default_rng(0).normal(size=(50, 3)), expected_field_uT=50.0,
+                                   expected_up_uT=float("nan"))
 
     def test_expected_field(self):
         with pytest.raises(PdrkitError, match="'expected_field_uT'"):

@@ -37,6 +37,7 @@ hemisphere and 0 for a ring.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -224,7 +225,8 @@ class MagneticCalibration:
             raise PdrkitError(f"not a magnetometer calibration ({type(e).__name__}: {e})") from e
 
 
-def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: float | None = None, up=None) -> MagneticCalibration:
+def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: float | None = None, up=None,
+                           expected_up_uT: float | None = None) -> MagneticCalibration:
     """Fit hard- and soft-iron corrections to raw magnetometer samples (MATLAB ``magcal``).
 
     Parameters
@@ -243,6 +245,12 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
         Upward unit vector per sample in the device frame (the low-passed accelerometer).  Used only for
         a ring: the circle is fitted to each sample's horizontal component, so a tilted phone's vertical
         field does not leak into it.
+    expected_up_uT : float, optional
+        The Earth's field's upward component there, uT (negative where it points down, as in the
+        northern hemisphere: ``-total * sin(inclination)``).  Used only for a ring, with
+        ``expected_field_uT``: its sign picks which of the two offsets along the vertical that give
+        the expected magnitude is the one (without it, the smaller; an offset along the vertical
+        larger than the vertical field itself then came out on the wrong side and flipped the dip).
 
     Returns
     -------
@@ -275,7 +283,10 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
         raise PdrkitError(f"'fit' must be one of {', '.join(FITS)}; got {fit!r}")
     if expected_field_uT is not None and not (np.isfinite(expected_field_uT) and expected_field_uT > 0):
         raise PdrkitError(f"'expected_field_uT' must be a positive number of uT; got {expected_field_uT!r}")
-    cal = _calibrate(m, fit, expected_field_uT, up, [])
+    if expected_up_uT is not None and not np.isfinite(expected_up_uT):
+        raise PdrkitError(f"'expected_up_uT' must be a number of uT; got {expected_up_uT!r}")
+    expected = None if expected_field_uT is None else (expected_field_uT, expected_up_uT)
+    cal = _calibrate(m, fit, expected, up, [])
     if cal.fit == "none":
         return cal
     # One robust pass: leave out samples far off the fitted sphere (magnetic disturbances) and refit.
@@ -285,7 +296,7 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
     n_out = int(np.sum(~keep))
     if n_out == 0 or keep.sum() < max(MIN_SAMPLES, 0.5 * m.shape[0]):
         return cal
-    refit = _calibrate(m[keep], fit, expected_field_uT, None if up is None else up[keep], [])
+    refit = _calibrate(m[keep], fit, expected, None if up is None else up[keep], [])
     if refit.fit == "none":
         return cal
     note = (
@@ -295,7 +306,7 @@ def calibrate_magnetometer(mag_uT, *, fit: str = "auto", expected_field_uT: floa
     return MagneticCalibration(refit.A, refit.b, refit.field_strength_uT, refit.fit, refit.notes + (note,), refit.residual, refit.coverage)
 
 
-def _calibrate(m, fit, expected_field_uT, up, notes) -> MagneticCalibration:
+def _calibrate(m, fit, expected, up, notes) -> MagneticCalibration:
     median_norm = float(np.median(np.linalg.norm(m, axis=1)))
 
     sphere = _fit_sphere(m)
@@ -325,7 +336,7 @@ def _calibrate(m, fit, expected_field_uT, up, notes) -> MagneticCalibration:
     if not supported:
         if fit != "auto":
             notes.append(f"requested fit {fit!r} is not supported by the samples' coverage")
-        return _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up)
+        return _fit_plane(m, expected, median_norm, notes, spread3, up)
 
     if fit == "auto":
         chosen = "eye"
@@ -439,11 +450,13 @@ def _fit_ellipsoid(m: np.ndarray, kind: str):
     return MagneticCalibration(A, b, radius, kind, (), _relative_residual(corrected, radius), spread)
 
 
-def _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up=None) -> MagneticCalibration:
+def _fit_plane(m, expected, median_norm, notes, spread3, up=None) -> MagneticCalibration:
     """Ring coverage: circle fit of the horizontal field; offset along the vertical from the expected field.
 
     The vertical is ``up`` per sample when given (gravity direction, so a tilted phone's vertical field
-    does not leak into the circle), else the normal of the samples' best-fit plane.
+    does not leak into the circle), else the normal of the samples' best-fit plane (whose sign is
+    arbitrary: the model's upward component is then not used).  ``expected``: the model's total field
+    and upward component, uT (:func:`_normal_offset`), or None.
     """
     if up is None:
         _, vecs = np.linalg.eigh(np.cov((m - m.mean(axis=0)).T))
@@ -472,16 +485,20 @@ def _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up=None) -> Ma
         r = float(np.sqrt(r2)) if r2 > 0 else 0.0
         b_perp = cx * e1 + cy * e2
         v = float(np.mean(np.einsum("ij,ij->i", m - b_perp, upk)))  # = b_n + vertical field
-        b_n, b_note = _normal_offset(v, r, expected_field_uT)
+        b_n, b_note = _normal_offset(v, r, expected if up is not None or expected is None else (expected[0], None))
     ang = np.arctan2(y - cy, x - cx)
     spread2 = _direction_spread(np.column_stack([np.cos(ang), np.sin(ang)]))
     in_plane_res = float(np.sqrt(np.mean((np.hypot(x - cx, y - cy) - r) ** 2)) / r) if r > 0 else np.inf
-    if r < _MIN_RADIUS_FRACTION * median_norm or spread2 < _MIN_SPREAD_RING:
-        notes.append(
-            "samples do not cover enough directions to calibrate "
-            f"(3-D coverage {spread3:.2f}, in-plane coverage {spread2:.2f}, "
-            f"rotation radius {r:.1f} uT of a {median_norm:.1f} uT field); no correction applied"
-        )
+    # The ring's radius against the field it implies (the horizontal and the vertical after the
+    # offsets), not the raw magnitude: a large hard-iron offset (100-300 uT on uncalibrated phone
+    # magnetometers) is in the raw magnitude, and a well-covered ring was refused for it.
+    field = float(np.hypot(r, v - b_n))
+    if r < _MIN_RADIUS_FRACTION * field or spread2 < _MIN_SPREAD_RING:
+        why = (f"in-plane coverage {spread2:.2f} (at least {_MIN_SPREAD_RING} needed)" if spread2 < _MIN_SPREAD_RING
+               else f"rotation radius {r:.1f} uT, under {100 * _MIN_RADIUS_FRACTION:.0f} % of the {field:.1f} uT field "
+                    "(a phone that hardly turned, or a weak horizontal field)")
+        notes.append(f"samples do not cover enough directions to calibrate (3-D coverage {spread3:.2f}, {why}); "
+                     "no correction applied")
         return MagneticCalibration.identity(median_norm, notes)
     axis = "vertical (gravity)" if up is not None else "ring's normal"
     where = f"({axis} {np.round(n, 2).tolist()}, in-plane coverage {spread2:.2f})"
@@ -494,12 +511,13 @@ def _fit_plane(m, expected_field_uT, median_norm, notes, spread3, up=None) -> Ma
         notes.append(f"fitted the offset in the samples' main plane instead {where}")
     notes.append(b_note.replace("the normal", f"the {axis}"))
     b = b_perp + b_n * n
-    radius = float(np.hypot(r, v - b_n))
-    return MagneticCalibration(np.eye(3), b, radius, "plane", notes, in_plane_res, spread2)
+    return MagneticCalibration(np.eye(3), b, field, "plane", notes, in_plane_res, spread2)
 
 
-def _normal_offset(v: float, r: float, expected_field_uT):
-    """Offset along the vertical given the mean vertical reading v and horizontal radius r."""
+def _normal_offset(v: float, r: float, expected):
+    """Offset along the vertical given the mean vertical reading v and horizontal radius r, and
+    ``expected`` (the model's total field and upward component, uT; either may be None)."""
+    expected_field_uT, expected_up_uT = expected if expected is not None else (None, None)
     if expected_field_uT is None:
         return 0.0, "offset along the normal is undetermined; left at 0"
     if expected_field_uT <= r:
@@ -508,5 +526,8 @@ def _normal_offset(v: float, r: float, expected_field_uT):
             "offset along the normal left at 0"
         )
     vert = float(np.sqrt(expected_field_uT**2 - r * r))
-    b_n = min((v - vert, v + vert), key=abs)
+    if expected_up_uT:  # v = b_n + the field's upward component, whose sign the model gives
+        b_n = v - math.copysign(vert, expected_up_uT)
+    else:
+        b_n = min((v - vert, v + vert), key=abs)
     return b_n, f"offset along the normal set to {b_n:.1f} uT so the field is the expected {expected_field_uT:.1f} uT"

@@ -192,6 +192,7 @@ def self_calibration(mag_values, given, settings, field_model, log, up=None) -> 
         log.note("magnetometer not calibrated (self-calibration off)")
         return MagneticCalibration.identity(float(np.median(np.linalg.norm(mag_values, axis=1))))
     expected = None if field_model is None else field_model.total_intensity_uT
+    expected_up = None if field_model is None else -expected * math.sin(math.radians(field_model.inclination_deg))
     # Long recordings: fit on at most _CAL_MAX_SAMPLES evenly spaced samples (every k-th).  The fit is
     # a least-squares one over the whole recording's coverage; thinning keeps the coverage and changes
     # the fitted offset by far less than its own uncertainty (0.003 uT on a simulated hour, tested).
@@ -201,7 +202,7 @@ def self_calibration(mag_values, given, settings, field_model, log, up=None) -> 
         up = None if up is None else up[::stride]
         log.note(f"magnetometer calibration fitted on {mag_values.shape[0]} evenly spaced samples (1 in {stride})")
     try:
-        cal = calibrate_magnetometer(mag_values, expected_field_uT=expected, up=up)
+        cal = calibrate_magnetometer(mag_values, expected_field_uT=expected, up=up, expected_up_uT=expected_up)
     except PdrkitError as e:
         log.note(f"magnetometer not calibrated ({e})")
         return MagneticCalibration.identity(float(np.median(np.linalg.norm(mag_values, axis=1))))
