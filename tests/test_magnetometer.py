@@ -276,3 +276,93 @@ def test_docstring_examples():
     for mod in (pdrkit.magnetometer, pdrkit.geomag):
         res = doctest.testmod(mod, extraglobs={"np": np})
         assert res.attempted > 0 and res.failed == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# The gyroscope-aided offset (found by a simulator sweep helper: an out-and-back walk's field lies in
+# two clusters on the ring, no circle is fitted through them, and the raw field, 14 uT off, was
+# taken for north: 40 deg off, labelled true)
+# ---------------------------------------------------------------------------------------------
+def _legs(headings_deg, b=(12.0, -7.0, 4.0), per_leg=400, rate=50.0, seed=2, disturbance_uT=0.0):
+    """A level phone walked along legs of the given headings (clockwise), Melbourne's field; the
+    gyroscope's heading is the truth plus a constant (it starts anywhere)."""
+    rng = np.random.default_rng(seed)
+    H, V = 21.7, 55.9
+    psi = np.radians(np.repeat(np.asarray(headings_deg, float), per_leg)) + rng.normal(0, 0.01, per_leg * len(headings_deg))
+    # a level phone turned clockwise by psi sees north rotated anticlockwise: device x, y
+    raw = np.column_stack([-H * np.sin(psi), H * np.cos(psi), np.full(psi.size, V)]) + np.asarray(b)
+    raw += rng.normal(0, NOISE_UT, raw.shape)
+    if disturbance_uT:
+        raw[:, :2] += disturbance_uT * np.sin(np.arange(psi.size)[:, None] / np.array([37.0, 53.0]))
+    up = np.tile([0.0, 0.0, 1.0], (psi.size, 1))
+    return raw, up, psi + 0.7, np.arange(psi.size) / rate
+
+
+class TestGyroscopeAided:
+    F, UP = float(np.hypot(21.7, 55.9)), 55.9
+
+    @pytest.mark.parametrize("headings", [(0, 180), (30, 210, 30), (0, 60, 120, 60), (90, 180, 270)])
+    def test_recovers_the_offset_where_the_ring_fit_cannot(self, headings):
+        from pdrkit.magnetometer import calibrate_with_gyroscope
+
+        raw, up, psi, t = _legs(headings)
+        ring = calibrate_magnetometer(raw, up=up, expected_field_uT=self.F)
+        assert ring.fit == "none" or len(headings) > 2  # two or four legs: no ring
+        cal = calibrate_with_gyroscope(raw, up, psi, t_s=t, expected_field_uT=self.F, expected_up_uT=self.UP)
+        assert cal.fit == "gyro", cal.notes
+        np.testing.assert_allclose(cal.b, [12.0, -7.0, 4.0], atol=0.6)
+        assert cal.field_strength_uT == pytest.approx(self.F, rel=1e-6)
+
+    def test_one_heading_is_refused(self):
+        from pdrkit.magnetometer import calibrate_with_gyroscope
+
+        raw, up, psi, t = _legs((45,))
+        cal = calibrate_with_gyroscope(raw, up, psi, t_s=t, expected_field_uT=self.F, expected_up_uT=self.UP)
+        assert cal.fit == "none" and "narrow range" in cal.notes[0]
+
+    def test_a_field_that_does_not_follow_the_turns_is_refused(self):
+        from pdrkit.magnetometer import calibrate_with_gyroscope
+
+        raw, up, psi, t = _legs((0, 180), disturbance_uT=8.0)  # a building's field: it changes as the phone moves
+        cal = calibrate_with_gyroscope(raw, up, psi, t_s=t, expected_field_uT=self.F, expected_up_uT=self.UP)
+        assert cal.fit == "none" and cal.notes[0].startswith("gyroscope-aided offset not fitted")
+
+    def test_a_wrong_sign_of_turn_is_not_fitted(self):
+        from pdrkit.magnetometer import calibrate_with_gyroscope
+
+        raw, up, psi, t = _legs((0, 90, 180, 270, 90))
+        cal = calibrate_with_gyroscope(raw, up, -psi, t_s=t, expected_field_uT=self.F, expected_up_uT=self.UP)
+        assert cal.fit == "none"  # headings turning the other way do not explain the field
+
+    def test_shapes(self):
+        from pdrkit.magnetometer import calibrate_with_gyroscope
+
+        raw, up, psi, _ = _legs((0, 180))
+        with pytest.raises(PdrkitError, match="'heading_rad'"):
+            calibrate_with_gyroscope(raw, up, psi[:-1])
+
+
+@pytest.mark.parametrize("turn_deg", [180.0, 20.0])
+def test_an_out_and_back_walk_gets_north_from_the_gyroscope_aided_offset(tmp_path, turn_deg):
+    import pdrkit
+    from pdrkit import simulate as sim
+
+    walk = sim.simulate_walk(sim.WalkSettings(duration_s=120.0, rate_hz=50.0, turn_deg=turn_deg, seed=1))
+    res = pdrkit.run(pdrkit.read(sim.write_simulation(walk, tmp_path / "walk")))
+    assert res.heading.mag_calibration.fit == "gyro"
+    # (the offset along the vertical follows the model's 59.9 uT where the simulator's field is 58 uT)
+    np.testing.assert_allclose(res.heading.mag_calibration.b, [12.0, -7.0, 4.0], atol=2.5)
+    truth = np.interp(res.heading.t_s, walk.t_s, np.unwrap(walk.heading_rad))
+    err = np.degrees(np.angle(np.exp(1j * (res.heading.fused_rad - truth))))
+    # the simulator's declination (11.5 deg) is the model's within about 0.5 deg
+    assert np.median(np.abs(err)) < 3.0  # was about 40 deg: the raw field, 14 uT off, taken for north
+
+
+def test_a_straight_walk_says_its_north_is_the_raw_field(tmp_path):
+    import pdrkit
+    from pdrkit import simulate as sim
+
+    walk = sim.simulate_walk(sim.WalkSettings(duration_s=60.0, rate_hz=50.0, leg_s=1000.0, seed=1))
+    res = pdrkit.run(pdrkit.read(sim.write_simulation(walk, tmp_path / "walk")))
+    assert res.heading.mag_calibration.fit == "none"  # a constant offset is not observable on one heading
+    assert any("north is the raw field's" in n for n in res.heading.notes)

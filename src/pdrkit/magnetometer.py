@@ -45,7 +45,7 @@ import numpy as np
 from .arrays import row_blocks
 from .errors import PdrkitError
 
-__all__ = ["MagneticCalibration", "calibrate_magnetometer", "FITS"]
+__all__ = ["MagneticCalibration", "calibrate_magnetometer", "calibrate_with_gyroscope", "FITS"]
 
 #: Fit kinds accepted by :func:`calibrate_magnetometer`.
 FITS = ("auto", "eye", "diag", "sym")
@@ -87,7 +87,8 @@ class MagneticCalibration:
     field_strength_uT : float
         Radius of the sphere the corrected samples lie on, uT.
     fit : str
-        Fit used: ``"eye"``, ``"diag"``, ``"sym"``, ``"plane"`` or ``"none"``.
+        Fit used: ``"eye"``, ``"diag"``, ``"sym"``, ``"plane"``, ``"gyro"`` (:func:`calibrate_with_gyroscope`)
+        or ``"none"``.
     notes : tuple of str
         What was detected and decided (coverage, fallbacks).
     residual : float
@@ -531,3 +532,124 @@ def _normal_offset(v: float, r: float, expected):
     else:
         b_n = min((v - vert, v + vert), key=abs)
     return b_n, f"offset along the normal set to {b_n:.1f} uT so the field is the expected {expected_field_uT:.1f} uT"
+
+
+#: :func:`calibrate_with_gyroscope`: the headings the phone took must not all lie near one (mean
+#: resultant length of their unit vectors at most this: 0.9 is a spread of about +-50 deg; two
+#: legs 180 deg apart give 0), the fitted offset's standard error at most this fraction of the
+#: horizontal field (5 %: about 3 deg of heading), the fit's residual at most this fraction of it
+#: (a field that changes as the phone moves, a building's, is not a constant offset), and the
+#: fitted horizontal field within this factor of the model's.
+GYRO_FIT_MAX_RESULTANT = 0.9
+GYRO_FIT_MAX_OFFSET_SD = 0.05
+GYRO_FIT_MAX_RESIDUAL = 0.15
+GYRO_FIT_FIELD_RANGE = (0.5, 1.5)
+
+
+#: Samples of the field this far apart are taken as independent in the offset's standard error, s
+#: (a walking phone's swing and a building's field make neighbouring samples' residuals alike).
+GYRO_FIT_CORRELATION_S = 1.0
+
+
+def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_field_uT: float | None = None,
+                             expected_up_uT: float | None = None) -> MagneticCalibration:
+    """Hard-iron offset from the field and the gyroscope's relative heading, where the field alone
+    does not cover enough directions for a ring (:func:`calibrate_magnetometer`).
+
+    A walk that goes out and back, or turns a few times, leaves its field samples in a few clusters
+    on the ring: no circle is fitted through them, but the gyroscope says how far apart the phone's
+    headings were, and that is enough.  The horizontal field in a device-fixed horizontal frame is
+    ``Rot(psi_k) [p, q] + [c_x, c_y]``, with ``psi_k`` the gyroscope heading (clockwise, any start)
+    at sample ``k``, ``[p, q]`` the Earth's horizontal field at ``psi = 0`` and ``c`` the offset: four
+    unknowns, linear least squares, refitted once without the samples beyond three robust
+    standard deviations (magnetic disturbances).  The offset along the vertical is then set from
+    the expected field, as for a ring.
+
+    Parameters
+    ----------
+    mag_uT : array_like, shape (n, 3)
+        Raw field, device frame, uT; n >= 20.
+    up : array_like, shape (n, 3)
+        Upward unit vectors at the same samples, device frame.
+    heading_rad : array_like, shape (n,)
+        The gyroscope's integrated heading at the same samples, rad, clockwise, unwrapped (any
+        start; bias removed).
+    t_s : array_like, shape (n,), optional
+        The samples' times, s: the offset's standard error counts one independent sample per
+        :data:`GYRO_FIT_CORRELATION_S` (without times, every sample).
+    expected_field_uT, expected_up_uT : float, optional
+        The model's total field and its upward component there, uT (as for
+        :func:`calibrate_magnetometer`); the total also bounds the fitted horizontal field.
+
+    Returns
+    -------
+    MagneticCalibration
+        ``fit == "gyro"`` with the offset, or ``fit == "none"`` (the identity) with a note saying
+        which test failed: the headings too close together, the offset too uncertain, the residual
+        too large, or the horizontal field unlike the model's.
+
+    Raises
+    ------
+    PdrkitError
+        Shapes that differ, non-finite values, or fewer than 20 samples.
+    """
+    m = _validate(mag_uT)
+    u = np.asarray(up, dtype=float)
+    psi = np.asarray(heading_rad, dtype=float).reshape(-1)
+    if u.shape != m.shape or psi.shape != (m.shape[0],) or not (np.all(np.isfinite(u)) and np.all(np.isfinite(psi))):
+        raise PdrkitError(f"'up' (n, 3) and 'heading_rad' (n,) must be finite and match 'mag_uT' {m.shape}")
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+    median_norm = float(np.median(np.linalg.norm(m, axis=1)))
+
+    def refuse(why):
+        return MagneticCalibration.identity(median_norm, (f"gyroscope-aided offset not fitted: {why}",))
+
+    resultant = float(np.hypot(np.mean(np.cos(psi)), np.mean(np.sin(psi))))
+    if resultant > GYRO_FIT_MAX_RESULTANT:
+        return refuse(f"the phone's headings stay within a narrow range (resultant {resultant:.2f}, at most "
+                      f"{GYRO_FIT_MAX_RESULTANT} needed): a constant offset and the Earth's field cannot be told apart")
+    n = u.mean(axis=0)
+    n /= np.linalg.norm(n)
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    h = m - np.einsum("ij,ij->i", m, u)[:, None] * u
+    xy = np.column_stack([h @ e1, h @ e2])
+    c, s = np.cos(psi), np.sin(psi)
+    one, zero = np.ones_like(c), np.zeros_like(c)
+    X = np.vstack([np.column_stack([c, -s, one, zero]), np.column_stack([s, c, zero, one])])
+    y = np.concatenate([xy[:, 0], xy[:, 1]])
+    keep = np.ones(y.size, bool)
+    for _ in range(2):  # the fit, then once more without the samples far off it
+        p, *_ = np.linalg.lstsq(X[keep], y[keep], rcond=None)
+        res = np.hypot(*(y - X @ p).reshape(2, -1))
+        scale = 1.4826 * float(np.median(res)) + 1e-9
+        keep = np.tile(res <= 3.0 * scale, 2)
+    H = float(np.hypot(p[0], p[1]))
+    rms = float(np.sqrt(np.mean(res[keep[: res.size]] ** 2)))
+    cov = rms ** 2 / 2 * np.linalg.pinv(X[keep].T @ X[keep])
+    if t_s is not None:
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        n_eff = max((t[-1] - t[0]) / GYRO_FIT_CORRELATION_S, 1.0) if t.size == m.shape[0] else float(m.shape[0])
+        cov *= max(m.shape[0] / n_eff, 1.0)
+    offset_sd = float(np.sqrt(cov[2, 2] + cov[3, 3]))
+    if H <= 0 or offset_sd > GYRO_FIT_MAX_OFFSET_SD * H:
+        return refuse(f"the offset is uncertain ({offset_sd:.1f} uT against a {H:.1f} uT horizontal field)")
+    if rms > GYRO_FIT_MAX_RESIDUAL * H:
+        return refuse(f"the field does not follow the gyroscope's turns (residual {rms:.1f} uT against a "
+                      f"{H:.1f} uT horizontal field: disturbed, not a constant offset)")
+    if expected_field_uT is not None and expected_up_uT is not None:
+        h_model = math.sqrt(max(expected_field_uT ** 2 - expected_up_uT ** 2, 0.0))
+        lo, hi = GYRO_FIT_FIELD_RANGE
+        if not lo * h_model <= H <= hi * h_model:
+            return refuse(f"the fitted horizontal field {H:.1f} uT is not the model's {h_model:.1f} uT")
+    b_perp = p[2] * e1 + p[3] * e2
+    v = float(np.mean(np.einsum("ij,ij->i", m - b_perp, u)))
+    expected = None if expected_field_uT is None else (expected_field_uT, expected_up_uT)
+    b_n, b_note = _normal_offset(v, H, expected)
+    b = b_perp + b_n * n
+    notes = (f"gyroscope-aided offset: the field's samples cover too few directions for a ring, but the gyroscope "
+             f"says how far apart the phone's headings were (resultant {resultant:.2f}); offset "
+             f"{np.round(b, 1).tolist()} uT +- {offset_sd:.1f}, residual {rms:.1f} uT of a {H:.1f} uT horizontal field",
+             b_note.replace("the normal", "the vertical (gravity)"))
+    return MagneticCalibration(np.eye(3), b, float(np.hypot(H, v - b_n)), "gyro", notes, rms / H, 1.0 - resultant)

@@ -13,7 +13,7 @@ from .._dsp import butter_sos, sosfiltfilt
 from ..bounds import grid_length
 from ..arrays import interp_columns, row_blocks
 from ..errors import PdrkitError
-from ..magnetometer import MagneticCalibration, calibrate_magnetometer
+from ..magnetometer import MIN_SAMPLES, MagneticCalibration, calibrate_magnetometer, calibrate_with_gyroscope
 
 __all__ = ["compass_heading", "gravity_direction", "gravity_directions", "self_calibration",
            "undisturbed", "upright"]
@@ -158,6 +158,49 @@ def gravity_directions(t_s, acc_mps2, t_outs, cutoff_hz: float) -> list:
     return out
 
 
+def _expected_field(field_model):
+    """(total, upward component) of the model's field, uT, or (None, None)."""
+    if field_model is None:
+        return None, None
+    total = field_model.total_intensity_uT
+    return total, -total * math.sin(math.radians(field_model.inclination_deg))
+
+
+def gyro_aided_calibration(mag, up, grid_t, gyro_heading_rad, field_model, log) -> MagneticCalibration | None:
+    """The hard-iron offset fitted with the gyroscope's heading
+    (:func:`pdrkit.magnetometer.calibrate_with_gyroscope`) where the field alone could not be
+    calibrated, or None (with the reason in ``log``) when that fails too.
+
+    Parameters
+    ----------
+    mag : Stream
+        The magnetometer, raw field (uT) at its own times.
+    up : ndarray (n, 3) or None
+        Upward unit vectors at the magnetometer's samples (None without an accelerometer: the
+        phone is taken to lie flat, as the gyroscope's heading does then).
+    grid_t, gyro_heading_rad : ndarray (m,)
+        The heading grid, s, and the integrated gyroscope heading on it, rad.
+    field_model : MagneticField or None
+    log : HeadingLog
+
+    Returns
+    -------
+    MagneticCalibration or None
+    """
+    inside = (mag.t_s >= grid_t[0]) & (mag.t_s <= grid_t[-1])
+    stride = max(1, -(-int(inside.sum()) // _CAL_MAX_SAMPLES))
+    idx = np.flatnonzero(inside)[::stride]
+    if idx.size < MIN_SAMPLES:
+        return None
+    total, up_uT = _expected_field(field_model)
+    up = np.broadcast_to([0.0, 0.0, 1.0], mag.values.shape) if up is None else up  # no accelerometer: flat, as the gyroscope's
+    cal = calibrate_with_gyroscope(mag.values[idx], up[idx], np.interp(mag.t_s[idx], grid_t, gyro_heading_rad),
+                                   t_s=mag.t_s[idx], expected_field_uT=total, expected_up_uT=up_uT)
+    for x in cal.notes:
+        log.note(f"calibration: {x}")
+    return None if cal.fit == "none" else cal
+
+
 #: Self-calibration uses at most this many magnetometer samples (evenly spaced).
 _CAL_MAX_SAMPLES = 50_000
 
@@ -191,8 +234,7 @@ def self_calibration(mag_values, given, settings, field_model, log, up=None) -> 
     if not settings.self_calibrate:
         log.note("magnetometer not calibrated (self-calibration off)")
         return MagneticCalibration.identity(float(np.median(np.linalg.norm(mag_values, axis=1))))
-    expected = None if field_model is None else field_model.total_intensity_uT
-    expected_up = None if field_model is None else -expected * math.sin(math.radians(field_model.inclination_deg))
+    expected, expected_up = _expected_field(field_model)
     # Long recordings: fit on at most _CAL_MAX_SAMPLES evenly spaced samples (every k-th).  The fit is
     # a least-squares one over the whole recording's coverage; thinning keeps the coverage and changes
     # the fitted offset by far less than its own uncertainty (0.003 uT on a simulated hour, tested).
