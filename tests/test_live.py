@@ -208,6 +208,12 @@ def test_streaming_steps_match_truth_with_bounded_latency():
     assert lat.data_s.min() >= s.latency_s - 1e-9
     assert lat.data_s.max() <= s.bound_s, (lat.t_s[lat.data_s.argmax()], lat.data_s.max())
     assert latency_summary(lat, s.bound_s)["over_bound"] == 0
+    # The wall latency holds only for a sender in real time on the server's clock: a replay of a 2023
+    # recording said 114 million s (a docs audit helper); now None, and why.
+    real = latency_summary(lat, s.bound_s, t0_unix_s=float(np.median(lat.wall_unix_s - lat.t_s)) - 0.5)
+    assert real["wall_median_s"] == pytest.approx(0.5, abs=1e-3) and "wall_note" not in real
+    old = latency_summary(lat, s.bound_s, t0_unix_s=1.68e9)
+    assert old["wall_median_s"] is None and "a replay" in old["wall_note"]
     assert np.median(lat.data_s) <= s.latency_s + 1.0, np.median(lat.data_s)
     assert len(p.positions()[0]) == p.steps + 1
     p.flush()

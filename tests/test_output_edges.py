@@ -102,7 +102,10 @@ def test_the_integrated_distance_is_noted_when_it_drifts_off():
     assert _integrated_drift_note(200.0, 100.0) is None and _integrated_drift_note(50.0, 100.0) is None
     assert "214 times" in _integrated_drift_note(24658.0, 115.06)
     assert "0.45 times" in _integrated_drift_note(45.0, 100.0)
-    assert _integrated_drift_note(10.0, 0.0) is None and _integrated_drift_note(float("nan"), 10.0) is None
+    assert _integrated_drift_note(float("nan"), 10.0) is None
+    # No steps: README promises the note, and a still phone's 146 m had none (a docs audit helper).
+    assert "146 m with no steps counted" in _integrated_drift_note(146.4, 0.0)
+    assert _integrated_drift_note(0.5, 0.0) is None  # under a metre: nothing to say
 
 
 def test_a_run_notes_its_integrated_distance_exactly_when_it_is_off(tmp_path):

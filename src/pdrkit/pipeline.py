@@ -364,13 +364,21 @@ def _steps_beyond_heading_note(step_t_s, heading_t_s) -> str | None:
 #: ``distance_by_method_m["integrated"]`` more than this many times the default estimator's distance
 #: (or less than its inverse) is noted as drift.
 INTEGRATED_DRIFT_FACTOR = 2.0
+#: With no steps, an integrated distance of this many metres or more is noted as drift (the phone
+#: was not walked: a metre is already more than a still phone's noise gives in seconds).
+INTEGRATED_DRIFT_NO_STEPS_M = 1.0
 
 
 def _integrated_drift_note(integrated_m: float, default_m: float) -> str | None:
     """A note when the double integration's distance is far from the steps' (it drifts: the seed's
     algorithm 3, kept to show it), else None."""
-    if not (default_m > 0 and np.isfinite(integrated_m)):
+    if not np.isfinite(integrated_m):
         return None
+    if default_m <= 0:  # no steps: whatever it integrated is drift (a still phone gave 146 m, unnoted)
+        if integrated_m < INTEGRATED_DRIFT_NO_STEPS_M:
+            return None
+        return (f"integrated distance: {integrated_m:.0f} m with no steps counted: the double integration of "
+                "acceleration drifts (tilt and sensor bias leak into it); shown for comparison, never used")
     ratio = integrated_m / default_m
     if 1 / INTEGRATED_DRIFT_FACTOR <= ratio <= INTEGRATED_DRIFT_FACTOR:
         return None

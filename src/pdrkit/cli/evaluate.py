@@ -88,7 +88,7 @@ def main(args) -> int:
         evaluation.update_doc_block(args.docs, "corpus", body)
     n_ok = sum(e.row["status"] == "ok" for e in evals)
     print(f"{n_ok} of {len(evals)} recordings evaluated in {time.perf_counter() - tick:.0f} s; "
-          f"wrote {csv}, {md}, {html}, {cv_paths[1]}")
+          f"wrote {csv}, {md}, {html}, {', '.join(str(p) for p in cv_paths)}")
     return 0
 
 

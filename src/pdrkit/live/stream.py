@@ -199,6 +199,11 @@ class StepLatencies:
     wall_unix_s: np.ndarray
 
 
+#: The wall latency (:func:`latency_summary`) is shown only when its median lies in this range, s: a
+#: sender in real time on the server's clock is within seconds (a little negative with clock skew).
+WALL_LATENCY_PLAUSIBLE_S = (-60.0, 3600.0)
+
+
 def latency_summary(lat: StepLatencies, bound_s: float, t0_unix_s: float | None = None) -> dict:
     """Median, 95th percentile and maximum of the step latencies, s, and the steps over ``bound_s``.
 
@@ -210,7 +215,8 @@ def latency_summary(lat: StepLatencies, bound_s: float, t0_unix_s: float | None 
     t0_unix_s : float, optional
         Epoch time of the session's ``t_s = 0`` (its first sample's own time stamp): then also the
         wall latency, the pipeline's clock when it counted a step minus the step's time stamp
-        (``wall_*``; meaningful when the sender's clock is the server's and it sends in real time).
+        (``wall_*``; meaningful when the sender's clock is the server's and it sends in real time:
+        otherwise, a median outside :data:`WALL_LATENCY_PLAUSIBLE_S`, None with a ``wall_note``).
 
     Returns
     -------
@@ -226,7 +232,14 @@ def latency_summary(lat: StepLatencies, bound_s: float, t0_unix_s: float | None 
     out = {"n": int(lat.t_s.size), **stats(lat.data_s), "over_bound": int(np.sum(lat.data_s > bound_s)),
            "bound_s": bound_s}
     if t0_unix_s is not None:
-        out.update(stats(lat.wall_unix_s - (t0_unix_s + lat.t_s), "wall_"))
+        wall = lat.wall_unix_s - (t0_unix_s + lat.t_s)
+        if wall.size and not WALL_LATENCY_PLAUSIBLE_S[0] <= float(np.median(wall)) <= WALL_LATENCY_PLAUSIBLE_S[1]:
+            # a replay of an old recording, or a sender whose clock is not the server's: 114 million s said nothing
+            out.update(stats(wall[:0], "wall_"))
+            out["wall_note"] = (f"not shown: the samples' own time stamps are {float(np.median(wall)):.0f} s from the "
+                                "server's clock (a replay, or a sender whose clock is not the server's)")
+        else:
+            out.update(stats(wall, "wall_"))
     return out
 
 
