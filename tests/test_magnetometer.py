@@ -327,6 +327,15 @@ class TestGyroscopeAided:
         cal = calibrate_with_gyroscope(raw, up, psi, t_s=t, expected_field_uT=self.F, expected_up_uT=self.UP)
         assert cal.fit == "none" and cal.notes[0].startswith("gyroscope-aided offset not fitted")
 
+    def test_a_phone_whose_tilt_changes_is_refused(self):
+        from pdrkit.magnetometer import calibrate_with_gyroscope
+
+        raw, up, psi, t = _legs((0, 180))
+        tilt = np.radians(np.linspace(0.0, 80.0, psi.size))  # pocketed as it goes: up swings towards device y
+        up = np.column_stack([np.zeros(psi.size), np.sin(tilt), np.cos(tilt)])
+        cal = calibrate_with_gyroscope(raw, up, psi, t_s=t, expected_field_uT=self.F, expected_up_uT=self.UP)
+        assert cal.fit == "none" and "tilt changes too much" in cal.notes[0]
+
     def test_a_wrong_sign_of_turn_is_not_fitted(self):
         from pdrkit.magnetometer import calibrate_with_gyroscope
 

@@ -544,6 +544,11 @@ GYRO_FIT_MAX_RESULTANT = 0.9
 GYRO_FIT_MAX_OFFSET_SD = 0.05
 GYRO_FIT_MAX_RESIDUAL = 0.15
 GYRO_FIT_FIELD_RANGE = (0.5, 1.5)
+#: ... and the phone's vertical must stay within this of its mean on 95 % of the samples, deg: the
+#: model turns the field about one axis, which a phone swinging in a pocket, or pocketed half-way
+#: through, does not (a live refit of the ipin2019 pocket walk, tilt 87 deg at the 95th percentile,
+#: took an offset that turned its heading by 29 deg); hand-held walks of the corpus: 4-6 deg.
+GYRO_FIT_MAX_TILT_DEG = 20.0
 
 
 #: Samples of the field this far apart are taken as independent in the offset's standard error, s
@@ -562,7 +567,8 @@ def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_fiel
     ``Rot(psi_k) [p, q] + [c_x, c_y]``, with ``psi_k`` the gyroscope heading (clockwise, any start)
     at sample ``k``, ``[p, q]`` the Earth's horizontal field at ``psi = 0`` and ``c`` the offset: four
     unknowns, linear least squares, refitted once without the samples beyond three robust
-    standard deviations (magnetic disturbances).  The offset along the vertical is then set from
+    standard deviations (magnetic disturbances).  The phone must keep its tilt (within
+    :data:`GYRO_FIT_MAX_TILT_DEG`): the model turns the field about one vertical.  The offset along the vertical is then set from
     the expected field, as for a ring.
 
     Parameters
@@ -610,6 +616,10 @@ def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_fiel
                       f"{GYRO_FIT_MAX_RESULTANT} needed): a constant offset and the Earth's field cannot be told apart")
     n = u.mean(axis=0)
     n /= np.linalg.norm(n)
+    tilt = float(np.degrees(np.arccos(np.clip(np.percentile(u @ n, 5), -1.0, 1.0))))
+    if tilt > GYRO_FIT_MAX_TILT_DEG:
+        return refuse(f"the phone's tilt changes too much ({tilt:.0f} deg from its mean vertical on 5 % of the samples, "
+                      f"at most {GYRO_FIT_MAX_TILT_DEG:g} deg): its turns are not about one axis")
     e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
