@@ -451,6 +451,14 @@ def _fit_ellipsoid(m: np.ndarray, kind: str):
     return MagneticCalibration(A, b, radius, kind, (), _relative_residual(corrected, radius), spread)
 
 
+def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors ``e1``, ``e2`` spanning the plane normal to the unit vector ``n``, with
+    ``(e1, e2, n)`` right-handed (a rotation by +a about ``n`` turns ``e1`` towards ``e2``)."""
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
 def _fit_plane(m, expected, median_norm, notes, spread3, up=None) -> MagneticCalibration:
     """Ring coverage: circle fit of the horizontal field; offset along the vertical from the expected field.
 
@@ -469,9 +477,7 @@ def _fit_plane(m, expected, median_norm, notes, spread3, up=None) -> MagneticCal
         n = n / np.linalg.norm(n)
         upk = up
         iterations = 3
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = _plane_basis(n)
     b_n = 0.0
     b_perp = np.zeros(3)
     for _ in range(iterations):
@@ -620,9 +626,7 @@ def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_fiel
     if tilt > GYRO_FIT_MAX_TILT_DEG:
         return refuse(f"the phone's tilt changes too much ({tilt:.0f} deg from its mean vertical on 5 % of the samples, "
                       f"at most {GYRO_FIT_MAX_TILT_DEG:g} deg): its turns are not about one axis")
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = _plane_basis(n)
     h = m - np.einsum("ij,ij->i", m, u)[:, None] * u
     xy = np.column_stack([h @ e1, h @ e2])
     c, s = np.cos(psi), np.sin(psi)
