@@ -356,7 +356,14 @@ def test_steps_beyond_the_heading_span_are_said_and_the_gps_fit_uses_path_length
     assert b.gps_calibration is not None and b.gps_calibration.measure == "path"
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
+#: The track-path fit on a walk turning every 4 s with 2 m white fix noise: the noise lengthens the
+#: smoothed GPS path and not the smoothed track, so the fit leans long (a review helper, this set-up
+#: over seeds 1-12: -3.9 to +6.8 %; with the true steps, +4.4 % on average); the plain path it replaces
+#: was 24-27 % short.
+TRACK_PATH_TOL = 0.08
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5, 6])
 def test_a_walk_that_keeps_turning_is_calibrated_on_a_path_smoothed_alike(seed):
     # A simulated walk turning every 4 s (found by a simulator sweep helper): its 20 s stretches' chords
     # are too short to trust, and the fallback compared the smoothed GPS path, which cuts every
@@ -370,7 +377,7 @@ def test_a_walk_that_keeps_turning_is_calibrated_on_a_path_smoothed_alike(seed):
     heading = np.interp(st.t_s, walk.t_s, np.unwrap(walk.heading_rad))
     choice = choose_lengths(st.t_s, L, _fixes(walk), profile_calibrated=False, step_heading_rad=heading)
     assert choice.source == "gps-calibrated" and choice.calibration.measure == "track-path"
-    assert choice.lengths_m.sum() == pytest.approx(walk.distance_m, rel=SIM_TOL)
+    assert choice.lengths_m.sum() == pytest.approx(walk.distance_m, rel=TRACK_PATH_TOL)
     plain = fit_gps_gain(st.t_s, L, _fixes(walk))  # what the fallback was: the corners cut on one side only
     assert plain.measure == "path" and plain.gain * L.sum() < 0.85 * walk.distance_m
     assert "path, against the dead-reckoned track's smoothed alike" in choice.note

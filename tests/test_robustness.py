@@ -359,7 +359,11 @@ def test_gps_fixes_out_of_order_are_sorted_and_noted():
     out, acts = sanity.clean_gps({k: v[order] for k, v in g.items()})
     assert all(np.array_equal(out[k], g[k]) for k in g)
     (a,) = acts
-    assert a.kind == "out of order" and a.count == 4 and a.t_s == 2.0
+    assert a.kind == "out of order" and a.count == 1 and a.t_s == 2.0  # one step back in time
+    late = np.r_[np.arange(1, 100), 0]  # one fix written last (a review helper: it said "100 out of order")
+    g = {k: v[late] for k, v in _fixes(100).items()}
+    out, acts = sanity.clean_gps(g)
+    assert [(a.kind, a.count) for a in acts] == [("out of order", 1)] and out["t"][0] == 0.0
 
 
 def test_gps_repeated_fixes_are_kept_once_and_noted():
@@ -372,6 +376,10 @@ def test_gps_repeated_fixes_are_kept_once_and_noted():
     moved["lat_deg"][1::2] += 1e-6  # same time, another position: a fix, not a repeat
     out, acts = sanity.clean_gps(moved)
     assert len(out["t"]) == 16 and acts == ()
+    # a repeat with another fix of the same time between them (a review helper: it went unnoticed)
+    three = {k: np.r_[moved[k][:2], g[k][:1], moved[k][2:]] for k in g}
+    out, acts = sanity.clean_gps(three)
+    assert len(out["t"]) == 16 and [(a.kind, a.count) for a in acts] == [("duplicate rows", 1)]
 
 
 def test_gps_fixes_without_a_position_are_dropped_and_noted():

@@ -490,7 +490,8 @@ _T0, _T1, _GPS, _MODEL, _ACC, _ACC0, _ACC1, _U0E, _U0N, _U1E, _U1N, _FIRST, _LAS
 #: the GPS chord with the dead-reckoned chord (needs the steps' headings); ``"track-path"``, the
 #: smoothed GPS path with the dead-reckoned track's path smoothed exactly alike (needs the headings;
 #: both cut a corner alike, where the summed step lengths do not: on a simulated walk turning every
-#: 4 s the plain path's gain was 22-29 % low); ``"path"``, the smoothed GPS path with the summed step
+#: 4 s the plain path's gain was 22-29 % low; the fixes' noise still lengthens the GPS path and not the
+#: track's, +4 % at 2 m of white noise); ``"path"``, the smoothed GPS path with the summed step
 #: lengths (no heading).
 MEASURES = ("displacement", "track-path", "path")
 _MEASURE_WORDS = {"displacement": "displacement", "path": "path",

@@ -562,6 +562,31 @@ GYRO_FIT_MAX_TILT_DEG = 20.0
 GYRO_FIT_CORRELATION_S = 1.0
 
 
+#: The gyroscope's scale error assumed in the offset's standard error (phone gyroscopes: 1-3 %): with
+#: the field in two clusters (out and back) the fit rests on the turn the gyroscope measured, and a
+#: turn misread by this fraction moves the offset (:func:`_turn_sensitivity`).
+GYRO_FIT_SCALE_ERROR = 0.02
+
+
+def _gyro_design(psi: np.ndarray) -> np.ndarray:
+    """The linear model of :func:`calibrate_with_gyroscope`: rows ``[cos, -sin, 1, 0]`` (x) then
+    ``[sin, cos, 0, 1]`` (y) for the unknowns ``p, q, c_x, c_y``."""
+    c, s = np.cos(psi), np.sin(psi)
+    one, zero = np.ones_like(c), np.zeros_like(c)
+    return np.vstack([np.column_stack([c, -s, one, zero]), np.column_stack([s, c, zero, one])])
+
+
+def _turn_sensitivity(psi, xy, keep, p) -> float:
+    """How far the fitted offset moves, uT, when the gyroscope's turns are read
+    :data:`GYRO_FIT_SCALE_ERROR` larger or smaller (headings scaled about their mean): the larger."""
+    y = np.concatenate([xy[keep, 0], xy[keep, 1]])
+    moves = []
+    for k in (1 + GYRO_FIT_SCALE_ERROR, 1 - GYRO_FIT_SCALE_ERROR):
+        q, *_ = np.linalg.lstsq(_gyro_design(psi.mean() + k * (psi - psi.mean()))[np.tile(keep, 2)], y, rcond=None)
+        moves.append(float(np.hypot(q[2] - p[2], q[3] - p[3])))
+    return max(moves)
+
+
 def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_field_uT: float | None = None,
                              expected_up_uT: float | None = None) -> MagneticCalibration:
     """Hard-iron offset from the field and the gyroscope's relative heading, where the field alone
@@ -574,7 +599,10 @@ def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_fiel
     at sample ``k``, ``[p, q]`` the Earth's horizontal field at ``psi = 0`` and ``c`` the offset: four
     unknowns, linear least squares, refitted once without the samples beyond three robust
     standard deviations (magnetic disturbances).  The phone must keep its tilt (within
-    :data:`GYRO_FIT_MAX_TILT_DEG`): the model turns the field about one vertical.  The offset along the vertical is then set from
+    :data:`GYRO_FIT_MAX_TILT_DEG`): the model turns the field about one vertical.  With the field in
+    two clusters (out and back) any turn fits them exactly, so the fit rests on the turn the
+    gyroscope measured: the offset's standard error includes how far a turn misread by
+    :data:`GYRO_FIT_SCALE_ERROR` moves it.  The offset along the vertical is then set from
     the expected field, as for a ring.
 
     Parameters
@@ -629,9 +657,7 @@ def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_fiel
     e1, e2 = _plane_basis(n)
     h = m - np.einsum("ij,ij->i", m, u)[:, None] * u
     xy = np.column_stack([h @ e1, h @ e2])
-    c, s = np.cos(psi), np.sin(psi)
-    one, zero = np.ones_like(c), np.zeros_like(c)
-    X = np.vstack([np.column_stack([c, -s, one, zero]), np.column_stack([s, c, zero, one])])
+    X = _gyro_design(psi)
     y = np.concatenate([xy[:, 0], xy[:, 1]])
     keep = np.ones(y.size, bool)
     for _ in range(2):  # the fit, then once more without the samples far off it
@@ -646,7 +672,7 @@ def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_fiel
         t = np.asarray(t_s, dtype=float).reshape(-1)
         n_eff = max((t[-1] - t[0]) / GYRO_FIT_CORRELATION_S, 1.0) if t.size == m.shape[0] else float(m.shape[0])
         cov *= max(m.shape[0] / n_eff, 1.0)
-    offset_sd = float(np.sqrt(cov[2, 2] + cov[3, 3]))
+    offset_sd = float(np.hypot(np.sqrt(cov[2, 2] + cov[3, 3]), _turn_sensitivity(psi, xy, keep[: psi.size], p)))
     if H <= 0 or offset_sd > GYRO_FIT_MAX_OFFSET_SD * H:
         return refuse(f"the offset is uncertain ({offset_sd:.1f} uT against a {H:.1f} uT horizontal field)")
     if rms > GYRO_FIT_MAX_RESIDUAL * H:

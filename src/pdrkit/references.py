@@ -43,9 +43,9 @@ class ReferencePositions:
         How they were placed (module docstring).
     anchored_error_m : ndarray, shape (n,) or None
         With ``frame == "as is"``: the errors once the references are shifted so the first lies where
-        the track is at its time (the track started at the first reference, as ``pdrkit evaluate``
-        scores it; the as-is errors also hold the geo-referenced start's own error, the first GPS
-        fix's).  None for the other frames, whose errors already are of that kind or aligned.
+        the track is at its time (the track started at the first reference, where ``pdrkit
+        evaluate`` starts it too, which also restarts the dead reckoning there: close, not equal; the
+        as-is errors also hold the geo-referenced start's own error, the first GPS fix's).  None for the other frames, whose errors already are of that kind or aligned.
     """
 
     t_s: np.ndarray

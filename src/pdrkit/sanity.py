@@ -598,17 +598,20 @@ def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = No
                                  "latitude and longitude both 0 (no fix yet), fixes dropped"))
         ok &= ~null
     g = {k: val[ok] for k, val in g.items()}
-    if len(g["t"]) > 1 and np.any(np.diff(g["t"]) < 0):
-        order = np.argsort(g["t"], kind="stable")
-        moved = order != np.arange(len(order))
-        acts.append(SanityAction("gps", "out of order", int(moved.sum()), float(g["t"][order][moved][0]),
+    back = np.flatnonzero(np.diff(g["t"]) < 0) if len(g["t"]) > 1 else []
+    if len(back):  # counted as the stream's are: the steps back in time (one late fix is one)
+        acts.append(SanityAction("gps", "out of order", int(len(back)), float(g["t"][back[0] + 1]),
                                  "fixes sorted by time"))
+        order = np.argsort(g["t"], kind="stable")
         g = {k: val[order] for k, val in g.items()}
     if len(g["t"]) > 1:
-        cols = np.column_stack([g[k] for k in sorted(g)])
-        same = np.all((cols[1:] == cols[:-1]) | (np.isnan(cols[1:]) & np.isnan(cols[:-1])), axis=1)
+        cols = np.column_stack([g["t"]] + [g[k] for k in sorted(g) if k != "t"])
+        by_row = np.lexsort(cols.T[::-1])  # every field, time first: repeats sit together (nan last)
+        c = cols[by_row]
+        same = np.all((c[1:] == c[:-1]) | (np.isnan(c[1:]) & np.isnan(c[:-1])), axis=1)
         if same.any():  # the same fix logged twice (an app that writes on every listener call)
-            dup = np.concatenate([[False], same])
+            dup = np.zeros(len(g["t"]), bool)
+            dup[by_row[1:][same]] = True
             acts.append(SanityAction("gps", "duplicate rows", int(dup.sum()), _first(g["t"], dup),
                                      "fixes repeated with every field equal, repeats dropped"))
             g = {k: val[~dup] for k, val in g.items()}

@@ -90,8 +90,8 @@ def _reference_section(refs: dict) -> list:
     header = ["#", "t_s (s)", "east (m)", "north (m)", "track error (m)"]
     anchored = refs.get("anchored_error_m")
     if anchored is not None:
-        title += (f"; {_median(anchored):.1f} m with the track started at the first of them (as pdrkit evaluate "
-                  "scores it: as is, the track starts at the first GPS fix)")
+        title += (f"; {_median(anchored):.1f} m with the track started at the first of them (as is, it starts at the "
+                  "first GPS fix; pdrkit evaluate also starts it at the first of them)")
         header.append("started at #1 (m)")
     return [f"<h2>{title}</h2>", table(_reference_rows(refs), (*header, "floor"), table_id="references")]
 
