@@ -404,3 +404,27 @@ def test_absurd_values_drop_their_row_like_non_finite_ones():
     rec = build_recording({"magnetometer": (t, mag)}, source="x")
     assert len(rec.magnetometer) == 8 and np.all(np.abs(rec.magnetometer.values) <= MAX_ABS_VALUE)
     np.testing.assert_allclose(rec.magnetometer.t_s, np.delete(t, [3, 5]))
+
+
+@pytest.mark.parametrize("rel, module, attr, says", [
+    ("phyphox/adtngrha-android/My Experiment adit 2023-04-16 18-40-30.xls", "pandas", "read_excel",
+     "cannot read Excel workbooks here"),
+    ("seed/fieldwalk3.mat", "matio", "load_from_mat", "cannot read .mat files here"),
+])
+def test_a_missing_or_old_package_is_not_called_a_damaged_file(monkeypatch, rel, module, attr, says):
+    # A packaging audit helper: with xlrd 2.0.0 (pandas needs 2.0.1) the good workbook was "truncated or
+    # damaged".  The package is made to fail to import here as an old or missing one does.
+    import importlib
+
+    def missing(*a, **k):
+        raise ImportError("Pandas requires version '2.0.1' or newer of 'xlrd' (version '2.0.0' currently installed).")
+
+    import warnings
+
+    with warnings.catch_warnings():  # mat-io sets a pandas option pandas 3 warns about (the reader hides it too)
+        warnings.simplefilter("ignore")
+        mod = importlib.import_module(module)
+    monkeypatch.setattr(mod, attr, missing)
+    with pytest.raises(RecordingError, match=says) as e:
+        pdrkit.read(corpus_path(rel))
+    assert "damaged" not in str(e.value) and "2.0.1" in str(e.value)

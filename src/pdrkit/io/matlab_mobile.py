@@ -204,6 +204,8 @@ def _load_mat(path: Path) -> dict:
             import matio
 
             data = matio.load_from_mat(str(path))
+    except ImportError as e:  # the environment, not the file: say which package
+        raise RecordingError(path, f"cannot read .mat files here: a package mat-io needs is missing or too old ({e})") from e
     except Exception as e:
         raise RecordingError(path, f"cannot decode the .mat file, it may be truncated or damaged ({type(e).__name__}: {e})") from e
     tables = {}

@@ -267,6 +267,8 @@ def _load_excel(p: Path):
                     sheets = pd.read_excel(p, sheet_name=None, engine_kwargs={"logfile": quiet})
             else:
                 sheets = pd.read_excel(p, sheet_name=None)
+    except ImportError as e:  # the environment, not the file: pandas names the engine it needs
+        raise RecordingError(p, f"cannot read Excel workbooks here: {e}") from e
     except Exception as e:
         raise RecordingError(p, f"cannot read the Excel workbook, it may be truncated or damaged ({type(e).__name__}: {e})") from e
     tables, meta_time, device = [], None, None
