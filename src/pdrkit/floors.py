@@ -489,8 +489,9 @@ def known_floor(rec) -> tuple[float, int] | None:
 def floors_of_recording(rec, *, step_t_s=None, settings: FloorSettings | None = None):
     """Floors of a recording's ``pressure`` stream: ``(FloorEstimate or None, notes)``.
 
-    None (with a note saying why) when there is no barometer or too little of it; absolute floors
-    when :func:`known_floor` finds one.  Never raises on bad pressure data.
+    None when there is no barometer (no note: most recordings have none), or, with a note saying
+    why, too little usable pressure; absolute floors when :func:`known_floor` finds one.  Never
+    raises on bad pressure data.
 
     The known floor is used only when its time lies within the barometer's span (give or take
     ``settings.max_gap_s``); otherwise the floors stay relative, with a note.

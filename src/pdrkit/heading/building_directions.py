@@ -192,8 +192,8 @@ def direction_prior(t_s, heading_rad, directions: BuildingDirections, *, setting
     z_rad, var_rad2 : arrays (n,)
         The grid direction on the branch of ``heading_rad`` (NaN) and its variance (inf) per sample;
         NaN / inf off the captured stretches, and everywhere when the directions are not clear.
-        Per-sample variance is ``sigma_rad**2 * correlation_s / dt`` (one independent heading per
-        ``correlation_s``).
+        Per-sample variance is ``sigma_rad**2 * max(correlation_s / dt, 1)`` (one independent
+        heading per ``correlation_s``, and never less than one sample's).
     """
     s = settings if settings is not None else BuildingDirectionSettings()
     t = np.asarray(t_s, dtype=float)
