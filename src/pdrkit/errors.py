@@ -60,7 +60,21 @@ class RecordingError(PdrkitError):
 
 
 def one_line(text: str, limit: int) -> str:
-    """``text`` on one line (runs of whitespace become one space), cut to ``limit`` characters."""
+    """``text`` on one line (runs of whitespace become one space), cut to ``limit`` characters.
+
+    Parameters
+    ----------
+    text : str
+        The text (any object: ``str(text)`` is taken).
+    limit : int
+        Longest result, characters; a longer text is cut to ``limit - 3`` characters, trailing
+        whitespace removed, and ``"..."`` appended.
+
+    Returns
+    -------
+    str
+        The flattened text, at most ``limit`` characters.
+    """
     flat = " ".join(str(text).split())
     return flat if len(flat) <= limit else flat[: limit - 3].rstrip() + "..."
 

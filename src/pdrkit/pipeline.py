@@ -228,13 +228,24 @@ def run(
 def floor_stage(rec: Recording, steps: StepDetection | None):
     """Floors from the barometer (:func:`pdrkit.floors.floors_of_recording`).
 
+    Parameters
+    ----------
+    rec : Recording
+        Its ``pressure`` stream (Pa) is used, and its sanity records (``metadata["sanity"]``) tell
+        a barometer whose samples were all dropped from none.
+    steps : StepDetection or None
+        Detected steps; their times (``steps.t_s``, s) go to the floor estimate as ``step_t_s``
+        (stairs or lift).  None: no step times.
+
     Returns
     -------
     floors : FloorEstimate or None
     notes : list of str
         What was done with the pressure samples (bad ones dropped, changes found).
     skipped : list of str
-        Why there are no floors, when there are none.
+        Why there are no floors, when there are none: one ``"floors (up_m, floor): ..."`` entry,
+        ``no usable barometer samples`` when there are notes or the sanity checks dropped pressure
+        samples, else ``the recording has no barometer (pressure stream)``; empty with floors.
     """
     floors, notes = floors_of_recording(rec, step_t_s=None if steps is None else steps.t_s)
     skipped = []

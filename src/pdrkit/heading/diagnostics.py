@@ -31,6 +31,18 @@ class NoTrueNorth:
     """No declination: the headings are magnetic (said only if they are, in the end)."""
 
     def render(self, outcome: Outcome) -> str | None:
+        """The skipped entry for ``outcome``: said only when the headings are magnetic.
+
+        Parameters
+        ----------
+        outcome : Outcome
+            How the estimate ended.
+
+        Returns
+        -------
+        str or None
+            The ``"true north: ..."`` entry when ``outcome.reference`` is ``"magnetic"``, else None.
+        """
         if outcome.reference != "magnetic":
             return None
         return "true north: no GPS fix, --location or --declination, so headings are magnetic"
@@ -43,6 +55,20 @@ class CompassDropped:
     why: str
 
     def render(self, outcome: Outcome) -> str:
+        """The skipped entry for ``outcome``: ``why``, and what gives north instead.
+
+        Parameters
+        ----------
+        outcome : Outcome
+            How the estimate ended.
+
+        Returns
+        -------
+        str
+            ``"magnetometer heading: <why>: <instead>"``, ``<instead>`` north from the phone's
+            orientation when ``outcome.north_source`` is ``"orientation"``, else the gyroscope's
+            heading relative to the start.
+        """
         instead = ("north from the phone's orientation instead" if outcome.north_source == "orientation"
                    else "the heading is the gyroscope's, relative to the start")
         return f"magnetometer heading: {self.why}: {instead}"
@@ -57,15 +83,42 @@ class HeadingLog:
     _notes: list = field(default_factory=list)
 
     def note(self, text: str) -> None:
-        """A decision or assumption."""
+        """A decision or assumption.
+
+        Parameters
+        ----------
+        text : str
+            The note, one line; kept as given, in order.
+        """
         self._notes.append(text)
 
     def skip(self, entry) -> None:
-        """Something not computed: a ``"what: why"`` string, or an event rendered at the end."""
+        """Something not computed: a ``"what: why"`` string, or an event rendered at the end.
+
+        Parameters
+        ----------
+        entry : str, NoTrueNorth or CompassDropped
+            A string is kept as given; any other entry needs a ``render(outcome)`` method returning
+            a string or None (None: left out), called by :meth:`render`.
+        """
         self._skipped.append(entry)
 
     def render(self, outcome: Outcome) -> tuple[list, list]:
-        """``(skipped, notes)`` as lists of strings, the events rendered for ``outcome``."""
+        """``(skipped, notes)`` as lists of strings, the events rendered for ``outcome``.
+
+        Parameters
+        ----------
+        outcome : Outcome
+            How the estimate ended, passed to each event's ``render``.
+
+        Returns
+        -------
+        skipped : list of str
+            The skipped entries in the order they were added; events that render to None are left
+            out.
+        notes : list of str
+            The notes in the order they were added (a copy).
+        """
         skipped = []
         for entry in self._skipped:
             text = entry if isinstance(entry, str) else entry.render(outcome)

@@ -26,6 +26,21 @@ def figures_for(res, out_dir) -> list:
     gaps shaded), ``distance.png`` (distance over time by estimator), ``heading.png`` (heading
     comparison) and ``paths.png`` (walked tracks over GPS and the recording's reference positions) -
     the equivalents of the seed report's Figures 1-5.
+
+    Parameters
+    ----------
+    res : RunResult
+        From :func:`pdrkit.pipeline.run`.  The pedometer figure draws ``res.steps``' filtered signal
+        (``signal_t_s``, ``signal_mps2``), which ``keep_step_signals=False`` empties.
+    out_dir : str or Path
+        Existing folder the PNGs are written into (files of the same names are replaced).
+
+    Returns
+    -------
+    list of Path
+        The PNGs written, in the order above: ``pedometer.png`` when there is a step detection,
+        ``distance.png`` when it has steps, ``heading.png`` with a heading, ``paths.png`` with
+        tracks.
     """
     out = Path(out_dir)
     name = Path(res.recording.source).name
