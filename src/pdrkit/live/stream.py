@@ -290,14 +290,38 @@ class _FirstSeen:
 
 def valid_fix(lat_deg, lon_deg) -> bool:
     """A position to place the magnetic model at (:func:`pdrkit.geo.valid_coordinates`, the test
-    the GPS calibration applies); None is not one."""
+    the GPS calibration applies); None is not one.
+
+    Parameters
+    ----------
+    lat_deg, lon_deg : float or None
+        Latitude and longitude, degrees (anything ``float`` takes).
+
+    Returns
+    -------
+    bool
+        Both given, finite, within +-90 deg and +-180 deg, and not (0, 0).
+    """
     if lat_deg is None or lon_deg is None:
         return False
     return bool(valid_coordinates(float(lat_deg), float(lon_deg)))
 
 
 def rows_to_arrays(rows) -> tuple[np.ndarray, np.ndarray]:
-    """Rows ``(time_ns, z, y, x)`` as times (int64 ns, shape (n,)) and values (shape (n, 3))."""
+    """Rows ``(time_ns, z, y, x)`` as times (int64 ns, shape (n,)) and values (shape (n, 3)).
+
+    Parameters
+    ----------
+    rows : sequence of tuple
+        ``(time_ns, z, y, x, ...)`` rows (UTC epoch ns, then the values); columns after the fourth
+        are left out.
+
+    Returns
+    -------
+    times_ns : ndarray of int64, shape (n,)
+    zyx : ndarray of float, shape (n, 3)
+        The values in the rows' order, ``z, y, x`` (not reordered).
+    """
     return (np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows)),
             np.array([r[1:4] for r in rows], dtype=float).reshape(len(rows), 3))
 
@@ -322,7 +346,16 @@ class SampleHistory:
         return float(self._t[0][0]) if self._t else math.inf
 
     def add(self, t: np.ndarray, v: np.ndarray) -> None:
-        """Add samples; ``t`` sorted (s), ``v`` shape (n, k)."""
+        """Add samples; ``t`` sorted (s), ``v`` shape (n, k).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Sample times, sorted, s.  A batch starting at or before :attr:`newest` is merged with
+            the samples held (stable sort); a sample at a time already held is dropped.
+        v : ndarray, shape (n, k)
+            Their values.
+        """
         if len(t) == 0:
             return
         if t[0] <= self.newest:
@@ -336,7 +369,20 @@ class SampleHistory:
         self.newest = float(self._t[-1][-1])
 
     def since(self, t_min: float) -> tuple[np.ndarray, np.ndarray]:
-        """Samples at or after ``t_min``."""
+        """Samples at or after ``t_min``.
+
+        Parameters
+        ----------
+        t_min : float
+            Earliest time returned, s (``-inf``: every sample).
+
+        Returns
+        -------
+        t : ndarray, shape (m,)
+            Times, s, in order.
+        v : ndarray, shape (m, k)
+            Their values; shape (0, 3) when no samples are held.
+        """
         if not self._t:
             return np.empty(0), np.empty((0, 3))
         k = len(self._t)
@@ -348,7 +394,13 @@ class SampleHistory:
         return t[sel], v[sel]
 
     def compact(self, t_min: float) -> None:
-        """Drop the samples before ``t_min`` and hold the rest as one chunk."""
+        """Drop the samples before ``t_min`` and hold the rest as one chunk.
+
+        Parameters
+        ----------
+        t_min : float
+            Samples older than this are dropped, s.
+        """
         if self._t:
             t, v = self.since(t_min)
             self._t, self._v = ([t], [v]) if len(t) else ([], [])
@@ -490,7 +542,19 @@ class StreamingPipeline:
     def positions(self, table: tuple | None = None) -> tuple[list, list]:
         """East and north, m, of the start, then each step of the live count: each step moves its
         length (:meth:`step_lengths_m`) along the heading at its time (:meth:`heading_at`);
-        ``table``: :meth:`step_table`'s result, when the caller has it."""
+        ``table``: :meth:`step_table`'s result, when the caller has it.
+
+        Parameters
+        ----------
+        table : tuple of three ndarray, shape (steps,), optional
+            ``(times_s, headings_rad, lengths_m)`` as :meth:`step_table` returns it (the times are
+            not used); None: computed.
+
+        Returns
+        -------
+        east_m, north_m : list of float, length steps + 1
+            East and north, m, from (0, 0) at the start.
+        """
         _, h, length = self.step_table() if table is None else table
         east = np.concatenate([[0.0], np.cumsum(length * np.sin(h))])
         north = np.concatenate([[0.0], np.cumsum(length * np.cos(h))])
@@ -499,7 +563,19 @@ class StreamingPipeline:
     def heading_at(self, ts: np.ndarray) -> np.ndarray:
         """Heading at times ``ts`` (s), rad clockwise from ``track.heading_reference``'s north: the
         causal filter's (with compass updates) up to the end of its last run on the history, then
-        that heading plus the gyroscope's turn since (the streaming filter's prediction)."""
+        that heading plus the gyroscope's turn since (the streaming filter's prediction).
+
+        Parameters
+        ----------
+        ts : array_like, shape (n,)
+            Times, s since the session's first sample (``t0_ns``).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Heading, rad, continuous (not wrapped to one turn); held at the first or last value
+            outside the span of the headings kept; all 0 before the session has any heading.
+        """
         ts = np.asarray(ts, dtype=float)
         if self._heading_t:  # the history's lists made arrays once per call, not once per interpolation
             ht, hh = np.array(self._heading_t, dtype=float), np.array(self._heading, dtype=float)
@@ -516,7 +592,20 @@ class StreamingPipeline:
     def step_lengths_m(self, ts: np.ndarray) -> np.ndarray:
         """Length of the steps at times ``ts`` (s), m, by ``pdrkit run``'s default model
         (:func:`pdrkit.step_length.step_lengths`): from the last whole-history run for the steps
-        it has, else from the last windowed run, else (an early step) the median of the latter."""
+        it has, else from the last windowed run, else (an early step) the median of the latter.
+
+        Parameters
+        ----------
+        ts : array_like, shape (n,)
+            Step times, s since the session's first sample; a step of a run is one within
+            ``settings.match_s`` of it.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Step lengths, m; the default profile's ``fixed_length_m`` for a step of neither run
+            when the last windowed run has no steps.
+        """
         ts = np.asarray(ts, dtype=float)
         out = np.full(ts.size, np.nan)
         for tab_t, tab_l in (self._lengths_hist, self._lengths_window):
@@ -565,7 +654,18 @@ class StreamingPipeline:
         Model, as the first GPS fix does in ``pdrkit run``: from the next heading run on, the
         heading is referred to true north (the declination there and then) and the compass's
         expected field (its self-calibration's and its screening's) is the model's.  Fixes that
-        are not :func:`valid_fix` are ignored."""
+        are not :func:`valid_fix` are ignored.
+
+        Parameters
+        ----------
+        time_ns : int
+            Time of the fix, UTC epoch ns.  Only a fix earlier than the one held (or the first)
+            replaces it; a later one changes nothing.
+        lat_deg, lon_deg : float
+            Latitude and longitude, degrees.
+        alt_m : float, optional
+            Altitude, m; None or nan: unknown.
+        """
         if not valid_fix(lat_deg, lon_deg):
             return
         alt = float(alt_m) if alt_m is not None else math.nan
@@ -587,7 +687,15 @@ class StreamingPipeline:
     def add(self, name: str, rows) -> None:
         """Add rows ``(time_ns, z, y, x)`` of ``totalacceleration``, ``gravity``, ``accelerometer``
         (Sensor Logger's, gravity excluded), ``gyroscope`` or ``magnetometer`` (other sensors are
-        ignored)."""
+        ignored).
+
+        Parameters
+        ----------
+        name : str
+            The Sensor Logger push name (:data:`FED_SENSORS`).
+        rows : sequence of tuple or None
+            ``(time_ns, z, y, x)`` rows, UTC epoch ns; None or empty: nothing.
+        """
         if rows:
             self.add_arrays(name, *rows_to_arrays(rows))
 
@@ -595,7 +703,15 @@ class StreamingPipeline:
         """Add the entries of one Sensor Logger push message's ``payload`` (dicts with ``name``,
         ``time`` in UTC epoch ns and ``values`` ``{x, y, z}``, or the orientation's ``{qw, qx, qy,
         qz, ...}``); other entries are ignored but ``location``'s fixes (:meth:`add_fix`).  Per
-        message, in the order of :data:`FED_SENSORS`."""
+        message, in the order of :data:`FED_SENSORS`.
+
+        Parameters
+        ----------
+        payload : list of dict
+            The message's ``payload`` entries, each with ``name``, ``time`` (UTC epoch ns) and
+            ``values``.  Entries whose ``values`` have ``x`` are taken as ``(z, y, x)`` rows; the
+            fixes are added first, then the quaternions (:meth:`add_orientation`), then the rows.
+        """
         by: dict = {}
         quaternions = []
         for e in payload:
@@ -614,12 +730,33 @@ class StreamingPipeline:
 
     def add_orientation(self, times_ns: np.ndarray, q_wxyz: np.ndarray) -> None:
         """Orientation quaternions ``(w, x, y, z)``, shape (n, 4): only the sign test of Sensor
-        Logger's ``accelerometer + gravity`` uses them (:class:`_GravitySum`)."""
+        Logger's ``accelerometer + gravity`` uses them (:class:`_GravitySum`).
+
+        Parameters
+        ----------
+        times_ns : ndarray of int, shape (n,)
+            UTC epoch ns.
+        q_wxyz : array_like, shape (n, 4)
+            The quaternions.  Ignored once the sign has been decided (the first few rows are kept
+            for it).
+        """
         if len(times_ns) and self._sum.sign is None:
             self._sum.add_orientation(self._rel(times_ns), np.asarray(q_wxyz, dtype=float).reshape(-1, 4))
 
     def add_arrays(self, name: str, times_ns: np.ndarray, zyx: np.ndarray) -> None:
-        """:meth:`add` with the rows as arrays (:func:`rows_to_arrays`)."""
+        """:meth:`add` with the rows as arrays (:func:`rows_to_arrays`).
+
+        Parameters
+        ----------
+        name : str
+            The Sensor Logger push name; names not in :data:`FED_SENSORS` are ignored, and
+            ``gravity`` and ``accelerometer`` once a ``totalacceleration`` row has arrived.
+        times_ns : ndarray of int64, shape (n,)
+            UTC epoch ns, in any order (sorted here).
+        zyx : array_like, shape (n, 3)
+            Values in ``z, y, x`` order, used as given (no unit conversion): m/s^2 for the
+            accelerations, rad/s for the gyroscope, uT for the magnetometer.
+        """
         if not len(times_ns) or name not in FED_SENSORS:
             return
         arr = np.asarray(zyx, dtype=float)[:, ::-1]  # z, y, x -> x, y, z
