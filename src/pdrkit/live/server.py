@@ -127,6 +127,22 @@ class Session:
     live: dict = field(default_factory=dict)
 
     def snapshot(self, with_track: bool = True) -> dict:
+        """The session as ``GET /status`` and the live page's events show it.
+
+        Parameters
+        ----------
+        with_track : bool, optional
+            Include ``track``, the live track of the streaming pipeline's latest snapshot.
+
+        Returns
+        -------
+        dict
+            ``device_id``, ``session_id``, ``state`` (``live``, ``finishing``, ``done``,
+            ``failed``), ``messages``, ``duplicates``, ``samples_received``, ``samples_stored``,
+            ``steps_live``, ``heading_reference_live``, ``steps_provisional``, ``step_latency``
+            and ``result``; with ``with_track``, ``track``: ``east_m``, ``north_m`` (m, ``[0.0]``
+            before a snapshot), ``t_s`` (s), ``length_m`` (m) and ``heading_deg`` (degrees).
+        """
         live = self.live
         d = {
             "device_id": self.store.device_id, "session_id": self.store.session_id, "state": self.state,
@@ -308,7 +324,22 @@ class LiveServer:
         """Store a polled message: numbered after the session's stored ones, and without the rows
         already on disk (a restarted server reads the phone's buffers from the start again); a
         session that has ended (idle) is followed by a new one, which holds only what the ended
-        ones before it do not (a restarted poller starts again at the first of them)."""
+        ones before it do not (a restarted poller starts again at the first of them).
+
+        Parameters
+        ----------
+        msg : PushMessage
+            What :meth:`PhyphoxPoller.poll <pdrkit.live.phyphox.PhyphoxPoller.poll>` returned; its
+            ``message_id`` is not used.
+        poller : PhyphoxPoller
+            The phone's poller: its ``session_id`` names the session, and it is moved on to a new
+            session (:meth:`~pdrkit.live.phyphox.PhyphoxPoller.new_session`) past each ended one.
+
+        Notes
+        -----
+        A row is kept when its time is after the newest stored for its sensor (UTC epoch ns); a
+        message left with no rows is not stored.
+        """
         last: dict = {}  # sensor -> newest time stored by this session and the ended ones before it
         s = self.sessions.get((msg.device_id, msg.session_id))
         while s is not None:
@@ -409,6 +440,12 @@ class LiveServer:
     def ingest(self, msg: PushMessage) -> bool | None:
         """Store a validated message in its session (created when new) and stream it.
 
+        Parameters
+        ----------
+        msg : PushMessage
+            A validated message.  A stored one's rows go to the session's streaming worker; one with
+            ``end`` ends the session (also when it is a repeat).
+
         Returns
         -------
         bool or None
@@ -442,6 +479,23 @@ class LiveServer:
         return latest
 
     def status_dict(self, with_track: bool = False) -> dict:
+        """The ``GET /status`` JSON (and, with the tracks, the live page's event), after taking the
+        streaming workers' latest snapshots.
+
+        Parameters
+        ----------
+        with_track : bool, optional
+            Each session's ``track`` too (:meth:`Session.snapshot`).
+
+        Returns
+        -------
+        dict
+            ``sessions`` (:meth:`Session.snapshot` of each), ``samples_received``,
+            ``samples_stored``, ``duplicates``, ``rejections`` (by reason), ``unknown_sensors`` (by
+            name), ``push_handler_ms`` (``n``, ``median``, ``p99``, ``max`` of the push handler's
+            times, ms) and ``phyphox`` (per polled phone: ``url``, ``device_id``, ``session_id``,
+            ``polls``, ``samples``, ``measuring``, ``error``).
+        """
         self._poll_live()
         sessions = [s.snapshot(with_track) for s in self.sessions.values()]
         return {

@@ -97,7 +97,19 @@ class SessionStore:
         return (self.path / ENDED_MARK).is_file()
 
     def append(self, msg: PushMessage) -> bool:
-        """Store a message's samples; False (and nothing written) for a message already stored."""
+        """Store a message's samples; False (and nothing written) for a message already stored.
+
+        Parameters
+        ----------
+        msg : PushMessage
+            A validated message; its rows are appended to the sensors' CSV files (a header line
+            first in a new or empty file), then its ``message_id`` to ``messages.log``.
+
+        Returns
+        -------
+        bool
+            True when stored, False when ``msg.message_id`` is already in :attr:`message_ids`.
+        """
         if msg.message_id in self.message_ids:
             return False
         self.recording.mkdir(parents=True, exist_ok=True)
@@ -149,7 +161,20 @@ class SessionStore:
 
 
 def existing_sessions(root) -> list[tuple[str, str]]:
-    """(deviceId, sessionId) of the session folders under ``root`` (for a restart)."""
+    """(deviceId, sessionId) of the session folders under ``root`` (for a restart).
+
+    Parameters
+    ----------
+    root : path-like
+        The server's ``--out``.
+
+    Returns
+    -------
+    list of (str, str)
+        Sorted by device, then session: the ``root/<deviceId>/<sessionId>/`` folders whose names
+        are safe ids (:data:`~pdrkit.live.messages.ID_PATTERN`) and that hold ``messages.log``,
+        ended or not; empty when ``root`` is not a folder.
+    """
     root = Path(root)
     found = []
     if not root.is_dir():

@@ -82,7 +82,21 @@ _FIX_COLUMNS = tuple(1 + SENSOR_FIELDS["location"][1].index(k) for k in ("latitu
 def earliest_fix(rows) -> tuple | None:
     """``(time_ns, lat_deg, lon_deg, alt_m)`` of the earliest ``location`` row whose position is a
     :func:`~pdrkit.live.stream.valid_fix` (rows as :class:`~pdrkit.live.messages.PushMessage`
-    holds them), or None."""
+    holds them), or None.
+
+    Parameters
+    ----------
+    rows : sequence of tuple or None
+        ``location`` rows ``(time_ns, bearingAccuracy, ..., altitude, longitude, latitude)`` in
+        :data:`~pdrkit.live.messages.SENSOR_FIELDS` order, time in UTC epoch ns; None or empty:
+        no fix.
+
+    Returns
+    -------
+    tuple or None
+        ``(time_ns, lat_deg, lon_deg, alt_m)`` (``alt_m`` nan when the row has none; of two rows
+        at the same time, the first), or None when no row has a valid position.
+    """
     ilat, ilon, ialt = _FIX_COLUMNS
     best = None
     for r in rows or ():
@@ -224,7 +238,19 @@ class StreamWorker:
     def feed(self, key, rows: dict) -> None:
         """Queue a message's rows (sensor name -> rows ``(time_ns, z, y, x)``, and ``location`` rows)
         for session ``key``, as arrays (a few objects to pickle, not one per sample), with the
-        message's earliest valid fix (:func:`earliest_fix`)."""
+        message's earliest valid fix (:func:`earliest_fix`).
+
+        Parameters
+        ----------
+        key : hashable, picklable
+            The session (the server's ``(device_id, session_id)``).
+        rows : dict of str to list of tuple
+            Sensor name -> rows as :class:`~pdrkit.live.messages.PushMessage`'s ``rows`` holds
+            them (time UTC epoch ns first).  The rows of :data:`~pdrkit.live.stream.FED_SENSORS`
+            are sent; the first :data:`ORIENTATION_ROWS` ``orientation`` quaternions too, unless
+            the message has ``totalacceleration`` rows; of ``location``, only the earliest valid
+            fix.  Other sensors are left out.
+        """
         feed = {k: rows_to_arrays(rows[k]) for k in FED_SENSORS if rows.get(k)}
         if rows.get("orientation") and "totalacceleration" not in feed:
             q = rows["orientation"][:ORIENTATION_ROWS]
@@ -236,7 +262,14 @@ class StreamWorker:
         self._in.put(("feed", key, feed))
 
     def flush(self, key) -> None:
-        """Queue the end of session ``key`` (its last detector run counts every step)."""
+        """Queue the end of session ``key`` (its last detector run counts every step).
+
+        Parameters
+        ----------
+        key : hashable, picklable
+            The session.  The worker then sends its snapshot with ``flushed`` true and drops its
+            pipeline.
+        """
         self._in.put(("flush", key, None))
 
     def poll(self) -> dict:
@@ -250,7 +283,14 @@ class StreamWorker:
             self.received += 1
 
     def close(self, timeout_s: float = 10.0) -> None:
-        """Stop the process once it has done the work queued (killed after ``timeout_s``)."""
+        """Stop the process once it has done the work queued (killed after ``timeout_s``).
+
+        Parameters
+        ----------
+        timeout_s : float, optional
+            Longest wait for the process to end, s (wall clock); the snapshots arriving meanwhile
+            are taken (:meth:`poll`).  Then the queues are closed.
+        """
         self._request_stop()
         self._wait_stopped(time.monotonic() + timeout_s)
 
@@ -309,12 +349,26 @@ class StreamWorkers:
         return self.workers[i]
 
     def feed(self, key, rows: dict) -> None:
-        """:meth:`StreamWorker.feed` on the session's worker."""
+        """:meth:`StreamWorker.feed` on the session's worker.
+
+        Parameters
+        ----------
+        key : hashable, picklable
+            The session; its first feed places it on the worker with the fewest open sessions.
+        rows : dict of str to list of tuple
+            As :meth:`StreamWorker.feed`.
+        """
         self._worker(key).feed(key, rows)
 
     def flush(self, key) -> None:
         """:meth:`StreamWorker.flush` on the session's worker, which then drops the session's
-        pipeline."""
+        pipeline.
+
+        Parameters
+        ----------
+        key : hashable, picklable
+            The session; it stays on its worker, and no longer counts as open there.
+        """
         self._worker(key).flush(key)
         self._open.discard(key)
         self._live[self._of[key]] -= 1
@@ -336,7 +390,14 @@ class StreamWorkers:
         return self.latest
 
     def close(self, timeout_s: float = 10.0) -> None:
-        """Stop every worker (:meth:`StreamWorker.close`), all asked at once, within ``timeout_s``."""
+        """Stop every worker (:meth:`StreamWorker.close`), all asked at once, within ``timeout_s``.
+
+        Parameters
+        ----------
+        timeout_s : float, optional
+            Longest wait for all of them together, s (wall clock); a worker still running then is
+            killed.
+        """
         for w in self.workers:
             w._request_stop()
         deadline = time.monotonic() + timeout_s
