@@ -102,7 +102,22 @@ def streams_from_config(config: dict) -> list[Stream]:
 
 
 def get_query(streams, last_t: dict) -> str:
-    """The ``/get`` query for every buffer: all of it at first, then what is after ``last_t``."""
+    """The ``/get`` query for every buffer: all of it at first, then what is after ``last_t``.
+
+    Parameters
+    ----------
+    streams : list of Stream
+        The experiment's sensors (:func:`streams_from_config`).
+    last_t : dict
+        Time buffer -> experiment time of the last sample kept, s; for a stream whose time buffer
+        is absent, ``=full`` for it and each of its value buffers.
+
+    Returns
+    -------
+    str
+        The query string without its ``?``: per stream, its time buffer ``=T`` and each value
+        buffer ``=T|<time buffer>`` (``T`` the ``repr`` of the float), ``|`` left unescaped.
+    """
     params = []
     for s in streams:
         t = last_t.get(s.time_buffer)
@@ -116,7 +131,26 @@ def get_query(streams, last_t: dict) -> str:
 
 def epoch_ns_of(events: list, t_s: float) -> int:
     """UTC epoch ns of experiment time ``t_s`` from the ``/time`` events (the last START at or
-    before it; the first START for earlier times)."""
+    before it; the first START for earlier times).
+
+    Parameters
+    ----------
+    events : list
+        The ``/time`` events (dicts; those with ``event`` ``"START"`` are used, in their order:
+        ``experimentTime``, s, and ``systemTime``, epoch s, taken to the millisecond).
+    t_s : float
+        Experiment time, s.
+
+    Returns
+    -------
+    int
+        UTC epoch ns.
+
+    Raises
+    ------
+    PhyphoxError
+        ``events`` has no START event (the measurement has not been started).
+    """
     starts = [e for e in events if isinstance(e, dict) and e.get("event") == "START"]
     if not starts:
         raise PhyphoxError("/time has no START event (the measurement has not been started)")
@@ -190,7 +224,21 @@ def rows_from_get(doc: dict, streams, last_t: dict, events: list) -> tuple[dict,
 
 
 def safe_id(text: str, fallback: str) -> str:
-    """``text`` as a folder-safe id (:data:`pdrkit.live.messages.ID_PATTERN`)."""
+    """``text`` as a folder-safe id (:data:`pdrkit.live.messages.ID_PATTERN`).
+
+    Parameters
+    ----------
+    text : str
+        Any text: each run of characters other than letters, digits, ``_``, ``.`` and ``-``
+        becomes ``-``, leading and trailing ``-`` and ``.`` are removed, and the result is cut to
+        64 characters.
+    fallback : str
+        Returned (unchecked) when that leaves no safe id (an empty one).
+
+    Returns
+    -------
+    str
+    """
     s = re.sub(r"[^A-Za-z0-9_.\-]+", "-", text).strip("-.")[:64]
     return s if ID_PATTERN.fullmatch(s) else fallback
 

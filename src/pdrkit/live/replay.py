@@ -40,7 +40,18 @@ _GPS_FIELDS = (("latitude", "lat_deg"), ("longitude", "lon_deg"), ("altitude", "
 
 
 def start_ns(rec: Recording) -> int:
-    """Epoch ns of the recording's ``t_s = 0`` (its start time, taken as UTC when naive)."""
+    """Epoch ns of the recording's ``t_s = 0`` (its start time, taken as UTC when naive).
+
+    Parameters
+    ----------
+    rec : Recording
+        Its ``start_time``; without one, :data:`DEFAULT_START` (2020-01-01 UTC).
+
+    Returns
+    -------
+    int
+        UTC epoch ns (to the microsecond of the start time).
+    """
     st = rec.start_time or DEFAULT_START
     if st.tzinfo is None:
         st = st.replace(tzinfo=_dt.timezone.utc)
@@ -165,7 +176,33 @@ def _reply(raw: bytes) -> dict:
 
 
 def post(url: str, body: bytes, *, token: str | None = None, timeout_s: float = 30.0) -> tuple[int, dict]:
-    """POST a JSON body; (status, decoded JSON reply)."""
+    """POST a JSON body; (status, decoded JSON reply).
+
+    Parameters
+    ----------
+    url : str
+        Where to post (``http://HOST:PORT/push``).
+    body : bytes
+        The JSON body, sent as ``Content-Type: application/json``.
+    token : str or None, optional
+        Sent as ``Authorization: Bearer <token>`` when given (not empty).
+    timeout_s : float, optional
+        For the request, s.
+
+    Returns
+    -------
+    status : int
+        The HTTP status, also for an error status (4xx, 5xx: returned, not raised).
+    reply : dict
+        The reply's JSON object (``{}`` for an empty body); a reply that is JSON but not an
+        object is ``{"message": value}``, one that is not JSON ``{"message": <its first line, at
+        most 200 characters>}``.
+
+    Notes
+    -----
+    A server that cannot be reached raises what :mod:`urllib` raises (``URLError``, ``OSError``,
+    ``http.client.HTTPException``); :func:`send` turns those into a :class:`PdrkitError`.
+    """
     headers = {"Content-Type": "application/json"}
     if token:
         headers["Authorization"] = f"Bearer {token}"
