@@ -576,13 +576,13 @@ def _gyro_design(psi: np.ndarray) -> np.ndarray:
     return np.vstack([np.column_stack([c, -s, one, zero]), np.column_stack([s, c, zero, one])])
 
 
-def _turn_sensitivity(psi, xy, keep, p) -> float:
-    """How far the fitted offset moves, uT, when the gyroscope's turns are read
-    :data:`GYRO_FIT_SCALE_ERROR` larger or smaller (headings scaled about their mean): the larger."""
-    y = np.concatenate([xy[keep, 0], xy[keep, 1]])
+def _turn_sensitivity(psi, y, rows, p) -> float:
+    """How far the fitted offset ``p[2:]`` moves, uT, when the gyroscope's turns are read
+    :data:`GYRO_FIT_SCALE_ERROR` larger or smaller (headings scaled about their mean), refitting the
+    same rows ``rows`` of the same observations ``y`` (:func:`_gyro_design`'s order): the larger."""
     moves = []
     for k in (1 + GYRO_FIT_SCALE_ERROR, 1 - GYRO_FIT_SCALE_ERROR):
-        q, *_ = np.linalg.lstsq(_gyro_design(psi.mean() + k * (psi - psi.mean()))[np.tile(keep, 2)], y, rcond=None)
+        q, *_ = np.linalg.lstsq(_gyro_design(psi.mean() + k * (psi - psi.mean()))[rows], y[rows], rcond=None)
         moves.append(float(np.hypot(q[2] - p[2], q[3] - p[3])))
     return max(moves)
 
@@ -656,23 +656,22 @@ def calibrate_with_gyroscope(mag_uT, up, heading_rad, *, t_s=None, expected_fiel
                       f"at most {GYRO_FIT_MAX_TILT_DEG:g} deg): its turns are not about one axis")
     e1, e2 = _plane_basis(n)
     h = m - np.einsum("ij,ij->i", m, u)[:, None] * u
-    xy = np.column_stack([h @ e1, h @ e2])
     X = _gyro_design(psi)
-    y = np.concatenate([xy[:, 0], xy[:, 1]])
-    keep = np.ones(y.size, bool)
+    y = np.concatenate([h @ e1, h @ e2])  # the horizontal field's two coordinates, in X's row order
+    rows = np.ones(y.size, bool)  # X's and y's rows: a sample's x, then (below them all) its y
     for _ in range(2):  # the fit, then once more without the samples far off it
-        p, *_ = np.linalg.lstsq(X[keep], y[keep], rcond=None)
+        p, *_ = np.linalg.lstsq(X[rows], y[rows], rcond=None)
         res = np.hypot(*(y - X @ p).reshape(2, -1))
-        scale = 1.4826 * float(np.median(res)) + 1e-9
-        keep = np.tile(res <= 3.0 * scale, 2)
+        ok = res <= 3.0 * (1.4826 * float(np.median(res)) + 1e-9)
+        rows = np.tile(ok, 2)
     H = float(np.hypot(p[0], p[1]))
-    rms = float(np.sqrt(np.mean(res[keep[: res.size]] ** 2)))
-    cov = rms ** 2 / 2 * np.linalg.pinv(X[keep].T @ X[keep])
+    rms = float(np.sqrt(np.mean(res[ok] ** 2)))
+    cov = rms ** 2 / 2 * np.linalg.pinv(X[rows].T @ X[rows])
     if t_s is not None:
         t = np.asarray(t_s, dtype=float).reshape(-1)
         n_eff = max((t[-1] - t[0]) / GYRO_FIT_CORRELATION_S, 1.0) if t.size == m.shape[0] else float(m.shape[0])
         cov *= max(m.shape[0] / n_eff, 1.0)
-    offset_sd = float(np.hypot(np.sqrt(cov[2, 2] + cov[3, 3]), _turn_sensitivity(psi, xy, keep[: psi.size], p)))
+    offset_sd = float(np.hypot(np.sqrt(cov[2, 2] + cov[3, 3]), _turn_sensitivity(psi, y, rows, p)))
     if H <= 0 or offset_sd > GYRO_FIT_MAX_OFFSET_SD * H:
         return refuse(f"the offset is uncertain ({offset_sd:.1f} uT against a {H:.1f} uT horizontal field)")
     if rms > GYRO_FIT_MAX_RESIDUAL * H:

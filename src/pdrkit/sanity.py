@@ -439,19 +439,26 @@ def _clean_in_order(name, t, v, s) -> _Cleaned | None:
     return _gaps_and_span(name, t, v, [], d, float(np.median(d)), s)
 
 
+def _repeats(rows: np.ndarray) -> np.ndarray:
+    """Which rows of ``rows`` (n, k) repeat an earlier row in every column (nan equal to nan): True
+    on each repeat after its first occurrence.  A stable sort of the rows puts repeats side by side
+    in their order."""
+    order = np.lexsort(rows.T[::-1])
+    r = rows[order]
+    same = np.all((r[1:] == r[:-1]) | (np.isnan(r[1:]) & np.isnan(r[:-1])), axis=1)
+    dup = np.zeros(rows.shape[0], bool)
+    dup[order[1:][same]] = True
+    return dup
+
+
 def _drop_duplicates(name, t, v, acts):
     if bool(np.all(t[1:] > t[:-1])):  # strictly increasing times: no two rows are equal
         return t, v, acts
-    rows = np.column_stack([t, v])
-    _, first = np.unique(rows, axis=0, return_index=True)
-    if first.size == t.size:
+    dup = _repeats(np.column_stack([t, v]))
+    if not dup.any():
         return t, v, acts
-    first = np.sort(first)
-    dup = t.size - first.size
-    mask = np.zeros(t.size, bool)
-    mask[first] = True
-    acts = acts + [SanityAction(name, "duplicate rows", dup, _first(t, ~mask), "repeated rows dropped")]
-    return t[first], v[first], acts
+    acts = acts + [SanityAction(name, "duplicate rows", int(dup.sum()), _first(t, dup), "repeated rows dropped")]
+    return t[~dup], v[~dup], acts
 
 
 def _drop_spikes(name, t, v, acts, jump_s):
@@ -605,13 +612,8 @@ def clean_gps(g: Mapping[str, np.ndarray], span: tuple[float, float] | None = No
         order = np.argsort(g["t"], kind="stable")
         g = {k: val[order] for k, val in g.items()}
     if len(g["t"]) > 1:
-        cols = np.column_stack([g["t"]] + [g[k] for k in sorted(g) if k != "t"])
-        by_row = np.lexsort(cols.T[::-1])  # every field, time first: repeats sit together (nan last)
-        c = cols[by_row]
-        same = np.all((c[1:] == c[:-1]) | (np.isnan(c[1:]) & np.isnan(c[:-1])), axis=1)
-        if same.any():  # the same fix logged twice (an app that writes on every listener call)
-            dup = np.zeros(len(g["t"]), bool)
-            dup[by_row[1:][same]] = True
+        dup = _repeats(np.column_stack([g[k] for k in sorted(g)]))
+        if dup.any():  # the same fix logged twice (an app that writes on every listener call)
             acts.append(SanityAction("gps", "duplicate rows", int(dup.sum()), _first(g["t"], dup),
                                      "fixes repeated with every field equal, repeats dropped"))
             g = {k: val[~dup] for k, val in g.items()}

@@ -417,12 +417,14 @@ def estimate_heading(rec, *, mag_calibration: MagneticCalibration | None = None,
     kalman, noise_obj = _filter_noise(settings.kalman, noise, log)
     gyro_h, bias = _gyroscope(grid, ups, rec.accelerometer, settings, noise_obj, log)
     cal = None if grid.mag is None else self_calibration(grid.mag.values, mag_calibration, settings, field_model, log, ups.mag)
-    if cal is not None and cal.fit == "none" and gyro_h is not None and mag_calibration is None and settings.self_calibrate:
-        cal = gyro_aided_calibration(grid.mag, ups.mag, grid.t, gyro_h, field_model, log) or cal
     if cal is not None and cal.fit == "none" and mag_calibration is None and settings.self_calibrate:
-        log.note("the magnetometer could not be calibrated on this recording: north is the raw field's, right for a "
-                 "magnetometer the phone calibrates itself (Android's calibrated field, what most apps record), off by up "
-                 "to asin(offset / horizontal field) for an uncalibrated one (give a recording of the phone turned every way: --mag-calibration REC)")
+        if gyro_h is not None:  # too few directions for a ring: the gyroscope's turns may still tell the offset
+            cal = gyro_aided_calibration(grid.mag, ups.mag, grid.t, gyro_h, field_model, log) or cal
+        if cal.fit == "none":
+            log.note("the magnetometer could not be calibrated on this recording: north is the raw field's, right for a "
+                     "magnetometer the phone calibrates itself (Android's calibrated field, what most apps record), off by "
+                     "up to asin(offset / horizontal field) for an uncalibrated one (give a recording of the phone turned "
+                     "every way: --mag-calibration REC)")
     ups = ups.grid  # the up vectors at the streams' own samples are not needed past here (86 MB each for ten hours at 100 Hz)
     compass = _magnetometer(grid, ups, decl, cal, field_model, settings, log)
     del ups  # not needed past here

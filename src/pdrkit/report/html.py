@@ -27,7 +27,7 @@ from bokeh.resources import INLINE
 from .._version import __version__
 from .data import MAX_DISPLAY_POINTS
 from .files import RunFiles
-from .tables import tables_html
+from .tables import floats, tables_html
 
 __all__ = ["render_report", "track_figure", "TILES", "EARTH_RADIUS_M"]
 
@@ -50,10 +50,6 @@ def _mercator(lat, lon) -> tuple[np.ndarray, np.ndarray]:
     x = EARTH_RADIUS_M * np.radians(np.asarray(lon, float))
     y = EARTH_RADIUS_M * np.log(np.tan(math.pi / 4 + np.radians(lat) / 2))
     return x, y
-
-
-def _arr(values) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in (values or [])], dtype=float)
 
 
 def _step_source(files: RunFiles, track) -> ColumnDataSource | None:
@@ -110,9 +106,9 @@ def _draw_gps(p, gps: dict | None, xy_gps, scale: float, prefix: str = "") -> li
     if not gps:
         return []
     x, y = xy_gps(gps)
-    acc = _arr(gps["accuracy_m"])
+    acc = floats(gps["accuracy_m"])
     coarse = np.asarray(gps.get("coarse") or np.zeros(acc.size, bool), bool)
-    src = ColumnDataSource({"x": x, "y": y, "t": _arr(gps["t_s"]), "acc": acc, "r": np.nan_to_num(acc) * scale,
+    src = ColumnDataSource({"x": x, "y": y, "t": floats(gps["t_s"]), "acc": acc, "r": np.nan_to_num(acc) * scale,
                             "coarse": np.where(coarse, "coarse: not used for the view", "")})
     label = "GPS fixes" + (f" ({int(coarse.sum())} coarse)" if coarse.any() else "")
     if gps.get("shown_every", 1) > 1:
@@ -131,8 +127,8 @@ def _draw_references(p, refs: dict | None, xy_ref, prefix: str = "") -> list:
     if not refs:
         return []
     x, y = xy_ref(refs)
-    src = ColumnDataSource({"x": x, "y": y, "i": np.arange(1, x.size + 1), "t": _arr(refs["t_s"]),
-                            "err": _arr(refs["error_m"]), "floor": _arr(refs["floor"])})
+    src = ColumnDataSource({"x": x, "y": y, "i": np.arange(1, x.size + 1), "t": floats(refs["t_s"]),
+                            "err": floats(refs["error_m"]), "floor": floats(refs["floor"])})
     r = p.scatter("x", "y", source=src, marker="x", size=12, line_width=3, color="#e377c2",
                   legend_label=f"{refs['label']} ({refs['frame']})", name=f"{prefix}references")
     p.add_tools(HoverTool(renderers=[r], tooltips=[(refs["label"], "#@i"), ("time", "@t{0.0} s"),
@@ -157,8 +153,8 @@ def _track_figures(files: RunFiles) -> tuple:
     p = figure(title=title, x_axis_label=x_label, y_axis_label=y_label,
                match_aspect=True, width=950, height=620, tools=_TOOLS, name="en")
     keep = _draw_tracks(p, files, lambda df: (df["east_m"].to_numpy(float), df["north_m"].to_numpy(float)))
-    keep += _draw_gps(p, data.get("gps"), lambda g: (_arr(g["east_m"]), _arr(g["north_m"])), 1.0)
-    keep += _draw_references(p, data.get("references"), lambda r: (_arr(r["east_m"]), _arr(r["north_m"])))
+    keep += _draw_gps(p, data.get("gps"), lambda g: (floats(g["east_m"]), floats(g["north_m"])), 1.0)
+    keep += _draw_references(p, data.get("references"), lambda r: (floats(r["east_m"]), floats(r["north_m"])))
     p.x_range = DataRange1d(renderers=keep, range_padding=0.08)
     p.y_range = DataRange1d(renderers=keep, range_padding=0.08)
     _legend_outside(p)
@@ -171,7 +167,7 @@ def _track_figures(files: RunFiles) -> tuple:
     m.add_tile(TILES)
     mk = _draw_tracks(m, files, lambda df: _mercator(df["lat"], df["lon"]), "map_")
     gps = data.get("gps")
-    mk += _draw_gps(m, gps, lambda g: _mercator(_arr(g["lat"]), _arr(g["lon"])), 1.0 / math.cos(math.radians(lat0)), "map_")
+    mk += _draw_gps(m, gps, lambda g: _mercator(floats(g["lat"]), floats(g["lon"])), 1.0 / math.cos(math.radians(lat0)), "map_")
     _draw_map_references(m, data.get("references"), fused)
     m.x_range = DataRange1d(renderers=mk, range_padding=0.08)
     m.y_range = DataRange1d(renderers=mk, range_padding=0.08)
@@ -219,7 +215,7 @@ def _draw_map_references(m, refs, fused) -> None:
     e0, n0 = float(fused["east_m"].iloc[0]), float(fused["north_m"].iloc[0])
     k = 1.0 / math.cos(math.radians(lat0))
     x0, y0 = _mercator([lat0], [lon0])
-    _draw_references(m, refs, lambda r: (x0[0] + k * (_arr(r["east_m"]) - e0), y0[0] + k * (_arr(r["north_m"]) - n0)),
+    _draw_references(m, refs, lambda r: (x0[0] + k * (floats(r["east_m"]) - e0), y0[0] + k * (floats(r["north_m"]) - n0)),
                      "map_")
 
 
@@ -246,14 +242,14 @@ def _pedometer_figure(files: RunFiles, x_range, gaps):
         return None
     n = int(files.summary.get("steps") or 0)
     p = _time_figure(f"Pedometer: {n} steps (band-pass filtered acceleration)", "m/s^2", x_range, gaps)
-    p.line(_arr(ped["t_s"]), _arr(ped["signal_mps2"]), color="#1f77b4", legend_label="filtered acceleration",
+    p.line(floats(ped["t_s"]), floats(ped["signal_mps2"]), color="#1f77b4", legend_label="filtered acceleration",
            name="pedometer_signal")
     for key, marker, color, label in (("toe", "triangle", "#d62728", "toe strikes (maxima)"),
                                       ("heel", "inverted_triangle", "#2ca02c", "heel strikes (minima)")):
-        t = _arr(ped[f"{key}_t_s"])
+        t = floats(ped[f"{key}_t_s"])
         every = int(ped.get("markers_every", 1))
         n_all = int(ped.get(f"{key}_count", t.size))
-        src = ColumnDataSource({"t": t, "v": _arr(ped[f"{key}_mps2"]), "n": 1 + every * np.arange(t.size)})
+        src = ColumnDataSource({"t": t, "v": floats(ped[f"{key}_mps2"]), "n": 1 + every * np.arange(t.size)})
         shown = f", every {every}th shown" if every > 1 else ""
         r = p.scatter("t", "v", source=src, marker=marker, size=7, color=color, legend_label=f"{label}, {n_all}{shown}")
         p.add_tools(HoverTool(renderers=[r], tooltips=[(label.split()[0] + " strike", "#@n"), ("time", "@t{0.00} s")]))
@@ -275,7 +271,7 @@ def _heading_figure(files: RunFiles, x_range, gaps):
         spans = [s for s in files.data["compass_rejected"] if s[2] == why]
         _shade(p, spans, _REASON_COLORS[i % len(_REASON_COLORS)], why, f"compass_rejected_{i}")
     for i, (name, s) in enumerate(hd["series"].items()):
-        p.line(_arr(s["t_s"]), _arr(s["deg"]), color=_color(name, i), line_width=2 if name == "fused" else 1,
+        p.line(floats(s["t_s"]), floats(s["deg"]), color=_color(name, i), line_width=2 if name == "fused" else 1,
                legend_label=name, name=f"heading_{name}")
     _legend_outside(p)
     return p
@@ -302,8 +298,8 @@ def _distance_figure(files: RunFiles, x_range, gaps):
                            legend_label=f"reported ({src}): {d[-1]:.1f} m", name="distance_reported"))
     integ = (files.data or {}).get("integrated")
     if integ:
-        d = _arr(integ["m"])
-        p.line(_arr(integ["t_s"]), d, color=_PALETTE["integrated"], line_dash="dashed",
+        d = floats(integ["m"])
+        p.line(floats(integ["t_s"]), d, color=_PALETTE["integrated"], line_dash="dashed",
                legend_label=f"integrated: {np.nanmax(d):.0f} m (off scale when it drifts)", name="distance_integrated")
     p.y_range = DataRange1d(renderers=keep, start=0.0)
     _legend_outside(p)

@@ -77,8 +77,14 @@ def _reference_rows(refs: dict) -> list:
     return [(i + 1, *row) for i, row in enumerate(zip(*cols, refs["floor"]))]
 
 
+def floats(values) -> np.ndarray:
+    """JSON numbers (None for a non-finite one: :func:`pdrkit.arrays.json_values`) as floats, nan for
+    None; an empty array for None or no values."""
+    return np.array([np.nan if v is None else v for v in (values or [])], dtype=float)
+
+
 def _median(values) -> float:
-    return float(np.nanmedian([np.nan if v is None else v for v in values]))
+    return float(np.nanmedian(floats(values)))
 
 
 def _reference_section(refs: dict) -> list:
